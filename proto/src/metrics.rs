@@ -1,0 +1,81 @@
+//! Input and output of path metrics (`aviary metrics --paths FILE.json`).
+
+use serde::{Deserialize, Serialize};
+
+use crate::pose::Point2;
+
+/// The file `aviary metrics --paths` reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PathsFile {
+    /// Side of the world, metres; sets the success radius (10%) and the EMD resampling step
+    /// (2%).
+    pub world_size: f64,
+    /// The episodes to score.
+    pub episodes: Vec<PathEpisode>,
+}
+
+/// One flown path and its ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PathEpisode {
+    /// Flown path on the ground plane, metres; its last point is where the drone stopped.
+    pub path: Vec<Point2>,
+    /// Ground-truth path, metres; its last point is the goal.
+    pub gt: Vec<Point2>,
+    /// Whether the goal was visible from the start (splits the summary).
+    #[serde(default)]
+    pub goal_visible: bool,
+}
+
+/// Metrics of one episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    /// Stopped within 10% of the world width of the goal.
+    pub success: bool,
+    /// Distance from the stop point to the goal, metres.
+    pub stop_distance: f64,
+    /// Earth mover's distance between the resampled paths, metres.
+    pub emd: f64,
+    /// EMD divided by the EMD of the start point alone to the ground truth.
+    pub nemd: f64,
+    /// Success-weighted EMD score: `max(success * (1 - nemd), 0)`.
+    pub semd: f64,
+}
+
+/// Aggregates over a set of episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MetricsAggregate {
+    /// Number of episodes in the group.
+    pub n: usize,
+    /// Fraction of successes (0 when the group is empty).
+    pub success_rate: f64,
+    /// Mean EMD, metres.
+    pub mean_emd: f64,
+    /// Mean nEMD.
+    pub mean_nemd: f64,
+    /// Mean SEMD.
+    pub mean_semd: f64,
+    /// Mean stop distance, metres.
+    pub mean_stop_distance: f64,
+    /// Median stop distance, metres.
+    pub median_stop_distance: f64,
+}
+
+/// Aggregates overall and split by goal visibility at the start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MetricsSummary {
+    /// All episodes.
+    pub all: MetricsAggregate,
+    /// Episodes whose goal was visible from the start.
+    pub goal_visible: MetricsAggregate,
+    /// Episodes whose goal was not visible from the start.
+    pub goal_not_visible: MetricsAggregate,
+}
+
+/// What `aviary metrics` prints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricsReport {
+    /// Per-episode metrics, in input order.
+    pub episodes: Vec<EpisodeMetrics>,
+    /// Aggregates.
+    pub summary: MetricsSummary,
+}

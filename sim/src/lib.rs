@@ -1,0 +1,8 @@
+//! aviary's simulator: quadrotor dynamics, flight control, worlds, instructions, experts,
+//! episodes and metrics.
+//!
+//! Units and frames are those stated once in [`aviary_proto`]: SI units, world ENU, body FLU.
+
+pub mod control;
+pub mod math;
+pub mod quadrotor;
