@@ -4,5 +4,10 @@
 //! Units and frames are those stated once in [`aviary_proto`]: SI units, world ENU, body FLU.
 
 pub mod control;
+pub mod error;
 pub mod math;
 pub mod quadrotor;
+pub mod rng;
+pub mod world;
+
+pub use error::SimError;
