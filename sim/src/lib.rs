@@ -11,3 +11,5 @@ pub mod rng;
 pub mod world;
 
 pub use error::SimError;
+pub mod instructions;
+pub mod path;
