@@ -13,3 +13,6 @@ pub mod world;
 pub use error::SimError;
 pub mod instructions;
 pub mod path;
+pub mod collision;
+pub mod experts;
+pub mod metrics;
