@@ -133,6 +133,9 @@ pub struct EpisodeSummary {
     /// Angle swept around the target tree's axis, radians (orchard).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub angular_coverage_rad: Option<f64>,
+    /// Name of the object hit, when the outcome is a crash.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collided_with: Option<String>,
 }
 
 /// One recorded state along an episode.

@@ -25,7 +25,12 @@ const MAX_QUERY: f64 = 5.0;
 impl CrashDetector {
     /// A detector for a sphere of `radius` metres starting at `position`.
     pub fn new(radius: f64, position: DVec3) -> Self {
-        Self { radius, budget: 0.0, last: position, queries: 0 }
+        Self {
+            radius,
+            budget: 0.0,
+            last: position,
+            queries: 0,
+        }
     }
 
     /// Reports the id of the solid object the sphere touches at `position`, if any.
@@ -65,7 +70,14 @@ mod tests {
             "wall",
             true,
             DVec3::new(5.0, 5.0, 0.0),
-            vec![(Primitive::Cuboid { half_extents: [0.1, 5.0, 2.0] }, DVec3::new(5.0, 5.0, 2.0), 0.0, [1.0; 3])],
+            vec![(
+                Primitive::Cuboid {
+                    half_extents: [0.1, 5.0, 2.0],
+                },
+                DVec3::new(5.0, 5.0, 2.0),
+                0.0,
+                [1.0; 3],
+            )],
         );
         w.finish();
         let mut p = DVec3::new(1.0, 5.0, 1.0);
@@ -82,6 +94,10 @@ mod tests {
         assert_eq!(id, wall);
         // The sphere touches the wall face (x = 4.9) when its centre reaches 4.7.
         assert!((x - 4.7).abs() < 0.0015, "hit at {x}");
-        assert!(d.queries() < steps as u64 / 20, "{} queries for {steps} steps", d.queries());
+        assert!(
+            d.queries() < steps as u64 / 20,
+            "{} queries for {steps} steps",
+            d.queries()
+        );
     }
 }

@@ -11,8 +11,9 @@ pub mod rng;
 pub mod world;
 
 pub use error::SimError;
-pub mod instructions;
-pub mod path;
 pub mod collision;
+pub mod episode;
 pub mod experts;
+pub mod instructions;
 pub mod metrics;
+pub mod path;

@@ -29,7 +29,14 @@ pub struct CarrotParams {
 
 impl Default for CarrotParams {
     fn default() -> Self {
-        Self { v_max: 1.0, lookahead: 0.7, end_dst: 0.7, stop_dst: 0.25, k_yaw: 1.2, ramp_steps: 3 }
+        Self {
+            v_max: 1.0,
+            lookahead: 0.7,
+            end_dst: 0.7,
+            stop_dst: 0.25,
+            k_yaw: 1.2,
+            ramp_steps: 3,
+        }
     }
 }
 
@@ -60,7 +67,13 @@ impl CarrotPlanner {
     /// A planner for `path` (ground plane, metres).
     pub fn new(params: CarrotParams, path: Vec<DVec2>) -> Self {
         let cum = path::cumulative(&path);
-        Self { params, path, cum, progress: 0.0, steps: 0 }
+        Self {
+            params,
+            path,
+            cum,
+            progress: 0.0,
+            steps: 0,
+        }
     }
 
     /// Arc length of the drone's projection on the path, metres.
@@ -70,12 +83,24 @@ impl CarrotPlanner {
 
     /// The next action for a drone at `position` heading `yaw`, limited to forward speed
     /// `v_limit` (m/s) and yaw rate `w_limit` (rad/s).
-    pub fn act(&mut self, position: DVec2, yaw: f64, v_limit: f64, w_limit: f64) -> VelocityCommand {
+    pub fn act(
+        &mut self,
+        position: DVec2,
+        yaw: f64,
+        v_limit: f64,
+        w_limit: f64,
+    ) -> VelocityCommand {
         let p = &self.params;
         let total = self.cum.last().copied().unwrap_or(0.0);
         // Search a window ahead of the last progress so loops in the path are not skipped.
-        let lo = self.cum.partition_point(|c| *c < self.progress - p.lookahead).saturating_sub(1);
-        let hi = self.cum.partition_point(|c| *c <= self.progress + 3.0 * p.lookahead) + 1;
+        let lo = self
+            .cum
+            .partition_point(|c| *c < self.progress - p.lookahead)
+            .saturating_sub(1);
+        let hi = self
+            .cum
+            .partition_point(|c| *c <= self.progress + 3.0 * p.lookahead)
+            + 1;
         let (s, _) = path::project(&self.path, &self.cum, position, lo, hi);
         self.progress = self.progress.max(s);
         let end = self.path.last().copied().unwrap_or(position);
@@ -83,10 +108,18 @@ impl CarrotPlanner {
         let remaining = total - self.progress;
         self.steps += 1;
         if d_end < p.stop_dst && remaining < 2.0 * p.lookahead {
-            return VelocityCommand { v_forward: 0.0, yaw_rate: 0.0, stop: true };
+            return VelocityCommand {
+                v_forward: 0.0,
+                yaw_rate: 0.0,
+                stop: true,
+            };
         }
         let carrot = path::point_at(&self.path, &self.cum, self.progress + p.lookahead);
-        let to = if remaining < p.lookahead { end - position } else { carrot - position };
+        let to = if remaining < p.lookahead {
+            end - position
+        } else {
+            carrot - position
+        };
         let dyaw = wrap_angle(to.y.atan2(to.x) - yaw);
         let mut v = p.v_max / (1.0 + 2.0 * dyaw.abs() / std::f64::consts::PI);
         v *= (self.steps as f64 / p.ramp_steps.max(1) as f64).min(1.0);

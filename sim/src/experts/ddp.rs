@@ -171,11 +171,21 @@ struct Problem<'a> {
 impl Problem<'_> {
     /// Running cost (times dt) with gradient and Gauss-Newton Hessian with respect to x; the
     /// control part is quadratic and handled separately.
-    fn state_cost(&self, x: &Vx, w: Weights, terminal: bool, grad: Option<(&mut Vx, &mut Mxx)>) -> f64 {
+    fn state_cost(
+        &self,
+        x: &Vx,
+        w: Weights,
+        terminal: bool,
+        grad: Option<(&mut Vx, &mut Mxx)>,
+    ) -> f64 {
         let p = self.p;
         let dt = p.dt;
         let dx = x - self.goal;
-        let (qp, qv, qy) = if terminal { (p.qf_position, p.qf_velocity, p.qf_yaw) } else { (p.q_position * dt, p.q_velocity * dt, 0.0) };
+        let (qp, qv, qy) = if terminal {
+            (p.qf_position, p.qf_velocity, p.qf_yaw)
+        } else {
+            (p.q_position * dt, p.q_velocity * dt, 0.0)
+        };
         let mut cost = 0.0;
         let mut g = Vx::zeros();
         let mut h = Mxx::zeros();
@@ -278,7 +288,11 @@ fn initial_route(prob: &TeacherProblem, p: &DdpParams) -> Vec<DVec3> {
     let blocking = prob.obstacles.iter().find(|c| {
         let (a2, b2) = (a.truncate(), b.truncate());
         let ab = b2 - a2;
-        let t = if ab.length_squared() > 0.0 { ((c.centre - a2).dot(ab) / ab.length_squared()).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if ab.length_squared() > 0.0 {
+            ((c.centre - a2).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         (a2 + ab * t - c.centre).length() < c.radius + p.barrier_margin + 0.1
     });
     let Some(c) = blocking else {
@@ -296,7 +310,11 @@ fn initial_route(prob: &TeacherProblem, p: &DdpParams) -> Vec<DVec3> {
         let s = i as f64 / n as f64;
         let th = th_a + sweep * s;
         let rr = if i == 1 { 0.5 * (ra + r) } else { r };
-        pts.push(DVec3::new(c.centre.x + rr * th.cos(), c.centre.y + rr * th.sin(), a.z + (b.z - a.z) * s));
+        pts.push(DVec3::new(
+            c.centre.x + rr * th.cos(),
+            c.centre.y + rr * th.sin(),
+            a.z + (b.z - a.z) * s,
+        ));
     }
     pts.push(b);
     pts
@@ -313,7 +331,12 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
     let (a_mat, b_mat) = dynamics(p.dt);
 
     let goal_yaw = prob.yaw + wrap_angle(prob.goal_yaw - prob.yaw);
-    let problem = Problem { p, goal: state_of(prob.goal, DVec3::ZERO, goal_yaw), look_at: prob.look_at, obstacles: &prob.obstacles };
+    let problem = Problem {
+        p,
+        goal: state_of(prob.goal, DVec3::ZERO, goal_yaw),
+        look_at: prob.look_at,
+        obstacles: &prob.obstacles,
+    };
 
     // First guess: a feedback rollout of the model along the route, timed by minimum jerk in
     // arc length.
@@ -340,7 +363,11 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
         let vel = DVec3::new(x[3], x[4], x[5]);
         let acc = (target - pos) * 4.0 - vel * 3.0;
         let f = prob.look_at - pos;
-        let want_yaw = if f.truncate().length() > 0.2 { f.y.atan2(f.x) } else { goal_yaw };
+        let want_yaw = if f.truncate().length() > 0.2 {
+            f.y.atan2(f.x)
+        } else {
+            goal_yaw
+        };
         let mut u = Vu::new(acc.x, acc.y, acc.z, 1.5 * wrap_angle(want_yaw - x[6]));
         problem.clamp(&mut u);
         us.push(u);
@@ -384,8 +411,12 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
                 let kff = -chol.solve(&qu);
                 let kfb = -chol.solve(&qux);
                 expected += kff.dot(&qu) + 0.5 * kff.dot(&(quu * kff));
-                vx = qx + kfb.transpose() * quu * kff + kfb.transpose() * qu + qux.transpose() * kff;
-                vxx = qxx + kfb.transpose() * quu * kfb + kfb.transpose() * qux + qux.transpose() * kfb;
+                vx =
+                    qx + kfb.transpose() * quu * kff + kfb.transpose() * qu + qux.transpose() * kff;
+                vxx = qxx
+                    + kfb.transpose() * quu * kfb
+                    + kfb.transpose() * qux
+                    + qux.transpose() * kfb;
                 vxx = 0.5 * (vxx + vxx.transpose());
                 ks[k] = kff;
                 kk[k] = kfb;
@@ -471,7 +502,11 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
     }
     knots.push(ReferenceKnot {
         t: t0 + n as f64 * p.dt + 1.5,
-        sample: ReferenceSample { position: prob.goal, yaw: goal_yaw, ..Default::default() },
+        sample: ReferenceSample {
+            position: prob.goal,
+            yaw: goal_yaw,
+            ..Default::default()
+        },
     });
     TeacherPlan {
         reference: Reference::from_knots(knots),
@@ -496,7 +531,10 @@ mod tests {
             goal,
             goal_yaw: (-goal.y).atan2(-goal.x),
             look_at: DVec3::new(0.9 * goal_angle.cos(), 0.9 * goal_angle.sin(), 1.8),
-            obstacles: vec![Cylinder { centre: tree, radius: 0.7 }],
+            obstacles: vec![Cylinder {
+                centre: tree,
+                radius: 0.7,
+            }],
         }
     }
 
@@ -505,7 +543,11 @@ mod tests {
         let prob = problem(-std::f64::consts::FRAC_PI_2);
         let plan = solve(&prob, &DdpParams::default(), 0.0);
         let end = plan.reference.sample(plan.reference.end_time() - 1.5);
-        assert!((end.position - prob.goal).length() < 0.05, "ends {:?}", end.position);
+        assert!(
+            (end.position - prob.goal).length() < 0.05,
+            "ends {:?}",
+            end.position
+        );
         assert!(end.velocity.length() < 0.05);
         assert!(plan.min_obstacle_distance > 0.0);
     }
@@ -515,14 +557,25 @@ mod tests {
         for angle in [std::f64::consts::FRAC_PI_2, 2.0, 1.1] {
             let prob = problem(angle);
             let plan = solve(&prob, &DdpParams::default(), 0.0);
-            assert!(plan.min_obstacle_distance > 0.0, "enters the tree: {}", plan.min_obstacle_distance);
+            assert!(
+                plan.min_obstacle_distance > 0.0,
+                "enters the tree: {}",
+                plan.min_obstacle_distance
+            );
             let end = plan.reference.sample(plan.reference.end_time() - 1.5);
-            assert!((end.position - prob.goal).length() < 0.08, "angle {angle}: ends {:?}", end.position);
+            assert!(
+                (end.position - prob.goal).length() < 0.08,
+                "angle {angle}: ends {:?}",
+                end.position
+            );
             // Accelerations stay within the vehicle's comfortable range.
             let mut t = 0.0;
             while t < plan.reference.end_time() {
                 let a = plan.reference.sample(t).acceleration;
-                assert!(a.truncate().length() < 3.5 && a.z.abs() < 3.0, "accel {a:?} at {t}");
+                assert!(
+                    a.truncate().length() < 3.5 && a.z.abs() < 3.0,
+                    "accel {a:?} at {t}"
+                );
                 t += 0.05;
             }
         }

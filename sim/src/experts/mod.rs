@@ -3,5 +3,7 @@
 
 pub mod carrot;
 pub mod ddp;
+pub mod labels;
+pub mod orchard_teacher;
 
 pub use carrot::{CarrotParams, CarrotPlanner};

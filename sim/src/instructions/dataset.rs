@@ -191,16 +191,19 @@ mod tests {
     fn generated_sets_round_trip_through_json() {
         let config = ArenaConfig::cage();
         let mut set = InstructionSet::default();
-        for seed in 0..5 {
+        for seed in 0..20 {
             let a = Arena::generate(WorldKind::ArenaCage, &config, &mut stream(seed, 1), seed)
                 .expect("arena");
-            let ins = generate_instruction(&a, 2, &mut stream(seed, 2)).expect("instruction");
-            set.instructions.push(InstructionRecord::from_instruction(
-                WorldKind::ArenaCage,
-                &a,
-                &ins,
-            ));
+            // Crowded layouts may leave no room; episodes redraw those.
+            if let Some(ins) = generate_instruction(&a, 2, &mut stream(seed, 2)) {
+                set.instructions.push(InstructionRecord::from_instruction(
+                    WorldKind::ArenaCage,
+                    &a,
+                    &ins,
+                ));
+            }
         }
+        assert!(set.instructions.len() >= 15);
         let back = InstructionSet::from_json(&set.to_json()).expect("parse");
         assert!(back == set, "the set changed in a JSON round trip");
         let arena = back.instructions[0].arena().expect("arena");

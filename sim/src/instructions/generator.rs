@@ -39,17 +39,21 @@ impl GeneratorParams {
     pub fn for_arena(arena: &Arena) -> Self {
         let k = arena.config.landmark_scale;
         Self {
-            clearance: 0.32 * k,
+            clearance: 0.42 * k,
             wall_margin: 0.3 * k,
-            stop_gap: 0.33 * k,
-            pass_gap: 0.42 * k,
-            around_gap: 0.45 * k,
+            stop_gap: 0.42 * k,
+            pass_gap: 0.5 * k,
+            around_gap: 0.5 * k,
             min_length: 0.6 * k,
             max_length: (0.9 * arena.config.size_m).min(4.5 * k),
             step: 0.04 * k,
         }
     }
 }
+
+/// Radius of the loop the carrot planner flies when turning around from rest, metres at cage
+/// scale (v_max / 3 at 1 rad/s, REFERENCE.md A).
+const LOOP_RADIUS: f64 = 0.35;
 
 /// A phrase for `l` that no other landmark of the layout shares.
 fn phrase(arena: &Arena, l: &Landmark, rng: &mut SimRng) -> String {
@@ -310,12 +314,13 @@ pub fn generate_instruction(
 ) -> Option<Instruction> {
     let p = GeneratorParams::for_arena(arena);
     let size = arena.config.size_m;
-    for _ in 0..50 {
+    for _ in 0..300 {
         let margin = p.wall_margin + p.clearance;
         let start = DVec2::new(
             rng.random_range(margin..size - margin),
             rng.random_range(margin..size - margin),
         );
+        // Room for the turning loop the carrot planner flies when the first target is behind.
         if arena.footprint_clearance(start, None) < 1.5 * p.clearance {
             continue;
         }
@@ -334,6 +339,18 @@ pub fn generate_instruction(
             }
         }
         if segs.len() != segments {
+            continue;
+        }
+        // A drone that starts facing away from its path flies a turning loop first (the carrot
+        // planner keeps moving while it turns): demand room for it.
+        let first = path::resample(&segs[0].path, p.step);
+        let lead = first.get(first.len().min(4) - 1).copied().unwrap_or(start) - start;
+        let turn = wrap_angle(lead.y.atan2(lead.x) - start_yaw).abs();
+        let loop_room = p.clearance
+            + LOOP_RADIUS * arena.config.landmark_scale * 2.0 * turn / std::f64::consts::PI;
+        if arena.footprint_clearance(start, None) < loop_room
+            || arena.wall_clearance(start) < p.wall_margin + 0.5 * loop_room
+        {
             continue;
         }
         let sentences: Vec<String> = segs.iter().map(|s| s.text.clone()).collect();

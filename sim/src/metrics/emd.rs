@@ -96,7 +96,11 @@ pub fn earth_movers_distance(a: &[DVec2], b: &[DVec2]) -> f64 {
         if sink == usize::MAX {
             break;
         }
-        let dmax = dist.iter().copied().filter(|d| d.is_finite()).fold(0.0, f64::max);
+        let dmax = dist
+            .iter()
+            .copied()
+            .filter(|d| d.is_finite())
+            .fold(0.0, f64::max);
         for k in 0..v {
             pot[k] += if dist[k].is_finite() { dist[k] } else { dmax };
         }
@@ -175,15 +179,30 @@ mod tests {
         assert!((e - 0.5).abs() < 0.01, "{e}");
         // Exactly by hand: {0, 1} vs {0, 1, 2} with masses 3 each vs 2 each: move 1 unit from 0
         // to 1 (cost 1) and 2 units from 1 to 2 (cost 2): total 3 / 6 = 0.5.
-        let e = earth_movers_distance(&[DVec2::ZERO, DVec2::X], &[DVec2::ZERO, DVec2::X, DVec2::new(2.0, 0.0)]);
+        let e = earth_movers_distance(
+            &[DVec2::ZERO, DVec2::X],
+            &[DVec2::ZERO, DVec2::X, DVec2::new(2.0, 0.0)],
+        );
         assert!((e - 0.5).abs() < 1e-12, "{e}");
     }
 
     #[test]
     fn matches_brute_force_assignment_for_equal_sizes() {
         // With equal sizes the optimum is a permutation: check against all 5! of them.
-        let a = [DVec2::new(0.0, 0.0), DVec2::new(1.0, 2.0), DVec2::new(3.0, 1.0), DVec2::new(-1.0, 0.5), DVec2::new(2.0, -2.0)];
-        let b = [DVec2::new(0.5, 1.0), DVec2::new(2.5, 2.0), DVec2::new(-1.0, -1.0), DVec2::new(1.0, -1.5), DVec2::new(0.0, 3.0)];
+        let a = [
+            DVec2::new(0.0, 0.0),
+            DVec2::new(1.0, 2.0),
+            DVec2::new(3.0, 1.0),
+            DVec2::new(-1.0, 0.5),
+            DVec2::new(2.0, -2.0),
+        ];
+        let b = [
+            DVec2::new(0.5, 1.0),
+            DVec2::new(2.5, 2.0),
+            DVec2::new(-1.0, -1.0),
+            DVec2::new(1.0, -1.5),
+            DVec2::new(0.0, 3.0),
+        ];
         let mut best = f64::INFINITY;
         let mut perm = [0usize, 1, 2, 3, 4];
         permute(&mut perm, 0, &mut |p| {

@@ -1,7 +1,9 @@
 //! drif's evaluation of instruction following (REFERENCE.md A).
 
 use aviary_proto::FieldError;
-use aviary_proto::metrics::{EpisodeMetrics, MetricsAggregate, MetricsReport, MetricsSummary, PathsFile};
+use aviary_proto::metrics::{
+    EpisodeMetrics, MetricsAggregate, MetricsReport, MetricsSummary, PathsFile,
+};
 
 use crate::math::DVec2;
 
@@ -24,9 +26,21 @@ pub fn episode_metrics(flown: &[DVec2], gt: &[DVec2], world_size: f64) -> Episod
     let emd = path_emd(flown, gt, step);
     let start = flown.first().copied().unwrap_or_default();
     let baseline = earth_movers_distance(&[start], &path::resample(gt, step));
-    let nemd = if baseline > 1e-12 { emd / baseline } else if emd > 1e-12 { 1.0 } else { 0.0 };
+    let nemd = if baseline > 1e-12 {
+        emd / baseline
+    } else if emd > 1e-12 {
+        1.0
+    } else {
+        0.0
+    };
     let semd = (if success { 1.0 - nemd } else { 0.0 }).max(0.0);
-    EpisodeMetrics { success, stop_distance, emd, nemd, semd }
+    EpisodeMetrics {
+        success,
+        stop_distance,
+        emd,
+        nemd,
+        semd,
+    }
 }
 
 fn aggregate(items: &[EpisodeMetrics]) -> MetricsAggregate {
@@ -45,7 +59,11 @@ fn aggregate(items: &[EpisodeMetrics]) -> MetricsAggregate {
     let mean = |f: &dyn Fn(&EpisodeMetrics) -> f64| items.iter().map(f).sum::<f64>() / n as f64;
     let mut stops: Vec<f64> = items.iter().map(|m| m.stop_distance).collect();
     stops.sort_by(|a, b| a.total_cmp(b));
-    let median = if n % 2 == 1 { stops[n / 2] } else { 0.5 * (stops[n / 2 - 1] + stops[n / 2]) };
+    let median = if n % 2 == 1 {
+        stops[n / 2]
+    } else {
+        0.5 * (stops[n / 2 - 1] + stops[n / 2])
+    };
     MetricsAggregate {
         n,
         success_rate: mean(&|m| if m.success { 1.0 } else { 0.0 }),
@@ -59,9 +77,23 @@ fn aggregate(items: &[EpisodeMetrics]) -> MetricsAggregate {
 
 /// Aggregates overall and split by whether the goal was visible from the start.
 pub fn summarise(items: &[EpisodeMetrics], goal_visible: &[bool]) -> MetricsSummary {
-    let vis: Vec<EpisodeMetrics> = items.iter().zip(goal_visible).filter(|(_, v)| **v).map(|(m, _)| *m).collect();
-    let hid: Vec<EpisodeMetrics> = items.iter().zip(goal_visible).filter(|(_, v)| !**v).map(|(m, _)| *m).collect();
-    MetricsSummary { all: aggregate(items), goal_visible: aggregate(&vis), goal_not_visible: aggregate(&hid) }
+    let vis: Vec<EpisodeMetrics> = items
+        .iter()
+        .zip(goal_visible)
+        .filter(|(_, v)| **v)
+        .map(|(m, _)| *m)
+        .collect();
+    let hid: Vec<EpisodeMetrics> = items
+        .iter()
+        .zip(goal_visible)
+        .filter(|(_, v)| !**v)
+        .map(|(m, _)| *m)
+        .collect();
+    MetricsSummary {
+        all: aggregate(items),
+        goal_visible: aggregate(&vis),
+        goal_not_visible: aggregate(&hid),
+    }
 }
 
 fn check_points(field: &str, pts: &[[f64; 2]]) -> Result<Vec<DVec2>, FieldError> {
@@ -74,7 +106,10 @@ fn check_points(field: &str, pts: &[[f64; 2]]) -> Result<Vec<DVec2>, FieldError>
             if p[0].is_finite() && p[1].is_finite() {
                 Ok(DVec2::new(p[0], p[1]))
             } else {
-                Err(FieldError::new(format!("{field}[{i}]"), "coordinates must be finite numbers"))
+                Err(FieldError::new(
+                    format!("{field}[{i}]"),
+                    "coordinates must be finite numbers",
+                ))
             }
         })
         .collect()
@@ -83,7 +118,13 @@ fn check_points(field: &str, pts: &[[f64; 2]]) -> Result<Vec<DVec2>, FieldError>
 /// Scores a paths file (`aviary metrics --paths`), validating it first.
 pub fn score_paths(file: &PathsFile) -> Result<MetricsReport, FieldError> {
     if !(file.world_size.is_finite() && file.world_size > 0.0) {
-        return Err(FieldError::new("world_size", format!("must be a positive number of metres, got {}", file.world_size)));
+        return Err(FieldError::new(
+            "world_size",
+            format!(
+                "must be a positive number of metres, got {}",
+                file.world_size
+            ),
+        ));
     }
     let mut episodes = Vec::with_capacity(file.episodes.len());
     let mut visible = Vec::with_capacity(file.episodes.len());
@@ -116,7 +157,11 @@ mod tests {
         // Staying at the start: the baseline itself, nEMD 1, failure.
         let m = episode_metrics(&[DVec2::ZERO], &gt, 4.7);
         assert!((m.nemd - 1.0).abs() < 1e-12 && !m.success && m.semd == 0.0);
-        assert!((m.emd - 1.0).abs() < 0.01, "mean distance of [0,2] to 0 is 1: {}", m.emd);
+        assert!(
+            (m.emd - 1.0).abs() < 0.01,
+            "mean distance of [0,2] to 0 is 1: {}",
+            m.emd
+        );
     }
 
     #[test]
@@ -124,9 +169,21 @@ mod tests {
         let file = PathsFile {
             world_size: 4.7,
             episodes: vec![
-                PathEpisode { path: vec![[0.0, 0.0], [2.0, 0.0]], gt: vec![[0.0, 0.0], [2.0, 0.0]], goal_visible: true },
-                PathEpisode { path: vec![[0.0, 0.0]], gt: vec![[0.0, 0.0], [2.0, 0.0]], goal_visible: false },
-                PathEpisode { path: vec![[0.0, 0.0], [1.0, 0.0]], gt: vec![[0.0, 0.0], [2.0, 0.0]], goal_visible: false },
+                PathEpisode {
+                    path: vec![[0.0, 0.0], [2.0, 0.0]],
+                    gt: vec![[0.0, 0.0], [2.0, 0.0]],
+                    goal_visible: true,
+                },
+                PathEpisode {
+                    path: vec![[0.0, 0.0]],
+                    gt: vec![[0.0, 0.0], [2.0, 0.0]],
+                    goal_visible: false,
+                },
+                PathEpisode {
+                    path: vec![[0.0, 0.0], [1.0, 0.0]],
+                    gt: vec![[0.0, 0.0], [2.0, 0.0]],
+                    goal_visible: false,
+                },
             ],
         };
         let r = score_paths(&file).expect("valid");
@@ -135,7 +192,17 @@ mod tests {
         assert!((r.summary.all.success_rate - 1.0 / 3.0).abs() < 1e-12);
         assert!((r.summary.goal_not_visible.median_stop_distance - 1.5).abs() < 1e-12);
         assert!((r.summary.all.median_stop_distance - 1.0).abs() < 1e-12);
-        let bad = PathsFile { world_size: 4.7, episodes: vec![PathEpisode { path: vec![], gt: vec![[0.0, 0.0]], goal_visible: false }] };
-        assert_eq!(score_paths(&bad).err().map(|e| e.field), Some("episodes[0].path".to_string()));
+        let bad = PathsFile {
+            world_size: 4.7,
+            episodes: vec![PathEpisode {
+                path: vec![],
+                gt: vec![[0.0, 0.0]],
+                goal_visible: false,
+            }],
+        };
+        assert_eq!(
+            score_paths(&bad).err().map(|e| e.field),
+            Some("episodes[0].path".to_string())
+        );
     }
 }

@@ -37,7 +37,10 @@ impl Rate {
             n += 1;
             k += usize::from(r.success);
         }
-        Self { n, success_rate: if n > 0 { k as f64 / n as f64 } else { 0.0 } }
+        Self {
+            n,
+            success_rate: if n > 0 { k as f64 / n as f64 } else { 0.0 },
+        }
     }
 }
 
@@ -70,17 +73,36 @@ pub struct OrchardSummary {
 pub fn summarise(results: &[OrchardResult]) -> OrchardSummary {
     let with_fruit = || results.iter().filter(|r| r.scenario != "no-fruit");
     let by_occlusion = (0..6)
-        .map(|b| Rate::of(with_fruit().filter(move |r| r.occlusion.is_some_and(|o| occlusion_bin(o) == b))))
+        .map(|b| {
+            Rate::of(
+                with_fruit().filter(move |r| r.occlusion.is_some_and(|o| occlusion_bin(o) == b)),
+            )
+        })
         .collect();
-    let ok: Vec<f64> = with_fruit().filter(|r| r.success).filter_map(|r| r.final_position_error_m).collect();
-    let nf: Vec<f64> = results.iter().filter(|r| r.scenario == "no-fruit").map(|r| r.angular_coverage_rad).collect();
+    let ok: Vec<f64> = with_fruit()
+        .filter(|r| r.success)
+        .filter_map(|r| r.final_position_error_m)
+        .collect();
+    let nf: Vec<f64> = results
+        .iter()
+        .filter(|r| r.scenario == "no-fruit")
+        .map(|r| r.angular_coverage_rad)
+        .collect();
     OrchardSummary {
         head_on: Rate::of(results.iter().filter(|r| r.scenario == "head-on")),
         hidden: Rate::of(results.iter().filter(|r| r.scenario == "hidden")),
         overall: Rate::of(with_fruit()),
         by_occlusion,
-        mean_final_position_error_m: if ok.is_empty() { 0.0 } else { ok.iter().sum::<f64>() / ok.len() as f64 },
-        no_fruit_mean_coverage_rad: if nf.is_empty() { 0.0 } else { nf.iter().sum::<f64>() / nf.len() as f64 },
+        mean_final_position_error_m: if ok.is_empty() {
+            0.0
+        } else {
+            ok.iter().sum::<f64>() / ok.len() as f64
+        },
+        no_fruit_mean_coverage_rad: if nf.is_empty() {
+            0.0
+        } else {
+            nf.iter().sum::<f64>() / nf.len() as f64
+        },
         no_fruit_n: nf.len(),
     }
 }
@@ -136,9 +158,18 @@ mod tests {
 
     #[test]
     fn summary_counts_by_scenario_and_bin() {
-        let rs = vec![r("head-on", Some(0.05), true), r("head-on", Some(0.15), false), r("hidden", Some(0.55), true), r("hidden", Some(1.0), false), r("no-fruit", None, false)];
+        let rs = vec![
+            r("head-on", Some(0.05), true),
+            r("head-on", Some(0.15), false),
+            r("hidden", Some(0.55), true),
+            r("hidden", Some(1.0), false),
+            r("no-fruit", None, false),
+        ];
         let s = summarise(&rs);
-        assert_eq!((s.head_on.n, s.hidden.n, s.overall.n, s.no_fruit_n), (2, 2, 4, 1));
+        assert_eq!(
+            (s.head_on.n, s.hidden.n, s.overall.n, s.no_fruit_n),
+            (2, 2, 4, 1)
+        );
         assert!((s.overall.success_rate - 0.5).abs() < 1e-12);
         assert_eq!(s.by_occlusion[0].n, 1);
         assert_eq!(s.by_occlusion[1].success_rate, 0.0);
@@ -148,8 +179,16 @@ mod tests {
 
     #[test]
     fn waypoint_error_and_dagger_distance() {
-        let a = PoseIncrement { dx: 0.3, ..Default::default() };
-        let b = PoseIncrement { dx: 0.3, dy: 0.04, dz: 0.03, ..Default::default() };
+        let a = PoseIncrement {
+            dx: 0.3,
+            ..Default::default()
+        };
+        let b = PoseIncrement {
+            dx: 0.3,
+            dy: 0.04,
+            dz: 0.03,
+            ..Default::default()
+        };
         let e = waypoint_errors_cm(&[a], &[b]);
         assert!((e[0] - 5.0).abs() < 1e-9);
         let turned = PoseIncrement { dyaw: 0.2, ..a };

@@ -1,0 +1,93 @@
+//! The orchard expert: DDP plans from the privileged state, tracked until the pose is reached;
+//! without fruit it orbits the tree (the search the thesis's student learns on its own).
+
+use crate::control::{Reference, ReferenceKnot, ReferenceSample};
+use crate::math::{DVec3, wrap_angle};
+use crate::world::orchard::Orchard;
+
+use super::ddp::{Cylinder, DdpParams, TeacherPlan, TeacherProblem, solve};
+
+/// Keep-out radius of a tree for a drone of `drone_radius`: its solid canopy core (the trunk
+/// lies inside it) plus the drone.
+pub fn keep_out_cylinders(orchard: &Orchard, drone_radius: f64) -> Vec<Cylinder> {
+    orchard
+        .trees
+        .iter()
+        .map(|t| Cylinder {
+            centre: t.base,
+            radius: orchard.config.canopy_core_radius_m + drone_radius,
+        })
+        .collect()
+}
+
+/// The teacher's problem from a drone state; `None` without fruit.
+pub fn teacher_problem(
+    orchard: &Orchard,
+    position: DVec3,
+    velocity: DVec3,
+    yaw: f64,
+    drone_radius: f64,
+) -> Option<TeacherProblem> {
+    let (fruit, pg) = (orchard.fruit?, orchard.pre_grasp?);
+    Some(TeacherProblem {
+        position,
+        velocity,
+        yaw,
+        goal: pg.position,
+        goal_yaw: pg.yaw,
+        look_at: fruit.position,
+        obstacles: keep_out_cylinders(orchard, drone_radius),
+    })
+}
+
+/// Plans from a drone state at sim time `t0`.
+pub fn plan(
+    orchard: &Orchard,
+    params: &DdpParams,
+    t0: f64,
+    position: DVec3,
+    velocity: DVec3,
+    yaw: f64,
+    drone_radius: f64,
+) -> Option<TeacherPlan> {
+    teacher_problem(orchard, position, velocity, yaw, drone_radius).map(|p| solve(&p, params, t0))
+}
+
+/// One slow orbit around the target tree, facing it, at the current height: the no-fruit
+/// expert.
+pub fn orbit(orchard: &Orchard, t0: f64, position: DVec3, speed: f64) -> Reference {
+    let c = orchard.target().base;
+    let r = orchard.config.canopy_radius_m + 0.7;
+    let th0 = (position.y - c.y).atan2(position.x - c.x);
+    let start_r = (position.truncate() - c).length();
+    let knots_n = 64;
+    let period = std::f64::consts::TAU * r / speed;
+    let approach = ((start_r - r).abs() / speed).max(1.0);
+    let mut knots = vec![ReferenceKnot {
+        t: t0,
+        sample: ReferenceSample {
+            position,
+            yaw: (c.y - position.y).atan2(c.x - position.x),
+            ..Default::default()
+        },
+    }];
+    let w = speed / r;
+    for k in 0..=knots_n {
+        let th = th0 + std::f64::consts::TAU * k as f64 / knots_n as f64;
+        let p = DVec3::new(c.x + r * th.cos(), c.y + r * th.sin(), position.z);
+        let v = DVec3::new(-th.sin(), th.cos(), 0.0) * speed;
+        let a = -DVec3::new(th.cos(), th.sin(), 0.0) * (speed * w);
+        let yaw = wrap_angle(th + std::f64::consts::PI);
+        knots.push(ReferenceKnot {
+            t: t0 + approach + period * k as f64 / knots_n as f64,
+            sample: ReferenceSample {
+                position: p,
+                velocity: v,
+                acceleration: a,
+                yaw,
+                yaw_rate: w,
+            },
+        });
+    }
+    Reference::from_knots(knots)
+}
