@@ -11,6 +11,7 @@ pub mod rng;
 pub mod world;
 
 pub use error::SimError;
+pub mod bench;
 pub mod collision;
 pub mod episode;
 pub mod experts;

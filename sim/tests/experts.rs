@@ -1,5 +1,6 @@
 //! Experts against their targets: the carrot planner on generated instruction segments and
 //! the DDP teacher on orchard episodes.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rayon::prelude::*;
 

@@ -1,6 +1,8 @@
 //! Smooth reference trajectories: knots joined by quintic Hermite segments (position,
 //! velocity and acceleration continuous) and cubic Hermite heading.
 
+use std::sync::Arc;
+
 use crate::math::{DVec3, wrap_angle};
 
 /// A reference state at one instant (world frame).
@@ -36,11 +38,12 @@ struct Segment {
 }
 
 /// A piecewise-polynomial reference. Before the first knot it holds the first knot's state;
-/// after the last it holds the last knot's position and heading at rest.
+/// after the last it holds the last knot's position and heading at rest. Cloning is cheap
+/// (shared storage): policies hand the same reference to the episode every action.
 #[derive(Debug, Clone)]
 pub struct Reference {
-    knots: Vec<ReferenceKnot>,
-    segments: Vec<Segment>,
+    knots: Arc<[ReferenceKnot]>,
+    segments: Arc<[Segment]>,
 }
 
 impl Reference {
@@ -66,7 +69,10 @@ impl Reference {
             .filter(|w| w[1].t > w[0].t)
             .map(|w| Segment::new(&w[0], &w[1]))
             .collect();
-        Self { knots, segments }
+        Self {
+            knots: knots.into(),
+            segments,
+        }
     }
 
     /// Minimum-jerk motion from `start` (at time `t0`) to rest at `target` at `t0 + duration`.

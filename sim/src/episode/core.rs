@@ -263,6 +263,11 @@ impl Episode {
         self.physics_steps
     }
 
+    /// Clearance queries the crash detector has made.
+    pub fn clearance_queries(&self) -> u64 {
+        self.crash.queries()
+    }
+
     /// Sim time of one action period, seconds.
     pub fn action_period(&self) -> f64 {
         self.substeps as f64 * self.dt
@@ -456,7 +461,7 @@ impl Episode {
                 return;
             }
         }
-        if self.physics_steps % self.record_every == 0 {
+        if self.physics_steps.is_multiple_of(self.record_every) {
             self.record_sample();
             self.check_path();
         }

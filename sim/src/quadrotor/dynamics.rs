@@ -105,13 +105,12 @@ impl Quadrotor {
         let km = self.params.torque_coefficient;
         let mut thrust = 0.0;
         let mut torque = DVec3::ZERO;
-        for i in 0..4 {
-            let w2 = w[i] * w[i];
+        for ((wi, r), spin) in w.iter().zip(&self.layout.positions).zip(&self.layout.spins) {
+            let w2 = wi * wi;
             let f = kf * w2;
             thrust += f;
-            let r = self.layout.positions[i];
             // r x (0, 0, f), plus the reaction to the rotor's aerodynamic drag torque.
-            torque += DVec3::new(r.y * f, -r.x * f, -self.layout.spins[i] * km * w2);
+            torque += DVec3::new(r.y * f, -r.x * f, -spin * km * w2);
         }
         (thrust, torque)
     }

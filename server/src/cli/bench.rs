@@ -1,0 +1,74 @@
+//! `aviary bench`.
+
+use clap::{Args, Subcommand};
+
+use aviary_sim::bench::{SimBenchOptions, bench_sim};
+
+use super::sim_error;
+
+/// Arguments of `aviary bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    what: BenchWhat,
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchWhat {
+    /// Physics steps per second: one orchard world, and 64 in parallel.
+    Sim {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Least seconds per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Threads for the parallel measurement (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+}
+
+/// Runs `aviary bench`.
+pub fn run(a: BenchArgs) -> anyhow::Result<()> {
+    match a.what {
+        BenchWhat::Sim {
+            json,
+            seconds,
+            threads,
+        } => {
+            if threads == Some(0) {
+                return Err(super::UsageError("--threads: must be at least 1".into()).into());
+            }
+            let r = bench_sim(&SimBenchOptions {
+                worlds: 64,
+                seconds,
+                threads,
+            })
+            .map_err(sim_error)?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("physics step            {:.1} ms", r.physics_dt_s * 1e3);
+                println!(
+                    "1 orchard world         {:>12.0} steps/s (1 thread)",
+                    r.single_world_steps_per_s
+                );
+                println!(
+                    "{} orchard worlds       {:>12.0} steps/s ({} threads)",
+                    r.worlds, r.parallel_64_steps_per_s, r.threads
+                );
+                println!(
+                    "rapier full pipeline    {:>12.0} steps/s (1 thread, for comparison)",
+                    r.rapier_pipeline_steps_per_s
+                );
+                println!(
+                    "clearance queries/step  {:>12.4}",
+                    r.clearance_queries_per_step
+                );
+                println!("DDP median solve        {:>12.2} ms", r.ddp_median_solve_ms);
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! Command-line interface.
+
+mod bench;
+mod episode;
+mod instructions;
+mod metrics;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// aviary: headless quadcopter simulation and training.
+#[derive(Debug, Parser)]
+#[command(name = "aviary", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Fly one episode and print its summary as JSON.
+    Episode(episode::EpisodeArgs),
+    /// Score flown paths against ground truth (success, EMD, nEMD, SEMD, stop distance).
+    Metrics(metrics::MetricsArgs),
+    /// Generate an instruction set (layouts, instructions, ground-truth paths) as JSON.
+    Instructions(instructions::InstructionsArgs),
+    /// Measure throughput.
+    Bench(bench::BenchArgs),
+}
+
+/// An error the user can fix: printed as `error: <field>: <problem>`, exit code 2.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+impl From<aviary_proto::FieldError> for UsageError {
+    fn from(e: aviary_proto::FieldError) -> Self {
+        UsageError(e.to_string())
+    }
+}
+
+/// Maps a simulator error to a usage error when the user caused it.
+pub fn sim_error(e: aviary_sim::SimError) -> anyhow::Error {
+    match e {
+        aviary_sim::SimError::Invalid(f) => UsageError::from(f).into(),
+        aviary_sim::SimError::Io { path, source } => UsageError(format!("{path}: {source}")).into(),
+        other => other.into(),
+    }
+}
+
+/// Parses arguments, runs the command and maps errors to exit codes.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Episode(a) => episode::run(a),
+        Command::Metrics(a) => metrics::run(a),
+        Command::Instructions(a) => instructions::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.downcast_ref::<UsageError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// Parses a world name (for clap).
+pub fn parse_world(s: &str) -> Result<aviary_proto::WorldKind, String> {
+    aviary_proto::WorldKind::parse(s).ok_or_else(|| {
+        format!(
+            "unknown world {s:?}; expected one of {}",
+            aviary_sim::bench::world_names().join(", ")
+        )
+    })
+}
+
+/// Parses a scenario name (for clap).
+pub fn parse_scenario(s: &str) -> Result<aviary_proto::OrchardScenario, String> {
+    aviary_proto::OrchardScenario::parse(s)
+        .ok_or_else(|| format!("unknown scenario {s:?}; expected head-on, hidden or no-fruit"))
+}
+
+/// Writes `text` to `path` atomically (temporary file, then rename).
+pub fn write_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(std::path::Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    std::fs::write(&tmp, text)
+        .with_context(|| format!("writing {}", tmp.display()))
+        .map_err(|e| UsageError(format!("{e:#}")))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,9 @@
+//! Cross-crate end-to-end tests live in `tests/tests/`; this library holds their shared
+//! helpers.
+
+use aviary_proto::{EpisodeSpec, PolicySpec, WorldKind, WorldSpec};
+
+/// A spec for the expert flying `kind` with `seed`.
+pub fn expert_spec(kind: WorldKind, seed: u64) -> EpisodeSpec {
+    EpisodeSpec::new(WorldSpec::preset(kind), seed, PolicySpec::Expert)
+}
