@@ -18,3 +18,4 @@ pub mod experts;
 pub mod instructions;
 pub mod metrics;
 pub mod path;
+pub mod render;

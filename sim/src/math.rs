@@ -3,7 +3,7 @@
 //! Frames and angle conventions are those of `aviary_proto` (world ENU, body FLU,
 //! yaw-pitch-roll Z-Y'-X'').
 
-pub use rapier3d_f64::glamx::{DMat3, DQuat, DVec2, DVec3, EulerRot};
+pub use rapier3d_f64::glamx::{DMat3, DMat4, DQuat, DVec2, DVec3, EulerRot};
 
 use aviary_proto::Pose;
 
