@@ -1,6 +1,7 @@
-//! Unit meshes of the world's primitives. Every part of a world is one instance of one of
-//! these, scaled, rotated about z and translated: the mesh is generated from the same
-//! primitive (and dimensions) as the part's collider.
+//! Unit meshes of the world's primitives. Every box, cylinder and cone part of a world is one
+//! instance of one of these, scaled, rotated about z and translated: the mesh comes from the
+//! same primitive (and dimensions) as the part's collider. Spheres need no mesh: the renderer
+//! ray-traces them exactly on camera-facing quads.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -23,16 +24,10 @@ pub enum MeshKind {
     Cylinder = 1,
     /// Base radius 1 at `z = -1`, apex at `z = 1`.
     Cone = 2,
-    /// Radius 1, 1,280 triangles (near and large spheres).
-    SphereFine = 3,
-    /// Radius 1, 320 triangles.
-    SphereMedium = 4,
-    /// Radius 1, 80 triangles (small or distant spheres).
-    SphereCoarse = 5,
 }
 
 /// Number of mesh kinds.
-pub const MESH_KINDS: usize = 6;
+pub const MESH_KINDS: usize = 3;
 
 /// Vertices and triangle indices of one mesh.
 #[derive(Debug, Clone, Default)]
@@ -55,11 +50,6 @@ impl Mesh {
     fn tri(&mut self, a: u32, b: u32, c: u32) {
         self.indices.extend_from_slice(&[a, b, c]);
     }
-}
-
-fn normalize(v: [f32; 3]) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    [v[0] / l, v[1] / l, v[2] / l]
 }
 
 /// The unit cube with flat faces.
@@ -146,96 +136,9 @@ pub fn cone() -> Mesh {
     m
 }
 
-/// A unit icosphere subdivided `levels` times (20 * 4^levels triangles). Vertices lie on the
-/// sphere, so the mesh is inscribed: slightly smaller than the sphere it stands for.
-pub fn icosphere(levels: u32) -> Mesh {
-    let t = (1.0 + 5f32.sqrt()) / 2.0;
-    let mut verts: Vec<[f32; 3]> = vec![
-        [-1.0, t, 0.0],
-        [1.0, t, 0.0],
-        [-1.0, -t, 0.0],
-        [1.0, -t, 0.0],
-        [0.0, -1.0, t],
-        [0.0, 1.0, t],
-        [0.0, -1.0, -t],
-        [0.0, 1.0, -t],
-        [t, 0.0, -1.0],
-        [t, 0.0, 1.0],
-        [-t, 0.0, -1.0],
-        [-t, 0.0, 1.0],
-    ]
-    .into_iter()
-    .map(normalize)
-    .collect();
-    let mut faces: Vec<[u32; 3]> = vec![
-        [0, 11, 5],
-        [0, 5, 1],
-        [0, 1, 7],
-        [0, 7, 10],
-        [0, 10, 11],
-        [1, 5, 9],
-        [5, 11, 4],
-        [11, 10, 2],
-        [10, 7, 6],
-        [7, 1, 8],
-        [3, 9, 4],
-        [3, 4, 2],
-        [3, 2, 6],
-        [3, 6, 8],
-        [3, 8, 9],
-        [4, 9, 5],
-        [2, 4, 11],
-        [6, 2, 10],
-        [8, 6, 7],
-        [9, 8, 1],
-    ];
-    for _ in 0..levels {
-        let mut cache = std::collections::HashMap::new();
-        let mut mid = |a: u32, b: u32, verts: &mut Vec<[f32; 3]>| -> u32 {
-            let key = (a.min(b), a.max(b));
-            *cache.entry(key).or_insert_with(|| {
-                let (p, q) = (verts[a as usize], verts[b as usize]);
-                verts.push(normalize([
-                    (p[0] + q[0]) * 0.5,
-                    (p[1] + q[1]) * 0.5,
-                    (p[2] + q[2]) * 0.5,
-                ]));
-                verts.len() as u32 - 1
-            })
-        };
-        let mut next = Vec::with_capacity(faces.len() * 4);
-        for [a, b, c] in faces {
-            let ab = mid(a, b, &mut verts);
-            let bc = mid(b, c, &mut verts);
-            let ca = mid(c, a, &mut verts);
-            next.extend_from_slice(&[[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        faces = next;
-    }
-    let mut m = Mesh::default();
-    m.vertices = verts
-        .iter()
-        .map(|p| MeshVertex {
-            position: *p,
-            normal: *p,
-        })
-        .collect();
-    for [a, b, c] in faces {
-        m.tri(a, b, c);
-    }
-    m
-}
-
 /// All unit meshes in [`MeshKind`] order.
 pub fn unit_meshes() -> [Mesh; MESH_KINDS] {
-    [
-        cube(),
-        cylinder(),
-        cone(),
-        icosphere(3),
-        icosphere(2),
-        icosphere(1),
-    ]
+    [cube(), cylinder(), cone()]
 }
 
 #[cfg(test)]
@@ -261,13 +164,9 @@ mod tests {
 
     #[test]
     fn meshes_are_closed_outward_and_the_right_size() {
-        let pi = std::f64::consts::PI;
         let polygon = |n: f64| 0.5 * n * (std::f64::consts::TAU / n).sin();
         assert!((volume(&cube()) - 8.0).abs() < 1e-5);
         assert!((volume(&cylinder()) - 2.0 * polygon(SEGMENTS as f64)).abs() < 1e-4);
         assert!((volume(&cone()) - 2.0 * polygon(SEGMENTS as f64) / 3.0).abs() < 1e-4);
-        let v = volume(&icosphere(3));
-        assert!(v > 0.98 * 4.0 / 3.0 * pi && v < 4.0 / 3.0 * pi, "{v}");
-        assert_eq!(icosphere(1).indices.len() / 3, 80);
     }
 }

@@ -4,6 +4,7 @@
 //! Meshes come from the world's own colliders (one unit-mesh instance per collider part), so
 //! what the camera sees is what the physics collides with.
 
+pub mod bench;
 pub mod camera;
 mod device;
 mod frame;
@@ -33,8 +34,8 @@ pub enum RenderError {
     /// A batch with no views.
     #[error("a render batch needs at least one view")]
     EmptyBatch,
-    /// Views of one batch have different image sizes.
-    #[error("all views of a batch must have the same image size")]
+    /// Views of one batch have different image sizes or projections.
+    #[error("all views of a batch must have the same image size and projection")]
     MixedSizes,
     /// Zero-sized images.
     #[error("image size {0}x{1} is invalid")]

@@ -16,6 +16,10 @@ use super::frame::Frame;
 use super::mesh::{MESH_KINDS, MeshKind, MeshVertex, unit_meshes};
 use super::scene::{GpuInstance, Scene, Shape};
 
+/// Instance ranges of one view: spheres, then one per mesh kind.
+#[derive(Debug, Clone, Copy, Default)]
+struct Ranges([(u32, u32); MESH_KINDS + 1]);
+
 /// One view to render: a scene and a camera (all views of a batch share the image size).
 #[derive(Debug, Clone, Copy)]
 pub struct ViewRequest<'a> {
@@ -47,12 +51,14 @@ const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 const ID_DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Uint;
 const ZBUF_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
+/// Render targets of one slot: texture arrays with one layer per view, so every view is
+/// rasterised at the same pixel coordinates whatever its position in the batch (a view renders
+/// the same bytes alone or among 63 others).
 struct Targets {
     tile: (u32, u32),
-    cols: u32,
-    rows: u32,
-    size: (u32, u32),
-    views: [wgpu::TextureView; 3],
+    layers: u32,
+    /// Colour, id/depth and depth-buffer views of each layer.
+    layer_views: Vec<[wgpu::TextureView; 3]>,
     textures: [wgpu::Texture; 2],
     readback: wgpu::Buffer,
     /// Padded bytes per row of the colour plane and of the id/depth plane.
@@ -86,6 +92,8 @@ pub struct Pending {
 pub struct Renderer {
     dev: RenderDevice,
     objects: wgpu::RenderPipeline,
+    /// Sphere pipelines for pinhole and orthographic cameras.
+    spheres: [wgpu::RenderPipeline; 2],
     sky: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
     mesh_vertices: wgpu::Buffer,
@@ -107,6 +115,7 @@ impl std::fmt::Debug for Renderer {
 fn target(
     device: &wgpu::Device,
     size: (u32, u32),
+    layers: u32,
     format: wgpu::TextureFormat,
     copy: bool,
 ) -> wgpu::Texture {
@@ -119,7 +128,7 @@ fn target(
         size: wgpu::Extent3d {
             width: size.0,
             height: size.1,
-            depth_or_array_layers: 1,
+            depth_or_array_layers: layers,
         },
         mip_level_count: 1,
         sample_count: 1,
@@ -127,6 +136,16 @@ fn target(
         format,
         usage,
         view_formats: &[],
+    })
+}
+
+fn layer_view(t: &wgpu::Texture, layer: u32) -> wgpu::TextureView {
+    t.create_view(&wgpu::TextureViewDescriptor {
+        label: Some("aviary-layer"),
+        dimension: Some(wgpu::TextureViewDimension::D2),
+        base_array_layer: layer,
+        array_layer_count: Some(1),
+        ..Default::default()
     })
 }
 
@@ -227,6 +246,53 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
+        // Spheres are expanded on the CPU to six vertices each (one billboard) and drawn without
+        // instancing: llvmpipe pays several microseconds per instance, so hundreds of leaf
+        // clusters drawn as instances cost more than all their pixels.
+        let sphere_buffers = [
+            None,
+            Some(wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<GpuInstance>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &inst_attrs,
+            }),
+        ];
+        let sphere_pipeline = |ortho: bool| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("aviary-spheres"),
+                layout: Some(&pipeline_layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some("vs_sphere"),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants: &[("ORTHOGRAPHIC", if ortho { 1.0 } else { 0.0 })],
+                        ..Default::default()
+                    },
+                    buffers: &sphere_buffers,
+                },
+                primitive: wgpu::PrimitiveState::default(),
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: ZBUF_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some("fs_sphere"),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants: &[("ORTHOGRAPHIC", if ortho { 1.0 } else { 0.0 })],
+                        ..Default::default()
+                    },
+                    targets: &targets,
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let spheres = [sphere_pipeline(false), sphere_pipeline(true)];
         let sky = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("aviary-sky"),
             layout: Some(&pipeline_layout),
@@ -285,6 +351,7 @@ impl Renderer {
         Ok(Self {
             dev,
             objects,
+            spheres,
             sky,
             layout,
             mesh_vertices,
@@ -347,39 +414,36 @@ impl Renderer {
 
     fn make_targets(&self, tile: (u32, u32), count: u32) -> Targets {
         let device = &self.dev.device;
-        let max = device.limits().max_texture_dimension_2d;
-        let cols = count
-            .clamp(1, (max / tile.0).max(1))
-            .min((count as f64).sqrt().ceil() as u32)
-            .max(1);
-        let rows = count.div_ceil(cols);
-        let size = (cols * tile.0, rows * tile.1);
-        let colour = target(device, size, COLOUR_FORMAT, true);
-        let id_depth = target(device, size, ID_DEPTH_FORMAT, true);
-        let zbuf = target(device, size, ZBUF_FORMAT, false);
+        let layers = count.clamp(1, device.limits().max_texture_array_layers);
+        let colour = target(device, tile, layers, COLOUR_FORMAT, true);
+        let id_depth = target(device, tile, layers, ID_DEPTH_FORMAT, true);
+        let zbuf = target(device, tile, 1, ZBUF_FORMAT, false);
         let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
         let row_bytes = [
-            (size.0 * 4).div_ceil(align) * align,
-            (size.0 * 8).div_ceil(align) * align,
+            (tile.0 * 4).div_ceil(align) * align,
+            (tile.0 * 8).div_ceil(align) * align,
         ];
-        let plane_offset = row_bytes[0] as u64 * size.1 as u64;
+        let plane_offset = row_bytes[0] as u64 * tile.1 as u64 * layers as u64;
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("aviary-readback"),
-            size: plane_offset + row_bytes[1] as u64 * size.1 as u64,
+            size: plane_offset + row_bytes[1] as u64 * tile.1 as u64 * layers as u64,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let views = [
-            colour.create_view(&Default::default()),
-            id_depth.create_view(&Default::default()),
-            zbuf.create_view(&Default::default()),
-        ];
+        let zview = zbuf.create_view(&Default::default());
+        let layer_views = (0..layers)
+            .map(|i| {
+                [
+                    layer_view(&colour, i),
+                    layer_view(&id_depth, i),
+                    zview.clone(),
+                ]
+            })
+            .collect();
         Targets {
             tile,
-            cols,
-            rows,
-            size,
-            views,
+            layers,
+            layer_views,
             textures: [colour, id_depth],
             readback,
             row_bytes,
@@ -387,58 +451,59 @@ impl Renderer {
         }
     }
 
-    /// Culls a view's instances against its frustum, picks sphere detail by projected size
-    /// and appends them grouped by mesh; returns the instance range of each mesh.
-    fn collect(view: &ViewRequest<'_>, out: &mut Vec<GpuInstance>) -> [(u32, u32); MESH_KINDS] {
+    /// Culls a view's instances against its frustum and appends them, front to back, grouped
+    /// by pipeline: spheres first, then each mesh. Returns the instance range of each group.
+    fn collect(view: &ViewRequest<'_>, out: &mut Vec<GpuInstance>) -> Ranges {
         let cam = &view.camera;
         let intr = cam.intrinsics;
         let f = intr.focal();
         let tan_h = 0.5 * intr.width as f64 / f;
         let tan_v = 0.5 * intr.height as f64 / f;
         let (sec_h, sec_v) = ((1.0 + tan_h * tan_h).sqrt(), (1.0 + tan_v * tan_v).sqrt());
-        let mut lists: [Vec<GpuInstance>; MESH_KINDS] = Default::default();
+        let ortho = matches!(cam.projection, Projection::Orthographic { .. });
+        let mut lists: [Vec<(f64, GpuInstance)>; MESH_KINDS + 1] = Default::default();
         for inst in &view.scene.instances {
-            let kind = match cam.projection {
-                Projection::Orthographic { .. } => match inst.shape {
-                    Shape::Cube => MeshKind::Cube,
-                    Shape::Cylinder => MeshKind::Cylinder,
-                    Shape::Cone => MeshKind::Cone,
-                    Shape::Sphere => MeshKind::SphereMedium,
-                },
-                Projection::Perspective => {
-                    let c = cam.to_camera(inst.centre);
-                    let r = inst.radius;
-                    if c.x < -r
-                        || c.x > cam.far + r
-                        || c.y.abs() - c.x * tan_h > r * sec_h
-                        || c.z.abs() - c.x * tan_v > r * sec_v
-                    {
-                        continue;
-                    }
-                    match inst.shape {
-                        Shape::Cube => MeshKind::Cube,
-                        Shape::Cylinder => MeshKind::Cylinder,
-                        Shape::Cone => MeshKind::Cone,
-                        Shape::Sphere => {
-                            let px = if c.x > r { f * r / c.x } else { f64::INFINITY };
-                            if px > 24.0 {
-                                MeshKind::SphereFine
-                            } else if px > 6.0 {
-                                MeshKind::SphereMedium
-                            } else {
-                                MeshKind::SphereCoarse
-                            }
-                        }
-                    }
+            let c = cam.to_camera(inst.centre);
+            let r = inst.radius;
+            if !ortho {
+                if c.x < -r
+                    || c.x > cam.far + r
+                    || c.y.abs() - c.x * tan_h > r * sec_h
+                    || c.z.abs() - c.x * tan_v > r * sec_v
+                {
+                    continue;
                 }
+                // A camera inside a sphere sees none of it (as with a closed mesh).
+                if inst.shape == Shape::Sphere && c.length() < r + cam.near {
+                    continue;
+                }
+            }
+            let group = match inst.shape {
+                Shape::Sphere => 0,
+                Shape::Cube => 1 + MeshKind::Cube as usize,
+                Shape::Cylinder => 1 + MeshKind::Cylinder as usize,
+                Shape::Cone => 1 + MeshKind::Cone as usize,
             };
-            lists[kind as usize].push(inst.gpu);
+            lists[group].push((c.x - r, inst.gpu));
         }
-        let mut ranges = [(0u32, 0u32); MESH_KINDS];
-        for (k, l) in lists.iter().enumerate() {
-            let start = out.len() as u32;
-            out.extend_from_slice(l);
-            ranges[k] = (start, out.len() as u32);
+        let mut ranges = Ranges::default();
+        for (k, l) in lists.iter_mut().enumerate() {
+            // Front to back, so the depth test rejects hidden fragments before shading them.
+            l.sort_by(|a, b| a.0.total_cmp(&b.0));
+            if k == 0 {
+                // Six vertices per sphere, starting at a multiple of six (the shader takes the
+                // billboard corner from the vertex index).
+                out.resize(out.len().div_ceil(6) * 6, GpuInstance::zeroed());
+                let start = out.len() as u32;
+                for (_, g) in l.iter() {
+                    out.extend(std::iter::repeat_n(*g, 6));
+                }
+                ranges.0[k] = (start, out.len() as u32);
+            } else {
+                let start = out.len() as u32;
+                out.extend(l.iter().map(|(_, g)| *g));
+                ranges.0[k] = (start, out.len() as u32);
+            }
         }
         ranges
     }
@@ -458,14 +523,23 @@ impl Renderer {
                 cam.position.z as f32,
                 1.0,
             ],
-            cam_fwd: [fwd.x as f32, fwd.y as f32, fwd.z as f32, 0.0],
+            cam_fwd: [
+                fwd.x as f32,
+                fwd.y as f32,
+                fwd.z as f32,
+                if matches!(cam.projection, Projection::Orthographic { .. }) {
+                    1.0
+                } else {
+                    0.0
+                },
+            ],
             sun: [
                 l.sun_direction[0],
                 l.sun_direction[1],
                 l.sun_direction[2],
                 l.sun_intensity,
             ],
-            params: [l.ambient, l.noise_amplitude, 0.0, 0.0],
+            params: [l.ambient, l.noise_amplitude, cam.near as f32, 0.0],
             noise_offset: [l.noise_offset[0], l.noise_offset[1], l.noise_offset[2], 0.0],
             sky_zenith: [l.sky_zenith[0], l.sky_zenith[1], l.sky_zenith[2], 1.0],
             sky_horizon: [l.sky_horizon[0], l.sky_horizon[1], l.sky_horizon[2], 1.0],
@@ -486,10 +560,11 @@ impl Renderer {
         if tile.0 == 0 || tile.1 == 0 {
             return Err(RenderError::ImageSize(tile.0, tile.1));
         }
-        if views
-            .iter()
-            .any(|v| (v.camera.intrinsics.width, v.camera.intrinsics.height) != tile)
-        {
+        let ortho = matches!(first.camera.projection, Projection::Orthographic { .. });
+        if views.iter().any(|v| {
+            (v.camera.intrinsics.width, v.camera.intrinsics.height) != tile
+                || matches!(v.camera.projection, Projection::Orthographic { .. }) != ortho
+        }) {
             return Err(RenderError::MixedSizes);
         }
         let slot_index = self.next;
@@ -512,11 +587,7 @@ impl Renderer {
         {
             let slot = &self.slots[slot_index];
             let need_targets = match &slot.targets {
-                Some(t) => {
-                    t.tile != tile
-                        || t.cols * t.rows < count
-                        || t.cols * t.rows > 2 * count.max(1) + 8
-                }
+                Some(t) => t.tile != tile || t.layers < count || t.layers > 2 * count + 8,
                 None => true,
             };
             let grow_views = views.len() as u64 > slot.view_capacity;
@@ -557,30 +628,31 @@ impl Renderer {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("aviary-batch"),
         });
-        {
-            let clear = |c: wgpu::Color| wgpu::Operations {
-                load: wgpu::LoadOp::Clear(c),
-                store: wgpu::StoreOp::Store,
-            };
+        let clear = |c: wgpu::Color| wgpu::Operations {
+            load: wgpu::LoadOp::Clear(c),
+            store: wgpu::StoreOp::Store,
+        };
+        for (i, r) in ranges.iter().enumerate() {
+            let lv = &targets.layer_views[i];
             let attachments = [
                 Some(wgpu::RenderPassColorAttachment {
-                    view: &targets.views[0],
+                    view: &lv[0],
                     depth_slice: None,
                     resolve_target: None,
                     ops: clear(wgpu::Color::BLACK),
                 }),
                 Some(wgpu::RenderPassColorAttachment {
-                    view: &targets.views[1],
+                    view: &lv[1],
                     depth_slice: None,
                     resolve_target: None,
                     ops: clear(wgpu::Color::TRANSPARENT),
                 }),
             ];
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("aviary-views"),
+                label: Some("aviary-view"),
                 color_attachments: &attachments,
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &targets.views[2],
+                    view: &lv[2],
                     depth_ops: Some(wgpu::Operations {
                         load: wgpu::LoadOp::Clear(1.0),
                         store: wgpu::StoreOp::Discard,
@@ -591,30 +663,28 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_vertex_buffer(0, self.mesh_vertices.slice(..));
-            pass.set_index_buffer(self.mesh_indices.slice(..), wgpu::IndexFormat::Uint32);
+            pass.set_bind_group(0, &slot.bind_group, &[(i as u64 * VIEW_STRIDE) as u32]);
             if !scratch.is_empty() {
                 pass.set_vertex_buffer(1, slot.instances.slice(..));
             }
-            for (i, r) in ranges.iter().enumerate() {
-                let (x, y) = (
-                    (i as u32 % targets.cols) * tile.0,
-                    (i as u32 / targets.cols) * tile.1,
-                );
-                pass.set_viewport(x as f32, y as f32, tile.0 as f32, tile.1 as f32, 0.0, 1.0);
-                pass.set_scissor_rect(x, y, tile.0, tile.1);
-                pass.set_bind_group(0, &slot.bind_group, &[(i as u64 * VIEW_STRIDE) as u32]);
-                pass.set_pipeline(&self.objects);
-                for (k, &(a, b)) in r.iter().enumerate() {
-                    if b > a {
-                        let (first, n, base) = self.mesh_ranges[k];
-                        pass.draw_indexed(first..first + n, base, a..b);
-                    }
-                }
-                pass.set_pipeline(&self.sky);
-                pass.draw(0..3, 0..1);
+            let (a, b) = r.0[0];
+            if b > a {
+                pass.set_pipeline(&self.spheres[usize::from(ortho)]);
+                pass.draw(a..b, 0..1);
             }
+            pass.set_pipeline(&self.objects);
+            pass.set_vertex_buffer(0, self.mesh_vertices.slice(..));
+            pass.set_index_buffer(self.mesh_indices.slice(..), wgpu::IndexFormat::Uint32);
+            for (k, &(a, b)) in r.0[1..].iter().enumerate() {
+                if b > a {
+                    let (first, n, base) = self.mesh_ranges[k];
+                    pass.draw_indexed(first..first + n, base, a..b);
+                }
+            }
+            pass.set_pipeline(&self.sky);
+            pass.draw(0..3, 0..1);
         }
+        let layers = ranges.len() as u32;
         for (p, tex) in targets.textures.iter().enumerate() {
             encoder.copy_texture_to_buffer(
                 wgpu::TexelCopyTextureInfo {
@@ -628,13 +698,13 @@ impl Renderer {
                     layout: wgpu::TexelCopyBufferLayout {
                         offset: if p == 0 { 0 } else { targets.plane_offset },
                         bytes_per_row: Some(targets.row_bytes[p]),
-                        rows_per_image: Some(targets.size.1),
+                        rows_per_image: Some(tile.1),
                     },
                 },
                 wgpu::Extent3d {
-                    width: targets.size.0,
-                    height: targets.size.1,
-                    depth_or_array_layers: 1,
+                    width: tile.0,
+                    height: tile.1,
+                    depth_or_array_layers: layers,
                 },
             );
         }
@@ -691,27 +761,33 @@ impl Renderer {
             let (row0, row1) = (t.row_bytes[0] as usize, t.row_bytes[1] as usize);
             (0..slot.count)
                 .map(|i| {
-                    let (x0, y0) = ((i as u32 % t.cols) * w, (i as u32 / t.cols) * h);
-                    let n = (w * h) as usize;
-                    let mut rgb = Vec::with_capacity(n * 3);
-                    let mut ids = Vec::with_capacity(n);
-                    let mut depth = Vec::with_capacity(n);
-                    for y in 0..h as usize {
-                        let r0 = (y0 as usize + y) * row0 + x0 as usize * 4;
-                        for px in data[r0..r0 + w as usize * 4].chunks_exact(4) {
-                            rgb.extend_from_slice(&px[..3]);
+                    let (w, h) = (w as usize, h as usize);
+                    let mut rgb = vec![0u8; w * h * 3];
+                    let mut ids = vec![0u32; w * h];
+                    let mut depth = vec![0f32; w * h];
+                    for y in 0..h {
+                        let r0 = (i * h + y) * row0;
+                        let src = &data[r0..r0 + w * 4];
+                        let dst = &mut rgb[y * w * 3..(y + 1) * w * 3];
+                        for (d, p) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+                            d.copy_from_slice(&p[..3]);
                         }
-                        let r1 = plane + (y0 as usize + y) * row1 + x0 as usize * 8;
-                        for px in data[r1..r1 + w as usize * 8].chunks_exact(8) {
-                            ids.push(u32::from_le_bytes([px[0], px[1], px[2], px[3]]));
-                            depth.push(f32::from_bits(u32::from_le_bytes([
-                                px[4], px[5], px[6], px[7],
-                            ])));
+                        let r1 = plane + (i * h + y) * row1;
+                        let src = &data[r1..r1 + w * 8];
+                        let (ids_row, depth_row) =
+                            (&mut ids[y * w..(y + 1) * w], &mut depth[y * w..(y + 1) * w]);
+                        for ((id, d), p) in ids_row
+                            .iter_mut()
+                            .zip(depth_row.iter_mut())
+                            .zip(src.chunks_exact(8))
+                        {
+                            *id = u32::from_le_bytes([p[0], p[1], p[2], p[3]]);
+                            *d = f32::from_bits(u32::from_le_bytes([p[4], p[5], p[6], p[7]]));
                         }
                     }
                     Frame {
-                        width: w,
-                        height: h,
+                        width: w as u32,
+                        height: h as u32,
                         rgb,
                         ids,
                         depth,
@@ -722,6 +798,15 @@ impl Renderer {
         t.readback.unmap();
         slot.map_state.store(0, Ordering::SeqCst);
         Ok(frames)
+    }
+
+    /// Instances the given views would draw after culling (for benchmarks).
+    pub fn instances_drawn(&mut self, views: &[ViewRequest<'_>]) -> usize {
+        let mut out = Vec::new();
+        for v in views {
+            Self::collect(v, &mut out);
+        }
+        out.len()
     }
 
     /// Renders a batch and waits for it.

@@ -52,7 +52,7 @@ pub enum Shape {
     Cylinder,
     /// Cone mesh.
     Cone,
-    /// Icosphere, level chosen by projected size.
+    /// A sphere (ray-traced on a camera-facing quad).
     Sphere,
 }
 
