@@ -67,7 +67,8 @@ impl PoseIncrement {
 pub enum Action {
     /// Hold a forward speed and yaw rate at the task's flight height (drif).
     Velocity(VelocityCommand),
-    /// Fly to a pose increment, reached at the end of the action period.
+    /// Fly to a pose increment, reached at the end of the action period with the increment's
+    /// mean velocity (a stream of increments flies smoothly).
     PoseIncrement(PoseIncrement),
     /// Fly through pose increments at `+period, +2 period, ...` seconds (the thesis's three
     /// predicted waypoints, all relative to the pose at which the action is issued).

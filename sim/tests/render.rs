@@ -135,8 +135,8 @@ fn landmark_pixels_show_the_landmark_colour() {
     let f = r.render_one(&scene(&w, Lighting::default()), cam).unwrap();
     for (i, _) in f.ids.iter().enumerate().filter(|(_, v)| **v == id) {
         let k = f.rgb[3 * i + 2] as f32 / (colour[2] * 255.0);
-        for c in 0..2 {
-            let predicted = colour[c] * 255.0 * k;
+        for (c, albedo) in colour.iter().enumerate().take(2) {
+            let predicted = albedo * 255.0 * k;
             assert!(
                 (f.rgb[3 * i + c] as f32 - predicted).abs() <= 2.5,
                 "channel {c}: {} vs {predicted}",

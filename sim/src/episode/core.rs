@@ -20,6 +20,9 @@ use crate::quadrotor::{Quadrotor, QuadrotorParams};
 
 use super::task::Task;
 
+/// A new reference continues the running one when the drone is within this of it, metres.
+const CHAIN_TOLERANCE_M: f64 = 0.5;
+
 /// What a policy sends for one action period.
 #[derive(Debug, Clone)]
 pub enum Command {
@@ -300,8 +303,17 @@ impl Episode {
     }
 
     /// The current reference sample of the drone's own state (start of a new reference).
+    /// Where a new reference starts: the running reference's state now when the drone is
+    /// tracking it closely (so chained references neither jump nor let tracking errors, such
+    /// as a slow sag, accumulate), otherwise the measured state.
     fn current_sample(&self) -> ReferenceSample {
         let s = self.quad.state();
+        if let Mode::Track(r) = &self.mode {
+            let want = r.sample(self.t);
+            if (want.position - s.position).length() < CHAIN_TOLERANCE_M {
+                return want;
+            }
+        }
         ReferenceSample {
             position: s.position,
             velocity: s.velocity,
@@ -366,14 +378,16 @@ impl Episode {
                 }
             }
             Command::Action(Action::PoseIncrement(inc)) => {
+                // Reach the increment at the end of the period still moving at the increment's
+                // mean velocity, so a stream of increments flies smoothly instead of stopping
+                // at every frame.
                 let start = self.current_sample();
                 let (target, yaw) = self.increment_target(inc, start.yaw, start.position);
-                self.mode = Mode::Track(Reference::min_jerk(
+                let end = self.t + self.action_period();
+                self.mode = Mode::Track(Reference::through_waypoints(
                     self.t,
                     start,
-                    target,
-                    yaw,
-                    self.action_period(),
+                    &[(end, target, yaw)],
                 ));
             }
             Command::Action(Action::Waypoints {

@@ -10,6 +10,7 @@ mod core;
 mod policy;
 pub mod runner;
 mod task;
+pub mod vision;
 
 pub use core::{Command, Episode, Observation, StepResult};
 pub use policy::{ExpertPolicy, HoverPolicy, Policy, make_policy};
