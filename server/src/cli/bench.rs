@@ -3,6 +3,7 @@
 use clap::{Args, Subcommand};
 
 use aviary_sim::bench::{SimBenchOptions, bench_sim};
+use aviary_sim::render::bench::bench_render;
 
 use super::sim_error;
 
@@ -26,6 +27,15 @@ enum BenchWhat {
         /// Threads for the parallel measurement (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+    },
+    /// Frames per second of 128x96 RGB + mask + depth, one view and 64 views per submission.
+    Render {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Least seconds per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
     },
 }
 
@@ -67,6 +77,28 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                     r.clearance_queries_per_step
                 );
                 println!("DDP median solve        {:>12.2} ms", r.ddp_median_solve_ms);
+            }
+            Ok(())
+        }
+        BenchWhat::Render { json, seconds } => {
+            let r = bench_render(seconds)?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("adapter                 {} ({})", r.adapter, r.backend);
+                println!(
+                    "batch 1                 {:>8.0} frames/s",
+                    r.frames_per_s_batch1
+                );
+                println!(
+                    "batch 64                {:>8.0} frames/s",
+                    r.frames_per_s_batch64
+                );
+                println!(
+                    "arena-cage batch 64     {:>8.0} frames/s",
+                    r.arena_cage_frames_per_s_batch64
+                );
+                println!("instances per view      {:>8.1}", r.instances_per_view);
             }
             Ok(())
         }

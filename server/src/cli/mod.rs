@@ -4,6 +4,7 @@ mod bench;
 mod episode;
 mod instructions;
 mod metrics;
+mod render;
 
 use std::process::ExitCode;
 
@@ -23,6 +24,8 @@ enum Command {
     Episode(episode::EpisodeArgs),
     /// Score flown paths against ground truth (success, EMD, nEMD, SEMD, stop distance).
     Metrics(metrics::MetricsArgs),
+    /// Render a world's first-person view (RGB, instance mask, depth) and top-down map to PNG.
+    Render(render::RenderArgs),
     /// Generate an instruction set (layouts, instructions, ground-truth paths) as JSON.
     Instructions(instructions::InstructionsArgs),
     /// Measure throughput.
@@ -63,6 +66,7 @@ pub fn main() -> ExitCode {
         Command::Episode(a) => episode::run(a),
         Command::Metrics(a) => metrics::run(a),
         Command::Instructions(a) => instructions::run(a),
+        Command::Render(a) => render::run(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

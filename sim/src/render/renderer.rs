@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU8, Ordering};
 use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
 
-use crate::math::{DMat4, DVec3};
+use crate::math::DVec3;
 
 use super::RenderError;
 use super::camera::{Camera, Projection};
@@ -33,15 +33,11 @@ pub struct ViewRequest<'a> {
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 struct GpuView {
     view_proj: [[f32; 4]; 4],
-    inv_view_proj: [[f32; 4]; 4],
     cam_pos: [f32; 4],
     cam_fwd: [f32; 4],
     sun: [f32; 4],
     params: [f32; 4],
     noise_offset: [f32; 4],
-    sky_zenith: [f32; 4],
-    sky_horizon: [f32; 4],
-    _pad: [f32; 4],
 }
 
 /// Uniform stride per view (the dynamic-offset alignment).
@@ -94,7 +90,6 @@ pub struct Renderer {
     objects: wgpu::RenderPipeline,
     /// Sphere pipelines for pinhole and orthographic cameras.
     spheres: [wgpu::RenderPipeline; 2],
-    sky: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
     mesh_vertices: wgpu::Buffer,
     mesh_indices: wgpu::Buffer,
@@ -147,14 +142,6 @@ fn layer_view(t: &wgpu::Texture, layer: u32) -> wgpu::TextureView {
         array_layer_count: Some(1),
         ..Default::default()
     })
-}
-
-fn mat4_to_f32(m: &DMat4) -> [[f32; 4]; 4] {
-    m.to_cols_array_2d().map(|c| c.map(|v| v as f32))
-}
-
-fn f64_mat(m: &[[f32; 4]; 4]) -> DMat4 {
-    DMat4::from_cols_array_2d(&m.map(|c| c.map(f64::from)))
 }
 
 impl Renderer {
@@ -293,34 +280,6 @@ impl Renderer {
             })
         };
         let spheres = [sphere_pipeline(false), sphere_pipeline(true)];
-        let sky = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("aviary-sky"),
-            layout: Some(&pipeline_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_sky"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: ZBUF_FORMAT,
-                depth_write_enabled: Some(false),
-                depth_compare: Some(wgpu::CompareFunction::LessEqual),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_sky"),
-                compilation_options: Default::default(),
-                targets: &targets,
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-
         let meshes = unit_meshes();
         let mut vertices: Vec<MeshVertex> = Vec::new();
         let mut indices: Vec<u32> = Vec::new();
@@ -352,7 +311,6 @@ impl Renderer {
             dev,
             objects,
             spheres,
-            sky,
             layout,
             mesh_vertices,
             mesh_indices,
@@ -511,12 +469,10 @@ impl Renderer {
     fn gpu_view(view: &ViewRequest<'_>) -> GpuView {
         let cam = &view.camera;
         let vp = cam.view_projection();
-        let inv = f64_mat(&vp).inverse();
         let l = &view.scene.lighting;
         let fwd: DVec3 = cam.forward();
         GpuView {
             view_proj: vp,
-            inv_view_proj: mat4_to_f32(&inv),
             cam_pos: [
                 cam.position.x as f32,
                 cam.position.y as f32,
@@ -541,9 +497,6 @@ impl Renderer {
             ],
             params: [l.ambient, l.noise_amplitude, cam.near as f32, 0.0],
             noise_offset: [l.noise_offset[0], l.noise_offset[1], l.noise_offset[2], 0.0],
-            sky_zenith: [l.sky_zenith[0], l.sky_zenith[1], l.sky_zenith[2], 1.0],
-            sky_horizon: [l.sky_horizon[0], l.sky_horizon[1], l.sky_horizon[2], 1.0],
-            _pad: [0.0; 4],
         }
     }
 
@@ -628,6 +581,20 @@ impl Renderer {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("aviary-batch"),
         });
+        // The sky is each view's clear colour: a sky pass costs a third of the frame in sparse
+        // scenes on a software rasteriser.
+        let sky: Vec<wgpu::Color> = views
+            .iter()
+            .map(|v| {
+                let c = v.scene.lighting.sky;
+                wgpu::Color {
+                    r: c[0] as f64,
+                    g: c[1] as f64,
+                    b: c[2] as f64,
+                    a: 1.0,
+                }
+            })
+            .collect();
         let clear = |c: wgpu::Color| wgpu::Operations {
             load: wgpu::LoadOp::Clear(c),
             store: wgpu::StoreOp::Store,
@@ -639,7 +606,7 @@ impl Renderer {
                     view: &lv[0],
                     depth_slice: None,
                     resolve_target: None,
-                    ops: clear(wgpu::Color::BLACK),
+                    ops: clear(sky[i]),
                 }),
                 Some(wgpu::RenderPassColorAttachment {
                     view: &lv[1],
@@ -681,8 +648,6 @@ impl Renderer {
                     pass.draw_indexed(first..first + n, base, a..b);
                 }
             }
-            pass.set_pipeline(&self.sky);
-            pass.draw(0..3, 0..1);
         }
         let layers = ranges.len() as u32;
         for (p, tex) in targets.textures.iter().enumerate() {
@@ -803,10 +768,20 @@ impl Renderer {
     /// Instances the given views would draw after culling (for benchmarks).
     pub fn instances_drawn(&mut self, views: &[ViewRequest<'_>]) -> usize {
         let mut out = Vec::new();
-        for v in views {
-            Self::collect(v, &mut out);
-        }
-        out.len()
+        views
+            .iter()
+            .map(|v| {
+                out.clear();
+                let r = Self::collect(v, &mut out);
+                // Spheres occupy six vertices each.
+                let (a, b) = r.0[0];
+                (b - a) as usize / 6
+                    + r.0[1..]
+                        .iter()
+                        .map(|(a, b)| (b - a) as usize)
+                        .sum::<usize>()
+            })
+            .sum()
     }
 
     /// Renders a batch and waits for it.

@@ -82,10 +82,8 @@ pub struct Lighting {
     pub noise_amplitude: f32,
     /// Offset of the noise field, metres (so textures differ between seeds).
     pub noise_offset: [f32; 3],
-    /// Sky colour overhead.
-    pub sky_zenith: [f32; 3],
-    /// Sky colour at the horizon.
-    pub sky_horizon: [f32; 3],
+    /// Sky colour (the background of every pixel no surface covers).
+    pub sky: [f32; 3],
 }
 
 impl Default for Lighting {
@@ -97,8 +95,7 @@ impl Default for Lighting {
             ambient: 0.4,
             noise_amplitude: 0.25,
             noise_offset: [0.0; 3],
-            sky_zenith: [0.35, 0.55, 0.9],
-            sky_horizon: [0.75, 0.85, 0.95],
+            sky: [0.55, 0.7, 0.92],
         }
     }
 }

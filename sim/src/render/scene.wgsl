@@ -1,15 +1,13 @@
-// aviary's one render pass: RGB, instance id and planar depth (metres) for each view.
+// aviary's one render pass per view: RGB, instance id and planar depth (metres). Pixels no
+// surface covers keep the pass's clear values: the sky colour, id 0, depth 0.
 
 struct View {
     view_proj: mat4x4<f32>,
-    inv_view_proj: mat4x4<f32>,
     cam_pos: vec4<f32>,
     cam_fwd: vec4<f32>,
     sun: vec4<f32>,        // xyz towards the sun, w intensity
     params: vec4<f32>,     // x ambient, y noise amplitude, z near plane
     noise_offset: vec4<f32>,
-    sky_zenith: vec4<f32>,
-    sky_horizon: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> view: View;
@@ -102,35 +100,6 @@ fn fs_main(in: VsOut) -> FsOut {
     var out: FsOut;
     out.colour = vec4<f32>(clamp(rgb, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
     out.id_depth = vec2<u32>(in.object_id, bitcast<u32>(dot(in.world - view.cam_pos.xyz, view.cam_fwd.xyz)));
-    return out;
-}
-
-// The sky: a full-view triangle at the far plane, drawn last with a less-equal depth test so
-// it only fills pixels nothing else covered. Id 0, depth 0 (no surface). The view direction is
-// affine in screen position, so it is computed at the three corners and interpolated.
-
-struct SkyOut {
-    @builtin(position) clip: vec4<f32>,
-    @location(0) dir: vec3<f32>,
-};
-
-@vertex
-fn vs_sky(@builtin(vertex_index) i: u32) -> SkyOut {
-    let xy = vec2<f32>(f32((i << 1u) & 2u), f32(i & 2u)) * 2.0 - 1.0;
-    let near = view.inv_view_proj * vec4<f32>(xy, 0.0, 1.0);
-    let far = view.inv_view_proj * vec4<f32>(xy, 1.0, 1.0);
-    var out: SkyOut;
-    out.clip = vec4<f32>(xy, 1.0, 1.0);
-    out.dir = far.xyz / far.w - near.xyz / near.w;
-    return out;
-}
-
-@fragment
-fn fs_sky(in: SkyOut) -> FsOut {
-    let t = clamp(in.dir.z * inverseSqrt(dot(in.dir, in.dir)), 0.0, 1.0);
-    var out: FsOut;
-    out.colour = vec4<f32>(mix(view.sky_horizon.xyz, view.sky_zenith.xyz, sqrt(t)), 1.0);
-    out.id_depth = vec2<u32>(0u, 0u);
     return out;
 }
 
