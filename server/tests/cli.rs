@@ -173,3 +173,84 @@ fn instructions_writes_a_loadable_set() {
     let set = aviary_sim::instructions::InstructionSet::load(&f).expect("loads");
     assert_eq!(set.instructions.len(), 5);
 }
+
+#[test]
+fn render_writes_pngs_that_decode() {
+    for (world, extra) in [
+        ("arena-cage", vec![]),
+        ("arena-large", vec![]),
+        ("orchard", vec!["--scenario", "hidden"]),
+    ] {
+        let [rgb, ids, vis, depth, map] =
+            ["rgb", "ids", "vis", "depth", "map"].map(|k| tmp(&format!("{world}-{k}.png")));
+        let mut args = vec!["render", "--world", world, "--seed", "2"];
+        args.extend(extra);
+        let paths = [
+            ("--out", &rgb),
+            ("--mask", &ids),
+            ("--mask-colour", &vis),
+            ("--depth", &depth),
+            ("--top-down", &map),
+        ];
+        let owned: Vec<String> = paths
+            .iter()
+            .flat_map(|(f, p)| [f.to_string(), p.to_string_lossy().into_owned()])
+            .collect();
+        args.extend(owned.iter().map(String::as_str));
+        let (code, stdout, err) = aviary(&args);
+        assert_eq!(code, 0, "{err}");
+        let j: serde_json::Value = serde_json::from_str(stdout.trim()).expect("json");
+        assert!(j["adapter"].as_str().is_some_and(|a| !a.is_empty()));
+        let img = image::open(&rgb).expect("rgb decodes");
+        assert_eq!((img.width(), img.height()), (128, 96));
+        let m = image::open(&ids).expect("mask decodes").to_luma16();
+        assert!(
+            m.pixels().any(|p| p.0[0] > 1),
+            "the mask shows objects beyond the ground"
+        );
+        assert!(
+            image::open(&depth)
+                .expect("depth decodes")
+                .to_luma16()
+                .pixels()
+                .any(|p| p.0[0] > 0)
+        );
+        image::open(&vis).expect("colour mask decodes");
+        image::open(&map).expect("map decodes");
+    }
+}
+
+#[test]
+fn ar_dataset_writes_an_index_and_images() {
+    let dir = tmp("ar-set");
+    let (code, stdout, err) = aviary(&[
+        "ar-dataset",
+        "--world",
+        "arena-cage",
+        "--n",
+        "3",
+        "--out",
+        dir.to_str().unwrap_or(""),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value = serde_json::from_str(stdout.trim()).expect("json");
+    assert_eq!(j["images"], 3);
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("index.json")).expect("index"))
+            .expect("json");
+    for s in index["samples"].as_array().expect("samples") {
+        image::open(dir.join(s["image"].as_str().expect("image"))).expect("image decodes");
+        image::open(dir.join(s["mask"].as_str().expect("mask"))).expect("mask decodes");
+    }
+    let (code, _, err) = aviary(&[
+        "ar-dataset",
+        "--world",
+        "orchard",
+        "--n",
+        "3",
+        "--out",
+        dir.to_str().unwrap_or(""),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--world"));
+}

@@ -1,5 +1,6 @@
 //! Command-line interface.
 
+mod ar_dataset;
 mod bench;
 mod episode;
 mod instructions;
@@ -26,6 +27,9 @@ enum Command {
     Metrics(metrics::MetricsArgs),
     /// Render a world's first-person view (RGB, instance mask, depth) and top-down map to PNG.
     Render(render::RenderArgs),
+    /// Write an augmented-reality dataset: landmarks composited into first-person frames, with
+    /// exact masks, boxes and a JSON index.
+    ArDataset(ar_dataset::ArDatasetArgs),
     /// Generate an instruction set (layouts, instructions, ground-truth paths) as JSON.
     Instructions(instructions::InstructionsArgs),
     /// Measure throughput.
@@ -67,6 +71,7 @@ pub fn main() -> ExitCode {
         Command::Metrics(a) => metrics::run(a),
         Command::Instructions(a) => instructions::run(a),
         Command::Render(a) => render::run(a),
+        Command::ArDataset(a) => ar_dataset::run(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

@@ -4,6 +4,7 @@
 //! Meshes come from the world's own colliders (one unit-mesh instance per collider part), so
 //! what the camera sees is what the physics collides with.
 
+pub mod ar;
 pub mod bench;
 pub mod camera;
 mod device;

@@ -56,6 +56,33 @@ pub struct Arena {
     pub world: World,
 }
 
+/// Adds catalogue landmark `def` to `world` with its base centre at `position`, rotated by
+/// `yaw` radians and scaled by `scale`; returns its object id.
+pub fn place_landmark(
+    world: &mut World,
+    def: &LandmarkDef,
+    position: DVec2,
+    yaw: f64,
+    scale: f64,
+) -> u32 {
+    let parts = def
+        .parts
+        .iter()
+        .map(|part| {
+            let off = rotate2(DVec2::new(part.at[0], part.at[1]) * scale, yaw);
+            let centre = DVec3::new(position.x + off.x, position.y + off.y, part.at[2] * scale);
+            (part.shape.scaled(scale), centre, yaw, part.colour)
+        })
+        .collect();
+    world.add_object(
+        ObjectClass::Landmark,
+        def.name,
+        true,
+        DVec3::new(position.x, position.y, 0.0),
+        parts,
+    )
+}
+
 /// Checks arena parameters, naming the first bad field.
 pub fn validate_config(c: &ArenaConfig) -> Result<(), FieldError> {
     let positive = [
@@ -188,22 +215,7 @@ impl Arena {
                 .into());
             }
             let k = config.landmark_scale;
-            let parts = def
-                .parts
-                .iter()
-                .map(|part| {
-                    let off = rotate2(DVec2::new(part.at[0], part.at[1]) * k, p.yaw);
-                    let centre = DVec3::new(pos.x + off.x, pos.y + off.y, part.at[2] * k);
-                    (part.shape.scaled(k), centre, p.yaw, part.colour)
-                })
-                .collect();
-            let id = world.add_object(
-                ObjectClass::Landmark,
-                def.name,
-                true,
-                DVec3::new(pos.x, pos.y, 0.0),
-                parts,
-            );
+            let id = place_landmark(&mut world, def, pos, p.yaw, config.landmark_scale);
             let radius = world.objects[id as usize - 1].footprint_radius;
             landmarks.push(Landmark {
                 object_id: id,

@@ -225,16 +225,7 @@ impl World {
     /// An empty world over `[min, max]` with a ground slab under it (top face at z = 0,
     /// extending `margin` metres beyond the bounds).
     pub fn new(kind: WorldKind, bounds_min: DVec2, bounds_max: DVec2, margin: f64) -> Self {
-        let mut w = Self {
-            kind,
-            objects: Vec::new(),
-            bounds_min,
-            bounds_max,
-            colliders: ColliderSet::new(),
-            bodies: RigidBodySet::new(),
-            bvh: BroadPhaseBvh::new(),
-            dirty: true,
-        };
+        let mut w = Self::without_ground(kind, bounds_min, bounds_max);
         let half = (bounds_max - bounds_min) * 0.5 + DVec2::splat(margin);
         let centre = (bounds_max + bounds_min) * 0.5;
         let thickness = 0.5;
@@ -253,6 +244,21 @@ impl World {
             )],
         );
         w
+    }
+
+    /// A world with no objects at all, not even ground (e.g. the object layer of an
+    /// augmented-reality composite).
+    pub fn without_ground(kind: WorldKind, bounds_min: DVec2, bounds_max: DVec2) -> Self {
+        Self {
+            kind,
+            objects: Vec::new(),
+            bounds_min,
+            bounds_max,
+            colliders: ColliderSet::new(),
+            bodies: RigidBodySet::new(),
+            bvh: BroadPhaseBvh::new(),
+            dirty: true,
+        }
     }
 
     /// Adds an object made of `parts` (`(primitive, world centre, yaw, colour)`) and returns
