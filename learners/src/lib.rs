@@ -1,5 +1,30 @@
-//! aviary's learners. This crate grows the models and training loops (ResNet8, U-Net, PVN2,
-//! SuReAL); it starts with the thesis's output encoding, which the models and the datasets
-//! share.
+//! aviary's learners: models (ResNet8 waypoint classifier, U-Net segmenter), their losses and
+//! checkpoints, and training-throughput benchmarks. Model code is backend-agnostic: tensors
+//! live on a runtime-chosen [`burn::tensor::Device`] ([`device`]).
 
+pub mod bench;
 pub mod bins;
+pub mod checkpoint;
+pub mod device;
+pub mod losses;
+pub mod resnet8;
+pub mod unet;
+
+/// Errors of the learners.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// A device could not be selected.
+    #[error("device: {0}")]
+    Device(String),
+    /// A checkpoint is missing, corrupt or of another model.
+    #[error("checkpoint {path}: {problem}")]
+    Checkpoint {
+        /// The file or directory.
+        path: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// Invalid input data or configuration.
+    #[error(transparent)]
+    Invalid(#[from] aviary_proto::FieldError),
+}

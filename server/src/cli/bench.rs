@@ -28,6 +28,18 @@ enum BenchWhat {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// Training samples per second (forward + backward + Adam) of ResNet8 and the U-Net.
+    Train {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Least seconds per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Device: flex (CPU), vulkan, cuda or auto (default: AVIARY_DEVICE or flex).
+        #[arg(long)]
+        device: Option<String>,
+    },
     /// Frames per second of 128x96 RGB + mask + depth, one view and 64 views per submission.
     Render {
         /// Print one JSON object.
@@ -77,6 +89,42 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                     r.clearance_queries_per_step
                 );
                 println!("DDP median solve        {:>12.2} ms", r.ddp_median_solve_ms);
+            }
+            Ok(())
+        }
+        BenchWhat::Train {
+            json,
+            seconds,
+            device,
+        } => {
+            let (dev, label) = aviary_learners::device::select(device.as_deref())
+                .map_err(|e| super::UsageError(format!("--device: {e}")))?;
+            let r = aviary_learners::bench::bench_train(&dev, label, seconds)?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "backend                          {} ({} threads)",
+                    r.backend, r.threads
+                );
+                println!(
+                    "ResNet8 64x64 batch 32           {:>8.1} samples/s",
+                    r.resnet8_64x64_batch32_samples_per_s
+                );
+                println!(
+                    "ResNet8 128x96 batch 32          {:>8.1} samples/s",
+                    r.resnet8_128x96_batch32_samples_per_s
+                );
+                println!(
+                    "U-Net 64x64 batch 16             {:>8.1} samples/s",
+                    r.unet_64x64_batch16_samples_per_s
+                );
+                println!(
+                    "latency batch 1 (ms)             ResNet8 64x64 {:.2}, 128x96 {:.2}, U-Net {:.2}",
+                    r.resnet8_64x64_latency_batch1_ms,
+                    r.resnet8_128x96_latency_batch1_ms,
+                    r.unet_64x64_latency_batch1_ms
+                );
             }
             Ok(())
         }

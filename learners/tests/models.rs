@@ -1,0 +1,125 @@
+//! The networks: shapes, sizes, and learning a small fixed batch.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use aviary_learners::checkpoint::trainable_parameters;
+use aviary_learners::losses::{bce_with_logits, binned_cross_entropy};
+use aviary_learners::resnet8::ResNet8Config;
+use aviary_learners::unet::UNetConfig;
+
+fn rand_data(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 33) as f32) / (1u64 << 31) as f32
+        })
+        .collect()
+}
+
+#[test]
+fn resnet8_shapes_and_parameter_count() {
+    let device = Device::flex();
+    let m = ResNet8Config::default().init(&device);
+    assert_eq!(trainable_parameters(&m), 879_072);
+    let x = Tensor::<4>::from_data(
+        TensorData::new(rand_data(2 * 4 * 64 * 64, 1), [2, 4, 64, 64]),
+        &device,
+    );
+    assert_eq!(m.forward(x).dims(), [2, 1800]);
+    let r = ResNet8Config::renderer_size().init(&device);
+    let x = Tensor::<4>::from_data(
+        TensorData::new(rand_data(4 * 96 * 128, 2), [1, 4, 96, 128]),
+        &device,
+    );
+    assert_eq!(r.forward(x).dims(), [1, 1800]);
+}
+
+#[test]
+fn unet_shapes_and_parameter_count() {
+    let device = Device::flex();
+    let m = UNetConfig::default().init(&device);
+    assert_eq!(trainable_parameters(&m), 117_041);
+    let x = Tensor::<4>::from_data(
+        TensorData::new(rand_data(2 * 3 * 64 * 64, 3), [2, 3, 64, 64]),
+        &device,
+    );
+    assert_eq!(m.forward(x).dims(), [2, 1, 64, 64]);
+}
+
+#[test]
+fn resnet8_overfits_a_fixed_batch() {
+    let device = Device::flex().autodiff();
+    let mut model = ResNet8Config::default().init(&device);
+    let mut optim = AdamConfig::new().init();
+    let x = Tensor::<4>::from_data(
+        TensorData::new(rand_data(8 * 4 * 64 * 64, 5), [8, 4, 64, 64]),
+        &device,
+    );
+    let labels: Vec<i64> = rand_data(8 * 18, 6)
+        .iter()
+        .map(|v| (v * 100.0) as i64 % 100)
+        .collect();
+    let y = Tensor::<2, Int>::from_data(TensorData::new(labels, [8, 18]), &device);
+    let mut first = None;
+    let mut last = f32::MAX;
+    for step in 0..60 {
+        let loss = binned_cross_entropy(model.forward(x.clone()), y.clone());
+        last = loss.clone().into_scalar();
+        first.get_or_insert(last);
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(1e-3, model, grads);
+        if last < 0.1 {
+            println!("resnet8 reached {last} after {step} steps");
+            break;
+        }
+    }
+    // Uniform guessing costs ln(100) = 4.6 per classification.
+    assert!(first.unwrap_or(0.0) > 4.0, "initial loss {first:?}");
+    assert!(last < 0.1, "loss {last} after 60 steps");
+}
+
+#[test]
+fn unet_overfits_a_fixed_batch() {
+    let device = Device::flex().autodiff();
+    let mut model = UNetConfig {
+        height: 32,
+        width: 32,
+        ..UNetConfig::default()
+    }
+    .init(&device);
+    let mut optim = AdamConfig::new().init();
+    let imgs = rand_data(4 * 3 * 32 * 32, 7);
+    // Target: pixels whose red channel exceeds 0.5 (a function of the input the net can learn).
+    let masks: Vec<f32> = (0..4 * 32 * 32)
+        .map(|i| {
+            let (b, p) = (i / 1024, i % 1024);
+            if imgs[b * 3 * 1024 + p] > 0.5 {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let x = Tensor::<4>::from_data(TensorData::new(imgs, [4, 3, 32, 32]), &device);
+    let y = Tensor::<4>::from_data(TensorData::new(masks, [4, 1, 32, 32]), &device);
+    let mut last = f32::MAX;
+    for _ in 0..150 {
+        let loss = bce_with_logits(model.forward(x.clone()), y.clone());
+        last = loss.clone().into_scalar();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(3e-3, model, grads);
+        if last < 0.1 {
+            break;
+        }
+    }
+    assert!(last < 0.1, "BCE {last} after 150 steps");
+    let _ = model.num_params();
+}
