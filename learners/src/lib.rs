@@ -6,9 +6,17 @@ pub mod bench;
 pub mod bins;
 pub mod checkpoint;
 pub mod device;
+pub mod kernels;
+pub mod layers;
 pub mod losses;
+pub mod ops;
 pub mod resnet8;
 pub mod unet;
+
+/// The process-wide allocator (see the dependency's note in `Cargo.toml`): measured 1.5-2x
+/// faster training than glibc's allocator on burn's allocation pattern.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Errors of the learners.
 #[derive(Debug, thiserror::Error)]

@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use aviary_proto::FieldError;
 
 use crate::bins::LOGITS;
+use crate::layers::conv2d;
 
 /// Architecture parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -145,9 +146,9 @@ impl ResBlock {
 
     /// `[B, cin, H, W]` to `[B, cout, H/2, W/2]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.conv1.forward(relu(self.bn1.forward(x.clone())));
-        let y = self.conv2.forward(relu(self.bn2.forward(y)));
-        y + self.shortcut.forward(x)
+        let y = conv2d(&self.conv1, relu(self.bn1.forward(x.clone())));
+        let y = conv2d(&self.conv2, relu(self.bn2.forward(y)));
+        y + conv2d(&self.shortcut, x)
     }
 }
 
@@ -165,7 +166,7 @@ pub struct ResNet8 {
 impl ResNet8 {
     /// `[B, C, H, W]` images to `[B, 1800]` logits.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let x = self.pool.forward(self.stem.forward(x));
+        let x = self.pool.forward(conv2d(&self.stem, x));
         let x = self.block2.forward(self.block1.forward(x));
         let x = relu(x).flatten::<2>(1, 3);
         self.head.forward(relu(self.fc.forward(x)))

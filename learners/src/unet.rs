@@ -20,6 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use aviary_proto::FieldError;
 
+use crate::layers::{conv_transpose2d, conv2d};
+
 /// Architecture parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -67,7 +69,7 @@ impl DoubleConv {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(self.b.forward(relu(self.a.forward(x))))
+        relu(conv2d(&self.b, relu(conv2d(&self.a, x))))
     }
 }
 
@@ -136,10 +138,10 @@ impl UNet {
         let m = self.mid.forward(self.pool.forward(e2.clone()));
         let d2 = self
             .dec2
-            .forward(Tensor::cat(vec![self.up2.forward(m), e2], 1));
+            .forward(Tensor::cat(vec![conv_transpose2d(&self.up2, m), e2], 1));
         let d1 = self
             .dec1
-            .forward(Tensor::cat(vec![self.up1.forward(d2), e1], 1));
-        self.out.forward(d1)
+            .forward(Tensor::cat(vec![conv_transpose2d(&self.up1, d2), e1], 1));
+        conv2d(&self.out, d1)
     }
 }

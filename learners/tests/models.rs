@@ -123,3 +123,76 @@ fn unet_overfits_a_fixed_batch() {
     assert!(last < 0.1, "BCE {last} after 150 steps");
     let _ = model.num_params();
 }
+
+/// aviary's convolution kernels give burn's results: outputs and every gradient.
+#[test]
+fn aviary_convolutions_agree_with_burn() {
+    use aviary_learners::layers;
+    use burn::nn::PaddingConfig2d;
+    use burn::nn::conv::{Conv2dConfig, ConvTranspose2dConfig};
+    let device = Device::flex().autodiff();
+    let cases = [
+        ([2, 4, 13, 11], [6, 4], [5, 5], [2, 2], 2usize),
+        ([3, 3, 8, 8], [5, 3], [3, 3], [1, 1], 1),
+        ([2, 6, 9, 9], [4, 6], [1, 1], [2, 2], 0),
+    ];
+    for (shape, ch, k, s, p) in cases {
+        let conv = Conv2dConfig::new([ch[1], ch[0]], k)
+            .with_stride(s)
+            .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+            .init(&device);
+        let n: usize = shape.iter().product();
+        let xd = TensorData::new(rand_data(n, 11), shape);
+        let x1 = Tensor::<4>::from_data(xd.clone(), &device).require_grad();
+        let x2 = Tensor::<4>::from_data(xd, &device).require_grad();
+        let ours = layers::conv2d(&conv, x1.clone());
+        let theirs = conv.forward(x2.clone());
+        ours.to_data()
+            .assert_approx_eq::<f32>(&theirs.to_data(), burn::tensor::Tolerance::absolute(1e-4));
+        let g1 = (ours.clone() * ours).sum().backward();
+        let g2 = (theirs.clone() * theirs).sum().backward();
+        x1.grad(&g1).unwrap().to_data().assert_approx_eq::<f32>(
+            &x2.grad(&g2).unwrap().to_data(),
+            burn::tensor::Tolerance::absolute(1e-3),
+        );
+        conv.weight
+            .grad(&g1)
+            .unwrap()
+            .to_data()
+            .assert_approx_eq::<f32>(
+                &conv.weight.grad(&g2).unwrap().to_data(),
+                burn::tensor::Tolerance::absolute(1e-2),
+            );
+        let b = conv.bias.as_ref().unwrap();
+        b.grad(&g1).unwrap().to_data().assert_approx_eq::<f32>(
+            &b.grad(&g2).unwrap().to_data(),
+            burn::tensor::Tolerance::absolute(1e-2),
+        );
+    }
+    // Transposed convolution (the U-Net's up-sampling).
+    let up = ConvTranspose2dConfig::new([6, 3], [2, 2])
+        .with_stride([2, 2])
+        .init(&device);
+    let xd = TensorData::new(rand_data(2 * 6 * 5 * 7, 12), [2, 6, 5, 7]);
+    let x1 = Tensor::<4>::from_data(xd.clone(), &device).require_grad();
+    let x2 = Tensor::<4>::from_data(xd, &device).require_grad();
+    let ours = layers::conv_transpose2d(&up, x1.clone());
+    let theirs = up.forward(x2.clone());
+    assert_eq!(ours.dims(), [2, 3, 10, 14]);
+    ours.to_data()
+        .assert_approx_eq::<f32>(&theirs.to_data(), burn::tensor::Tolerance::absolute(1e-4));
+    let g1 = (ours.clone() * ours).sum().backward();
+    let g2 = (theirs.clone() * theirs).sum().backward();
+    x1.grad(&g1).unwrap().to_data().assert_approx_eq::<f32>(
+        &x2.grad(&g2).unwrap().to_data(),
+        burn::tensor::Tolerance::absolute(1e-3),
+    );
+    up.weight
+        .grad(&g1)
+        .unwrap()
+        .to_data()
+        .assert_approx_eq::<f32>(
+            &up.weight.grad(&g2).unwrap().to_data(),
+            burn::tensor::Tolerance::absolute(1e-2),
+        );
+}

@@ -1,0 +1,80 @@
+//! Runs training steps of one network and prints forward / backward / optimizer times, for
+//! profiling (`perf record -g target/release/examples/profile_train unet 20`).
+//!
+//! Usage: `profile_train [resnet8|resnet8-128x96|unet] [steps]`.
+
+use std::time::Instant;
+
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use aviary_learners::losses::{bce_with_logits, binned_cross_entropy};
+use aviary_learners::resnet8::ResNet8Config;
+use aviary_learners::unet::UNetConfig;
+
+fn report(i: usize, t0: Instant, fwd: f64, bwd: f64) {
+    if i % 5 == 0 {
+        let total = t0.elapsed().as_secs_f64();
+        println!(
+            "step {i:3}: forward {:6.1} ms, backward {:6.1} ms, optimizer {:5.1} ms",
+            fwd * 1e3,
+            (bwd - fwd) * 1e3,
+            (total - bwd) * 1e3
+        );
+    }
+}
+
+fn main() {
+    let which = std::env::args().nth(1).unwrap_or_else(|| "resnet8".into());
+    let steps: usize = std::env::args()
+        .nth(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    let device = Device::flex().autodiff();
+    let mut optim = AdamConfig::new().init();
+    if which.starts_with("resnet8") {
+        let cfg = if which == "resnet8-128x96" {
+            ResNet8Config::renderer_size()
+        } else {
+            ResNet8Config::default()
+        };
+        let mut model = cfg.init(&device);
+        let (h, w) = (cfg.height, cfg.width);
+        let x = Tensor::<4>::from_data(
+            TensorData::new(vec![0.5f32; 32 * 4 * h * w], [32, 4, h, w]),
+            &device,
+        );
+        let y =
+            Tensor::<2, Int>::from_data(TensorData::new(vec![3i64; 32 * 18], [32, 18]), &device);
+        for i in 0..steps {
+            let t0 = Instant::now();
+            let loss = binned_cross_entropy(model.forward(x.clone()), y.clone());
+            let fwd = t0.elapsed().as_secs_f64();
+            let grads = loss.backward();
+            let bwd = t0.elapsed().as_secs_f64();
+            let grads = GradientsParams::from_grads(grads, &model);
+            model = optim.step(1e-3, model, grads);
+            report(i, t0, fwd, bwd);
+        }
+    } else {
+        let mut model = UNetConfig::default().init(&device);
+        let x = Tensor::<4>::from_data(
+            TensorData::new(vec![0.5f32; 16 * 3 * 64 * 64], [16, 3, 64, 64]),
+            &device,
+        );
+        let y = Tensor::<4>::from_data(
+            TensorData::new(vec![1.0f32; 16 * 64 * 64], [16, 1, 64, 64]),
+            &device,
+        );
+        for i in 0..steps {
+            let t0 = Instant::now();
+            let loss = bce_with_logits(model.forward(x.clone()), y.clone());
+            let fwd = t0.elapsed().as_secs_f64();
+            let grads = loss.backward();
+            let bwd = t0.elapsed().as_secs_f64();
+            let grads = GradientsParams::from_grads(grads, &model);
+            model = optim.step(1e-3, model, grads);
+            report(i, t0, fwd, bwd);
+        }
+    }
+}

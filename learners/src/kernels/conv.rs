@@ -1,0 +1,427 @@
+//! 2-D convolution (NCHW activations, `[cout, cin, kh, kw]` weights, no groups) by im2col and
+//! matrix products: forward, input gradient and weight/bias gradients. A transposed
+//! convolution is the input gradient of the convolution that has its weight, so the same three
+//! kernels serve both.
+
+use std::cell::RefCell;
+
+use rayon::prelude::*;
+
+use super::gemm::{Mat, matmul};
+
+/// Sizes and hyper-parameters of one convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeometry {
+    /// Images in the batch.
+    pub batch: usize,
+    /// Input channels.
+    pub cin: usize,
+    /// Input height.
+    pub h: usize,
+    /// Input width.
+    pub w: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Kernel height.
+    pub kh: usize,
+    /// Kernel width.
+    pub kw: usize,
+    /// Stride `[y, x]`.
+    pub stride: [usize; 2],
+    /// Zero padding `[y, x]` on both sides.
+    pub padding: [usize; 2],
+    /// Dilation `[y, x]`.
+    pub dilation: [usize; 2],
+    /// Output height.
+    pub oh: usize,
+    /// Output width.
+    pub ow: usize,
+}
+
+impl ConvGeometry {
+    /// The geometry of a convolution of input `x = [b, cin, h, w]` with weight
+    /// `[cout, cin, kh, kw]`.
+    pub fn new(
+        x: [usize; 4],
+        weight: [usize; 4],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        dilation: [usize; 2],
+    ) -> Result<Self, String> {
+        let [batch, cin, h, w] = x;
+        let [cout, wcin, kh, kw] = weight;
+        if wcin != cin {
+            return Err(format!(
+                "weight expects {wcin} input channels, input has {cin}"
+            ));
+        }
+        if stride.contains(&0) || dilation.contains(&0) || kh == 0 || kw == 0 {
+            return Err("stride, dilation and kernel size must be positive".into());
+        }
+        let out = |size: usize, k: usize, s: usize, p: usize, d: usize| -> Option<usize> {
+            let span = d * (k - 1) + 1;
+            (size + 2 * p).checked_sub(span).map(|v| v / s + 1)
+        };
+        let (Some(oh), Some(ow)) = (
+            out(h, kh, stride[0], padding[0], dilation[0]),
+            out(w, kw, stride[1], padding[1], dilation[1]),
+        ) else {
+            return Err(format!(
+                "kernel {kh}x{kw} does not fit the padded {h}x{w} input"
+            ));
+        };
+        Ok(Self {
+            batch,
+            cin,
+            h,
+            w,
+            cout,
+            kh,
+            kw,
+            stride,
+            padding,
+            dilation,
+            oh,
+            ow,
+        })
+    }
+
+    /// Rows of the im2col matrix (`cin * kh * kw`).
+    pub fn k(&self) -> usize {
+        self.cin * self.kh * self.kw
+    }
+
+    /// Output pixels per channel.
+    pub fn n(&self) -> usize {
+        self.oh * self.ow
+    }
+
+    fn input_len(&self) -> usize {
+        self.cin * self.h * self.w
+    }
+
+    fn output_len(&self) -> usize {
+        self.cout * self.n()
+    }
+
+    /// A 1x1 convolution with stride 1 and no padding: the input is its own im2col matrix.
+    fn pointwise(&self) -> bool {
+        self.kh == 1 && self.kw == 1 && self.stride == [1, 1] && self.padding == [0, 0]
+    }
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` on this thread's scratch buffer of at least `len` elements (reused across calls:
+/// fresh multi-megabyte buffers per image cost page faults).
+fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    SCRATCH.with(|s| {
+        let mut buf = s.borrow_mut();
+        if buf.len() < len {
+            buf.resize(len, 0.0);
+        }
+        f(&mut buf[..len])
+    })
+}
+
+/// Valid output columns `[lo, hi)` of a kernel tap at offset `off = j * d - p` with stride 1.
+fn valid_span(off: isize, w: usize, ow: usize) -> (usize, usize) {
+    let lo = (-off).clamp(0, ow as isize) as usize;
+    let hi = (w as isize - off).clamp(lo as isize, ow as isize) as usize;
+    (lo, hi)
+}
+
+/// Writes the im2col matrix (`k x n`, row-major) of one image.
+fn im2col(x: &[f32], g: &ConvGeometry, cols: &mut [f32]) {
+    let n = g.n();
+    let [sy, sx] = g.stride;
+    let [py, px] = g.padding;
+    let [dy, dx] = g.dilation;
+    for c in 0..g.cin {
+        let xc = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let row = &mut cols[((c * g.kh + i) * g.kw + j) * n..][..n];
+                let off = (j * dx) as isize - px as isize;
+                for oy in 0..g.oh {
+                    let dst = &mut row[oy * g.ow..(oy + 1) * g.ow];
+                    let iy = (oy * sy + i * dy) as isize - py as isize;
+                    if iy < 0 || iy >= g.h as isize {
+                        dst.fill(0.0);
+                        continue;
+                    }
+                    let src = &xc[iy as usize * g.w..(iy as usize + 1) * g.w];
+                    if sx == 1 {
+                        let (lo, hi) = valid_span(off, g.w, g.ow);
+                        dst[..lo].fill(0.0);
+                        dst[lo..hi].copy_from_slice(
+                            &src[(lo as isize + off) as usize..(hi as isize + off) as usize],
+                        );
+                        dst[hi..].fill(0.0);
+                    } else {
+                        for (ox, d) in dst.iter_mut().enumerate() {
+                            let ix = (ox * sx) as isize + off;
+                            *d = if ix >= 0 && ix < g.w as isize {
+                                src[ix as usize]
+                            } else {
+                                0.0
+                            };
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adds the im2col-shaped gradient `cols` back onto one image's input gradient (the adjoint of
+/// [`im2col`]).
+fn col2im(cols: &[f32], g: &ConvGeometry, dx: &mut [f32]) {
+    let n = g.n();
+    let [sy, sx] = g.stride;
+    let [py, px] = g.padding;
+    let [dy, ddx] = g.dilation;
+    for c in 0..g.cin {
+        let xc = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let row = &cols[((c * g.kh + i) * g.kw + j) * n..][..n];
+                let off = (j * ddx) as isize - px as isize;
+                for oy in 0..g.oh {
+                    let iy = (oy * sy + i * dy) as isize - py as isize;
+                    if iy < 0 || iy >= g.h as isize {
+                        continue;
+                    }
+                    let src = &row[oy * g.ow..(oy + 1) * g.ow];
+                    let dst = &mut xc[iy as usize * g.w..(iy as usize + 1) * g.w];
+                    if sx == 1 {
+                        let (lo, hi) = valid_span(off, g.w, g.ow);
+                        let d =
+                            &mut dst[(lo as isize + off) as usize..(hi as isize + off) as usize];
+                        for (a, b) in d.iter_mut().zip(&src[lo..hi]) {
+                            *a += b;
+                        }
+                    } else {
+                        for (ox, s) in src.iter().enumerate() {
+                            let ix = (ox * sx) as isize + off;
+                            if ix >= 0 && ix < g.w as isize {
+                                dst[ix as usize] += s;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `conv(x, weight) + bias`: `[b, cout, oh, ow]`, row-major.
+pub fn forward(x: &[f32], weight: &[f32], bias: Option<&[f32]>, g: &ConvGeometry) -> Vec<f32> {
+    let (k, n) = (g.k(), g.n());
+    assert_eq!(x.len(), g.batch * g.input_len(), "input size");
+    assert_eq!(weight.len(), g.cout * k, "weight size");
+    let mut out = vec![0f32; g.batch * g.output_len()];
+    if out.is_empty() {
+        return out;
+    }
+    let w = Mat::rows(weight, g.cout, k);
+    out.par_chunks_mut(g.output_len())
+        .zip(x.par_chunks(g.input_len()))
+        .for_each(|(o, xb)| {
+            if g.pointwise() {
+                matmul(o, w, Mat::rows(xb, k, n), false);
+            } else {
+                with_scratch(k * n, |cols| {
+                    im2col(xb, g, cols);
+                    matmul(o, w, Mat::rows(cols, k, n), false);
+                });
+            }
+            if let Some(b) = bias {
+                for (row, bv) in o.chunks_exact_mut(n).zip(b) {
+                    row.iter_mut().for_each(|v| *v += bv);
+                }
+            }
+        });
+    out
+}
+
+/// Gradient with respect to the input, `[b, cin, h, w]`, from the output gradient.
+pub fn backward_data(grad: &[f32], weight: &[f32], g: &ConvGeometry) -> Vec<f32> {
+    let (k, n) = (g.k(), g.n());
+    assert_eq!(grad.len(), g.batch * g.output_len(), "gradient size");
+    assert_eq!(weight.len(), g.cout * k, "weight size");
+    let mut dx = vec![0f32; g.batch * g.input_len()];
+    if dx.is_empty() {
+        return dx;
+    }
+    let wt = Mat::transposed(weight, k, g.cout);
+    dx.par_chunks_mut(g.input_len())
+        .zip(grad.par_chunks(g.output_len()))
+        .for_each(|(dxb, gb)| {
+            let gm = Mat::rows(gb, g.cout, n);
+            if g.pointwise() {
+                matmul(dxb, wt, gm, false);
+            } else {
+                with_scratch(k * n, |dcols| {
+                    matmul(dcols, wt, gm, false);
+                    col2im(dcols, g, dxb);
+                });
+            }
+        });
+    dx
+}
+
+/// Gradients with respect to the weight (`[cout, cin, kh, kw]`) and the bias (`[cout]`).
+///
+/// Computed as `dW^T = sum_b cols_b x G_b^T` with the output gradient transposed (it is the
+/// small operand): the `gemm` crate is several times faster on this form than on
+/// `G_b x cols_b^T` with its transposed view of the large im2col matrix.
+pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, Vec<f32>) {
+    let (k, n, cout) = (g.k(), g.n(), g.cout);
+    assert_eq!(x.len(), g.batch * g.input_len(), "input size");
+    assert_eq!(grad.len(), g.batch * g.output_len(), "gradient size");
+    let zero = || (vec![0f32; k * cout], vec![0f32; cout]);
+    if g.batch == 0 {
+        return (vec![0f32; cout * k], vec![0f32; cout]);
+    }
+    let (dwt, db) = x
+        .par_chunks(g.input_len())
+        .zip(grad.par_chunks(g.output_len()))
+        .fold(zero, |(mut dwt, mut db), (xb, gb)| {
+            with_scratch(k * n + n * cout, |buf| {
+                let (cols, gt) = buf.split_at_mut(k * n);
+                for (co, row) in gb.chunks_exact(n).enumerate() {
+                    for (nn, v) in row.iter().enumerate() {
+                        gt[nn * cout + co] = *v;
+                    }
+                }
+                let lhs = if g.pointwise() {
+                    Mat::rows(xb, k, n)
+                } else {
+                    im2col(xb, g, cols);
+                    Mat::rows(cols, k, n)
+                };
+                matmul(&mut dwt, lhs, Mat::rows(gt, n, cout), true);
+            });
+            for (d, row) in db.iter_mut().zip(gb.chunks_exact(n)) {
+                *d += row.iter().sum::<f32>();
+            }
+            (dwt, db)
+        })
+        .reduce(zero, |(mut a, mut b), (c, d)| {
+            a.iter_mut().zip(&c).for_each(|(x, y)| *x += y);
+            b.iter_mut().zip(&d).for_each(|(x, y)| *x += y);
+            (a, b)
+        });
+    let mut dw = vec![0f32; cout * k];
+    for (kk, row) in dwt.chunks_exact(cout).enumerate() {
+        for (co, v) in row.iter().enumerate() {
+            dw[co * k + kk] = *v;
+        }
+    }
+    (dw, db)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn noise(n: usize, seed: u32) -> Vec<f32> {
+        (0..n)
+            .map(|i| ((i as f32 + seed as f32 * 0.71) * 12.9898).sin() * 0.5)
+            .collect()
+    }
+
+    /// Direct definition of the convolution.
+    fn naive(x: &[f32], w: &[f32], b: &[f32], g: &ConvGeometry) -> Vec<f32> {
+        let mut out = vec![0f32; g.batch * g.cout * g.n()];
+        for bi in 0..g.batch {
+            for co in 0..g.cout {
+                for oy in 0..g.oh {
+                    for ox in 0..g.ow {
+                        let mut s = b[co];
+                        for c in 0..g.cin {
+                            for i in 0..g.kh {
+                                for j in 0..g.kw {
+                                    let iy = (oy * g.stride[0] + i * g.dilation[0]) as isize
+                                        - g.padding[0] as isize;
+                                    let ix = (ox * g.stride[1] + j * g.dilation[1]) as isize
+                                        - g.padding[1] as isize;
+                                    if iy >= 0
+                                        && ix >= 0
+                                        && (iy as usize) < g.h
+                                        && (ix as usize) < g.w
+                                    {
+                                        s += x[((bi * g.cin + c) * g.h + iy as usize) * g.w
+                                            + ix as usize]
+                                            * w[((co * g.cin + c) * g.kh + i) * g.kw + j];
+                                    }
+                                }
+                            }
+                        }
+                        out[((bi * g.cout + co) * g.oh + oy) * g.ow + ox] = s;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn dot(a: &[f32], b: &[f32]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| *x as f64 * *y as f64).sum()
+    }
+
+    fn geometries() -> Vec<ConvGeometry> {
+        let mk = |x, w, s, p, d| ConvGeometry::new(x, w, s, p, d).expect("geometry");
+        vec![
+            mk([2, 3, 9, 8], [4, 3, 3, 3], [1, 1], [1, 1], [1, 1]),
+            mk([3, 4, 16, 12], [5, 4, 5, 5], [2, 2], [2, 2], [1, 1]),
+            mk([2, 2, 7, 7], [3, 2, 3, 3], [2, 2], [1, 1], [1, 1]),
+            mk([2, 6, 8, 8], [4, 6, 1, 1], [2, 2], [0, 0], [1, 1]),
+            mk([2, 6, 5, 6], [4, 6, 1, 1], [1, 1], [0, 0], [1, 1]),
+            mk([1, 2, 9, 9], [2, 2, 3, 3], [1, 2], [2, 1], [2, 1]),
+        ]
+    }
+
+    #[test]
+    fn forward_matches_the_definition() {
+        for g in geometries() {
+            let x = noise(g.batch * g.input_len(), 1);
+            let w = noise(g.cout * g.k(), 2);
+            let b = noise(g.cout, 3);
+            let got = forward(&x, &w, Some(&b), &g);
+            let want = naive(&x, &w, &b, &g);
+            for (a, b) in got.iter().zip(&want) {
+                assert!((a - b).abs() < 1e-4, "{g:?}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// The gradients are the adjoints of the (bilinear) forward map:
+    /// `<conv(x, w), g> = <x, dX(g)> = <w, dW(x, g)>`, and `<g, 1> = sum(dB)`.
+    #[test]
+    fn gradients_are_the_adjoints_of_the_forward_map() {
+        for g in geometries() {
+            let x = noise(g.batch * g.input_len(), 4);
+            let w = noise(g.cout * g.k(), 5);
+            let gr = noise(g.batch * g.output_len(), 6);
+            let y = forward(&x, &w, None, &g);
+            let lhs = dot(&y, &gr);
+            let dx = backward_data(&gr, &w, &g);
+            let (dw, db) = backward_weight(&x, &gr, &g);
+            assert!(
+                (lhs - dot(&x, &dx)).abs() < 1e-3 * lhs.abs().max(1.0),
+                "{g:?}: data gradient"
+            );
+            assert!(
+                (lhs - dot(&w, &dw)).abs() < 1e-3 * lhs.abs().max(1.0),
+                "{g:?}: weight gradient"
+            );
+            let gsum: f64 = gr.iter().map(|v| *v as f64).sum();
+            let dbsum: f64 = db.iter().map(|v| *v as f64).sum();
+            assert!((gsum - dbsum).abs() < 1e-3);
+        }
+    }
+}

@@ -1,0 +1,12 @@
+//! CPU kernels for the hot operations of aviary's networks, on plain `f32` slices.
+//!
+//! burn's `flex` backend computes convolution gradients generically: the input gradient as a
+//! transposed convolution and the weight gradient as a convolution whose kernel is the whole
+//! output image, each with fresh buffers and single-threaded re-layouts. These kernels do the
+//! textbook thing instead: im2col into per-thread buffers that are reused across calls, one
+//! matrix product per image through the `gemm` crate, images spread over the rayon pool, and
+//! weight gradients reduced from per-thread partial sums. [`crate::ops`] plugs them into burn
+//! as a backend extension with its own backward pass.
+
+pub mod conv;
+mod gemm;

@@ -1,0 +1,46 @@
+//! Forward passes of burn's convolution modules through aviary's [`ops`](crate::ops): the
+//! modules (and so their parameters and checkpoint names) stay burn's own.
+
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, ConvTranspose2d};
+use burn::tensor::Tensor;
+
+use crate::ops;
+
+fn symmetric_padding(p: &PaddingConfig2d, kernel: [usize; 2]) -> [usize; 2] {
+    match *p {
+        PaddingConfig2d::Valid => [0, 0],
+        // aviary's layers only use symmetric explicit padding (or "same" with odd kernels).
+        PaddingConfig2d::Explicit(top, left, _, _) => [top, left],
+        PaddingConfig2d::Same => [(kernel[0] - 1) / 2, (kernel[1] - 1) / 2],
+    }
+}
+
+/// `conv.forward(x)`, computed by [`ops::conv2d`].
+pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let weight = conv.weight.val();
+    let [cout, ..] = weight.dims();
+    let bias = match &conv.bias {
+        Some(b) => b.val(),
+        None => Tensor::zeros([cout], &weight.device()),
+    };
+    let padding = symmetric_padding(&conv.padding, conv.kernel_size);
+    ops::conv2d(x, weight, bias, [conv.stride, padding, conv.dilation])
+}
+
+/// `conv.forward(x)` of a transposed convolution, computed by [`ops::conv_transpose2d`].
+pub fn conv_transpose2d(conv: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
+    let weight = conv.weight.val();
+    let [_, cout, ..] = weight.dims();
+    let bias = match &conv.bias {
+        Some(b) => b.val(),
+        None => Tensor::zeros([cout], &weight.device()),
+    };
+    ops::conv_transpose2d(
+        x,
+        weight,
+        bias,
+        [conv.stride, conv.padding, conv.dilation],
+        conv.padding_out,
+    )
+}

@@ -1,0 +1,406 @@
+//! aviary's convolution as a burn backend extension: the [`kernels`](crate::kernels) on burn's
+//! `flex` CPU backend, with a hand-written backward pass for autodiff. On other backends (GPU
+//! features) the same functions call burn's own convolutions, so model code stays
+//! backend-agnostic.
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::{Autodiff, NodeId};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
+use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
+use burn::tensor::{Tensor, TensorData};
+
+use crate::kernels::conv::{self, ConvGeometry};
+
+/// Convolution hyper-parameters: `[stride, padding, dilation]`, each `[y, x]`.
+pub type ConvParams = [[usize; 2]; 3];
+
+/// Convolution operations with aviary's CPU kernels.
+#[backend_extension(Flex, Autodiff)]
+pub trait AviaryConvBackend: Backend {
+    /// `conv2d(x, weight) + bias` (no groups).
+    fn aviary_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        params: ConvParams,
+    ) -> FloatTensor<Self>;
+
+    /// Gradients of [`AviaryConvBackend::aviary_conv2d`] for input, weight and bias; skipped
+    /// ones (`need = [x, weight]`) are returned as empty tensors.
+    fn aviary_conv2d_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        params: ConvParams,
+        need: [bool; 2],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
+    /// Transposed convolution with weight `[cin, cout, kh, kw]` plus bias, output `out_hw`.
+    fn aviary_conv_transpose2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        params: ConvParams,
+        out_hw: [usize; 2],
+    ) -> FloatTensor<Self>;
+
+    /// Gradients of [`AviaryConvBackend::aviary_conv_transpose2d`] for input, weight and bias.
+    fn aviary_conv_transpose2d_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        params: ConvParams,
+        need: [bool; 2],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+}
+
+fn dims4(t: &FlexTensor) -> [usize; 4] {
+    let s = t.shape();
+    [s[0], s[1], s[2], s[3]]
+}
+
+fn values(t: &FlexTensor) -> FlexTensor {
+    if t.is_contiguous() {
+        t.clone()
+    } else {
+        t.to_contiguous()
+    }
+}
+
+fn slice(t: &FlexTensor) -> &[f32] {
+    // Flex stores f32 tensors as f32; anything else is a caller error the kernels cannot serve.
+    t.as_slice::<f32>().unwrap_or(&[])
+}
+
+fn tensor(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(data, shape))
+}
+
+/// Geometry of the convolution whose input is `x` and weight `w` (`[cout, cin, kh, kw]`).
+fn geometry(x: [usize; 4], w: [usize; 4], params: ConvParams) -> ConvGeometry {
+    let [stride, padding, dilation] = params;
+    // Shapes reaching here passed burn's own checks in the model; a mismatch is a bug.
+    match ConvGeometry::new(x, w, stride, padding, dilation) {
+        Ok(g) => g,
+        Err(e) => panic!("aviary conv2d: {e}"),
+    }
+}
+
+impl AviaryConvBackend for Flex {
+    fn aviary_conv2d(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        params: ConvParams,
+    ) -> FlexTensor {
+        let (x, weight, bias) = (values(&x), values(&weight), values(&bias));
+        let g = geometry(dims4(&x), dims4(&weight), params);
+        let out = conv::forward(slice(&x), slice(&weight), Some(slice(&bias)), &g);
+        tensor(out, vec![g.batch, g.cout, g.oh, g.ow])
+    }
+
+    fn aviary_conv2d_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        grad: FlexTensor,
+        params: ConvParams,
+        need: [bool; 2],
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let (x, weight, grad) = (values(&x), values(&weight), values(&grad));
+        let g = geometry(dims4(&x), dims4(&weight), params);
+        let dx = if need[0] {
+            tensor(
+                conv::backward_data(slice(&grad), slice(&weight), &g),
+                vec![g.batch, g.cin, g.h, g.w],
+            )
+        } else {
+            tensor(Vec::new(), vec![0])
+        };
+        let (dw, db) = conv::backward_weight(slice(&x), slice(&grad), &g);
+        (
+            dx,
+            tensor(dw, vec![g.cout, g.cin, g.kh, g.kw]),
+            tensor(db, vec![g.cout]),
+        )
+    }
+
+    fn aviary_conv_transpose2d(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        params: ConvParams,
+        out_hw: [usize; 2],
+    ) -> FlexTensor {
+        let (x, weight, bias) = (values(&x), values(&weight), values(&bias));
+        let [b, cin, _, _] = dims4(&x);
+        let [wcin, cout, kh, kw] = dims4(&weight);
+        assert_eq!(cin, wcin, "aviary conv_transpose2d: channel mismatch");
+        // The transposed convolution is the input gradient of the convolution from its output
+        // (cout channels, out_hw) to its input (cin channels), which has the same weight.
+        let g = geometry([b, cout, out_hw[0], out_hw[1]], [cin, cout, kh, kw], params);
+        let mut out = conv::backward_data(slice(&x), slice(&weight), &g);
+        let n = out_hw[0] * out_hw[1];
+        for img in out.chunks_exact_mut(cout * n) {
+            for (plane, bv) in img.chunks_exact_mut(n).zip(slice(&bias)) {
+                plane.iter_mut().for_each(|v| *v += bv);
+            }
+        }
+        tensor(out, vec![b, cout, out_hw[0], out_hw[1]])
+    }
+
+    fn aviary_conv_transpose2d_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        grad: FlexTensor,
+        params: ConvParams,
+        need: [bool; 2],
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let (x, weight, grad) = (values(&x), values(&weight), values(&grad));
+        let [b, cin, h, w] = dims4(&x);
+        let [_, cout, kh, kw] = dims4(&weight);
+        let [_, _, oh, ow] = dims4(&grad);
+        let g = geometry([b, cout, oh, ow], [cin, cout, kh, kw], params);
+        let dx = if need[0] {
+            tensor(
+                conv::forward(slice(&grad), slice(&weight), None, &g),
+                vec![b, cin, h, w],
+            )
+        } else {
+            tensor(Vec::new(), vec![0])
+        };
+        // dW[cin, cout] = sum over images of x_b (the conv's output gradient) times the im2col
+        // of grad_b (the conv's input).
+        let (dw, _) = conv::backward_weight(slice(&grad), slice(&x), &g);
+        let n = oh * ow;
+        let mut db = vec![0f32; cout];
+        for img in slice(&grad).chunks_exact(cout * n) {
+            for (d, plane) in db.iter_mut().zip(img.chunks_exact(n)) {
+                *d += plane.iter().sum::<f32>();
+            }
+        }
+        (
+            dx,
+            tensor(dw, vec![cin, cout, kh, kw]),
+            tensor(db, vec![cout]),
+        )
+    }
+}
+
+#[derive(Debug)]
+struct Conv2dBackward;
+
+impl<B: AviaryConvBackend> Backward<B, 3> for Conv2dBackward {
+    type State = (NodeId, NodeId, ConvParams);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (xs, ws, params) = ops.state;
+        let x: FloatTensor<B> = checkpointer.retrieve_node_output(xs);
+        let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
+        let (dx, dw, db) =
+            B::aviary_conv2d_backward(x, w, grad, params, [node_x.is_some(), node_w.is_some()]);
+        if let Some(n) = node_x {
+            grads.register::<B>(n.id, dx);
+        }
+        if let Some(n) = node_w {
+            grads.register::<B>(n.id, dw);
+        }
+        if let Some(n) = node_b {
+            grads.register::<B>(n.id, db);
+        }
+    }
+}
+
+#[derive(Debug)]
+struct ConvTranspose2dBackward;
+
+impl<B: AviaryConvBackend> Backward<B, 3> for ConvTranspose2dBackward {
+    type State = (NodeId, NodeId, ConvParams);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (xs, ws, params) = ops.state;
+        let x: FloatTensor<B> = checkpointer.retrieve_node_output(xs);
+        let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
+        let (dx, dw, db) = B::aviary_conv_transpose2d_backward(
+            x,
+            w,
+            grad,
+            params,
+            [node_x.is_some(), node_w.is_some()],
+        );
+        if let Some(n) = node_x {
+            grads.register::<B>(n.id, dx);
+        }
+        if let Some(n) = node_w {
+            grads.register::<B>(n.id, dw);
+        }
+        if let Some(n) = node_b {
+            grads.register::<B>(n.id, db);
+        }
+    }
+}
+
+impl<B: AviaryConvBackend, C: CheckpointStrategy> AviaryConvBackend for Autodiff<B, C> {
+    fn aviary_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        params: ConvParams,
+    ) -> FloatTensor<Self> {
+        match Conv2dBackward
+            .prepare::<C>([x.node(), weight.node(), bias.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let xs = prep.checkpoint(&x);
+                let ws = prep.checkpoint(&weight);
+                let out = B::aviary_conv2d(
+                    x.into_primitive(),
+                    weight.into_primitive(),
+                    bias.into_primitive(),
+                    params,
+                );
+                prep.finish((xs, ws, params), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::aviary_conv2d(
+                x.into_primitive(),
+                weight.into_primitive(),
+                bias.into_primitive(),
+                params,
+            )),
+        }
+    }
+
+    fn aviary_conv2d_backward(
+        _x: FloatTensor<Self>,
+        _weight: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+        _params: ConvParams,
+        _need: [bool; 2],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        // Reached only through the backward node, which calls the inner backend; second-order
+        // gradients are not supported.
+        unimplemented!("second-order gradients of aviary_conv2d")
+    }
+
+    fn aviary_conv_transpose2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        params: ConvParams,
+        out_hw: [usize; 2],
+    ) -> FloatTensor<Self> {
+        match ConvTranspose2dBackward
+            .prepare::<C>([x.node(), weight.node(), bias.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let xs = prep.checkpoint(&x);
+                let ws = prep.checkpoint(&weight);
+                let out = B::aviary_conv_transpose2d(
+                    x.into_primitive(),
+                    weight.into_primitive(),
+                    bias.into_primitive(),
+                    params,
+                    out_hw,
+                );
+                prep.finish((xs, ws, params), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::aviary_conv_transpose2d(
+                x.into_primitive(),
+                weight.into_primitive(),
+                bias.into_primitive(),
+                params,
+                out_hw,
+            )),
+        }
+    }
+
+    fn aviary_conv_transpose2d_backward(
+        _x: FloatTensor<Self>,
+        _weight: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+        _params: ConvParams,
+        _need: [bool; 2],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        unimplemented!("second-order gradients of aviary_conv_transpose2d")
+    }
+}
+
+fn on_flex(t: &Tensor<4>) -> bool {
+    matches!(t.device().inner().as_dispatch(), DispatchDevice::Flex(_))
+}
+
+/// `conv2d(x, weight) + bias` with aviary's kernels on the CPU backend, burn's elsewhere.
+pub fn conv2d(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>, params: ConvParams) -> Tensor<4> {
+    if on_flex(&x) {
+        Tensor::from_dispatch(Dispatch::aviary_conv2d(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            bias.into_dispatch(),
+            params,
+        ))
+    } else {
+        let [stride, padding, dilation] = params;
+        burn::tensor::module::conv2d(
+            x,
+            weight,
+            Some(bias),
+            ConvOptions::new(stride, padding, dilation, 1),
+        )
+    }
+}
+
+/// Transposed convolution (weight `[cin, cout, kh, kw]`) plus bias, with aviary's kernels on
+/// the CPU backend, burn's elsewhere.
+pub fn conv_transpose2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Tensor<1>,
+    params: ConvParams,
+    padding_out: [usize; 2],
+) -> Tensor<4> {
+    let [stride, padding, dilation] = params;
+    if on_flex(&x) {
+        let [_, _, h, w] = x.dims();
+        let [_, _, kh, kw] = weight.dims();
+        let out = |size: usize, k: usize, i: usize| {
+            (size - 1) * stride[i] + dilation[i] * (k - 1) + padding_out[i] + 1 - 2 * padding[i]
+        };
+        let out_hw = [out(h, kh, 0), out(w, kw, 1)];
+        Tensor::from_dispatch(Dispatch::aviary_conv_transpose2d(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            bias.into_dispatch(),
+            params,
+            out_hw,
+        ))
+    } else {
+        burn::tensor::module::conv_transpose2d(
+            x,
+            weight,
+            Some(bias),
+            ConvTransposeOptions::new(stride, padding, padding_out, dilation, 1),
+        )
+    }
+}
