@@ -13,7 +13,7 @@ use aviary_learners::resnet8::ResNet8Config;
 use aviary_learners::unet::UNetConfig;
 
 fn report(i: usize, t0: Instant, fwd: f64, bwd: f64) {
-    if i % 5 == 0 {
+    if i.is_multiple_of(5) {
         let total = t0.elapsed().as_secs_f64();
         println!(
             "step {i:3}: forward {:6.1} ms, backward {:6.1} ms, optimizer {:5.1} ms",
