@@ -234,15 +234,21 @@ pub fn load_weights<M: Module + ModuleSnapshot>(
     let result = if with_ids {
         let p = dir.join("model.bpk");
         let mut store = BurnpackStore::from_file(&p);
-        model
-            .load_from(&mut store)
-            .map_err(|e| err(&p, e.to_string()))?
+        model.load_from(&mut store).map_err(|e| {
+            err(
+                &p,
+                format!("does not fit the model (another architecture?): {e}"),
+            )
+        })?
     } else {
         let p = dir.join("model.safetensors");
         let mut store = SafetensorsStore::from_file(&p);
-        model
-            .load_from(&mut store)
-            .map_err(|e| err(&p, e.to_string()))?
+        model.load_from(&mut store).map_err(|e| {
+            err(
+                &p,
+                format!("does not fit the model (another architecture?): {e}"),
+            )
+        })?
     };
     check_applied(dir, result)?;
     Ok(model)

@@ -1,0 +1,241 @@
+//! Checkpoints: exact round trips, exact resumption, Python interoperability and clear errors.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use aviary_learners::checkpoint::{self, Architecture, CheckpointConfig};
+use aviary_learners::losses::binned_cross_entropy;
+use aviary_learners::resnet8::{ResNet8, ResNet8Config};
+use aviary_learners::unet::UNetConfig;
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("aviary-ckpt-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn input(device: &Device) -> Tensor<4> {
+    let v: Vec<f32> = (0..2 * 4 * 64 * 64)
+        .map(|i| ((i as f32) * 0.013).sin())
+        .collect();
+    Tensor::from_data(TensorData::new(v, [2, 4, 64, 64]), device)
+}
+
+fn bits(t: Tensor<2>) -> Vec<u32> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .unwrap()
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+#[test]
+fn weights_round_trip_bit_for_bit() {
+    let device = Device::flex();
+    let cfg = ResNet8Config::default();
+    let a = cfg.init(&device);
+    let dir = tmp("roundtrip").join(checkpoint::step_name(0));
+    checkpoint::save(
+        &dir,
+        &CheckpointConfig::new(Architecture::Resnet8(cfg.clone()), 0),
+        &a,
+        None,
+    )
+    .unwrap();
+    let loaded = checkpoint::load_config(&dir).unwrap();
+    assert_eq!(loaded.model, Architecture::Resnet8(cfg.clone()));
+    let b = checkpoint::load_weights(&dir, cfg.init(&device), false).unwrap();
+    assert_eq!(
+        bits(a.forward(input(&device))),
+        bits(b.forward(input(&device)))
+    );
+}
+
+fn train_steps(
+    model: ResNet8,
+    optim: &mut burn::optim::ModuleOptimizer,
+    steps: usize,
+    device: &Device,
+) -> ResNet8 {
+    let x = input(device);
+    let y = Tensor::<2, Int>::from_data(
+        TensorData::new(
+            (0..36).map(|i| (i * 7 % 100) as i64).collect::<Vec<_>>(),
+            [2, 18],
+        ),
+        device,
+    );
+    let mut m = model;
+    for _ in 0..steps {
+        let loss = binned_cross_entropy(m.forward(x.clone()), y.clone());
+        let grads = GradientsParams::from_grads(loss.backward(), &m);
+        m = optim.step(1e-3, m, grads);
+    }
+    m
+}
+
+#[test]
+fn resuming_from_a_checkpoint_continues_exactly() {
+    let device = Device::flex().autodiff();
+    let cfg = ResNet8Config::default();
+    let mut optim = AdamConfig::new().init();
+    let m = train_steps(cfg.init(&device), &mut optim, 3, &device);
+    let dir = tmp("resume").join(checkpoint::step_name(3));
+    let bytes = optim.to_record().into_bytes().unwrap().to_vec();
+    checkpoint::save(
+        &dir,
+        &CheckpointConfig::new(Architecture::Resnet8(cfg.clone()), 3),
+        &m,
+        Some(bytes),
+    )
+    .unwrap();
+    let straight = train_steps(m, &mut optim, 2, &device);
+
+    let resumed_model = checkpoint::load_weights(&dir, cfg.init(&device), true).unwrap();
+    let record = burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(
+        checkpoint::load_optimizer(&dir).unwrap().unwrap(),
+    ))
+    .unwrap();
+    let mut resumed_optim = AdamConfig::new().init().load_record(record);
+    let resumed = train_steps(resumed_model, &mut resumed_optim, 2, &device);
+
+    let plain = Device::flex();
+    let a = straight.into_device_like(&plain);
+    let b = resumed.into_device_like(&plain);
+    assert_eq!(
+        bits(a.forward(input(&plain))),
+        bits(b.forward(input(&plain))),
+        "resumed training diverged"
+    );
+}
+
+trait IntoDevice {
+    fn into_device_like(self, device: &Device) -> Self;
+}
+
+impl IntoDevice for ResNet8 {
+    fn into_device_like(self, device: &Device) -> Self {
+        self.fork(device)
+    }
+}
+
+#[test]
+fn corrupt_truncated_and_foreign_checkpoints_are_refused_clearly() {
+    let device = Device::flex();
+    let cfg = ResNet8Config::default();
+    let root = tmp("corrupt");
+    let dir = root.join(checkpoint::step_name(1));
+    checkpoint::save(
+        &dir,
+        &CheckpointConfig::new(Architecture::Resnet8(cfg.clone()), 1),
+        &cfg.init(&device),
+        None,
+    )
+    .unwrap();
+    assert_eq!(checkpoint::latest(&root).as_deref(), Some(dir.as_path()));
+
+    let weights = dir.join("model.safetensors");
+    let original = std::fs::read(&weights).unwrap();
+    std::fs::write(&weights, &original[..original.len() / 2]).unwrap();
+    let e = checkpoint::load_config(&dir).unwrap_err().to_string();
+    assert!(
+        e.contains("model.safetensors") && e.contains("truncated"),
+        "{e}"
+    );
+
+    let mut flipped = original.clone();
+    let last = flipped.len() - 10;
+    flipped[last] ^= 0xff;
+    std::fs::write(&weights, &flipped).unwrap();
+    let e = checkpoint::load_config(&dir).unwrap_err().to_string();
+    assert!(e.contains("checksum"), "{e}");
+
+    std::fs::write(&weights, &original).unwrap();
+    checkpoint::load_config(&dir).unwrap();
+    let e = checkpoint::load_weights(&dir, UNetConfig::default().init(&device), false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("another architecture"), "{e}");
+
+    let cfg_path = dir.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path)
+        .unwrap()
+        .replace("\"version\": 1", "\"version\": 99");
+    std::fs::write(&cfg_path, text).unwrap();
+    let e = checkpoint::load_config(&dir).unwrap_err().to_string();
+    assert!(e.contains("version 99"), "{e}");
+    std::fs::write(&cfg_path, "{not json").unwrap();
+    assert!(
+        checkpoint::load_config(&dir)
+            .unwrap_err()
+            .to_string()
+            .contains("not a checkpoint config")
+    );
+}
+
+/// The weights load in Python's `safetensors` with the names and shapes the docs list.
+#[test]
+fn checkpoints_load_in_python_safetensors() {
+    let probe = std::process::Command::new("python3")
+        .args(["-c", "import safetensors.numpy, numpy"])
+        .status();
+    if !probe.is_ok_and(|s| s.success()) {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must install python3 safetensors and numpy (.ci/run does)"
+        );
+        eprintln!(
+            "skipped: python3 with safetensors and numpy is not installed (`pip install safetensors numpy`)"
+        );
+        return;
+    }
+    let device = Device::flex();
+    for arch in [
+        Architecture::Resnet8(ResNet8Config::default()),
+        Architecture::Unet(UNetConfig::default()),
+    ] {
+        let dir = tmp("python").join(
+            format!("{:?}", std::mem::discriminant(&arch))
+                .len()
+                .to_string(),
+        );
+        let names = match &arch {
+            Architecture::Resnet8(c) => {
+                let m = c.init(&device);
+                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::tensor_names(&m)
+            }
+            Architecture::Unet(c) => {
+                let m = c.init(&device);
+                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::tensor_names(&m)
+            }
+        };
+        let script = "import json, sys, safetensors.numpy as s\nt = s.load_file(sys.argv[1])\nprint(json.dumps({k: list(v.shape) for k, v in t.items()}))";
+        let out = std::process::Command::new("python3")
+            .args([
+                "-c",
+                script,
+                dir.join("model.safetensors").to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let py: std::collections::BTreeMap<String, Vec<usize>> =
+            serde_json::from_slice(&out.stdout).unwrap();
+        let ours: std::collections::BTreeMap<String, Vec<usize>> = names.into_iter().collect();
+        assert_eq!(py, ours);
+        assert!(
+            py.contains_key("stem.weight") || py.contains_key("enc1.a.weight"),
+            "{:?}",
+            py.keys()
+        );
+    }
+}
