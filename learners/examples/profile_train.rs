@@ -1,5 +1,6 @@
-//! Runs training steps of one network and prints forward / backward / optimizer times, for
-//! profiling (`perf record -g target/release/examples/profile_train unet 20`).
+//! Runs training steps of one network and prints forward / backward / optimizer times and the
+//! minimum and median step time, for profiling
+//! (`perf record -g target/release/examples/profile_train unet 20`).
 //!
 //! Usage: `profile_train [resnet8|resnet8-128x96|unet] [steps]`.
 
@@ -12,15 +13,40 @@ use aviary_learners::losses::{bce_with_logits, binned_cross_entropy};
 use aviary_learners::resnet8::ResNet8Config;
 use aviary_learners::unet::UNetConfig;
 
-fn report(i: usize, t0: Instant, fwd: f64, bwd: f64) {
-    if i.is_multiple_of(5) {
+/// Step timings.
+#[derive(Default)]
+struct Timings {
+    totals: Vec<f64>,
+}
+
+impl Timings {
+    fn record(&mut self, i: usize, t0: Instant, fwd: f64, bwd: f64) {
         let total = t0.elapsed().as_secs_f64();
-        println!(
-            "step {i:3}: forward {:6.1} ms, backward {:6.1} ms, optimizer {:5.1} ms",
-            fwd * 1e3,
-            (bwd - fwd) * 1e3,
-            (total - bwd) * 1e3
-        );
+        if i >= 3 {
+            self.totals.push(total);
+        }
+        if i.is_multiple_of(10) {
+            println!(
+                "step {i:3}: forward {:6.1} ms, backward {:6.1} ms, optimizer {:5.1} ms",
+                fwd * 1e3,
+                (bwd - fwd) * 1e3,
+                (total - bwd) * 1e3
+            );
+        }
+    }
+
+    fn summary(mut self) {
+        self.totals.sort_by(f64::total_cmp);
+        if let (Some(min), Some(med)) =
+            (self.totals.first(), self.totals.get(self.totals.len() / 2))
+        {
+            println!(
+                "step time over {} steps: min {:.1} ms, median {:.1} ms",
+                self.totals.len(),
+                min * 1e3,
+                med * 1e3
+            );
+        }
     }
 }
 
@@ -32,6 +58,7 @@ fn main() {
         .unwrap_or(20);
     let device = Device::flex().autodiff();
     let mut optim = AdamConfig::new().init();
+    let mut timings = Timings::default();
     if which.starts_with("resnet8") {
         let cfg = if which == "resnet8-128x96" {
             ResNet8Config::renderer_size()
@@ -54,7 +81,7 @@ fn main() {
             let bwd = t0.elapsed().as_secs_f64();
             let grads = GradientsParams::from_grads(grads, &model);
             model = optim.step(1e-3, model, grads);
-            report(i, t0, fwd, bwd);
+            timings.record(i, t0, fwd, bwd);
         }
     } else {
         let mut model = UNetConfig::default().init(&device);
@@ -74,7 +101,8 @@ fn main() {
             let bwd = t0.elapsed().as_secs_f64();
             let grads = GradientsParams::from_grads(grads, &model);
             model = optim.step(1e-3, model, grads);
-            report(i, t0, fwd, bwd);
+            timings.record(i, t0, fwd, bwd);
         }
     }
+    timings.summary();
 }

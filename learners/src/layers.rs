@@ -3,6 +3,7 @@
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
+use burn::nn::pool::MaxPool2d;
 use burn::tensor::Tensor;
 
 use crate::ops;
@@ -43,4 +44,14 @@ pub fn conv_transpose2d(conv: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
         [conv.stride, conv.padding, conv.dilation],
         conv.padding_out,
     )
+}
+
+/// `pool.forward(x)`, computed by [`ops::max_pool2d`] (burn's own pooling where aviary's
+/// kernel does not apply: dilation or ceil mode).
+pub fn max_pool2d(pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
+    if pool.dilation != [1, 1] || pool.ceil_mode {
+        return pool.forward(x);
+    }
+    let padding = symmetric_padding(&pool.padding, pool.kernel_size);
+    ops::max_pool2d(x, [pool.kernel_size, pool.stride, padding])
 }

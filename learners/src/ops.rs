@@ -9,19 +9,23 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::autodiff::{Autodiff, NodeId};
 use burn::backend::flex::FlexTensor;
-use burn::backend::tensor::FloatTensor;
+use burn::backend::tensor::{FloatTensor, IntTensor};
 use burn::backend::{Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
-use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
+use burn::tensor::ops::{ConvOptions, ConvTransposeOptions, MaxPoolOptions};
 use burn::tensor::{Tensor, TensorData};
 
 use crate::kernels::conv::{self, ConvGeometry};
+use crate::kernels::pool::{self, PoolGeometry};
 
 /// Convolution hyper-parameters: `[stride, padding, dilation]`, each `[y, x]`.
 pub type ConvParams = [[usize; 2]; 3];
 
+/// Pooling hyper-parameters: `[kernel, stride, padding]`, each `[y, x]`.
+pub type PoolParams = [[usize; 2]; 3];
+
 /// Convolution operations with aviary's CPU kernels.
 #[backend_extension(Flex, Autodiff)]
-pub trait AviaryConvBackend: Backend {
+pub trait AviaryBackend: Backend {
     /// `conv2d(x, weight) + bias` (no groups).
     fn aviary_conv2d(
         x: FloatTensor<Self>,
@@ -30,7 +34,7 @@ pub trait AviaryConvBackend: Backend {
         params: ConvParams,
     ) -> FloatTensor<Self>;
 
-    /// Gradients of [`AviaryConvBackend::aviary_conv2d`] for input, weight and bias; skipped
+    /// Gradients of [`AviaryBackend::aviary_conv2d`] for input, weight and bias; skipped
     /// ones (`need = [x, weight]`) are returned as empty tensors.
     fn aviary_conv2d_backward(
         x: FloatTensor<Self>,
@@ -49,7 +53,7 @@ pub trait AviaryConvBackend: Backend {
         out_hw: [usize; 2],
     ) -> FloatTensor<Self>;
 
-    /// Gradients of [`AviaryConvBackend::aviary_conv_transpose2d`] for input, weight and bias.
+    /// Gradients of [`AviaryBackend::aviary_conv_transpose2d`] for input, weight and bias.
     fn aviary_conv_transpose2d_backward(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -57,6 +61,21 @@ pub trait AviaryConvBackend: Backend {
         params: ConvParams,
         need: [bool; 2],
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
+    /// Max pooling (padding counts as minus infinity): outputs and the index of each window's
+    /// winner within its plane.
+    fn aviary_max_pool2d(
+        x: FloatTensor<Self>,
+        params: PoolParams,
+    ) -> (FloatTensor<Self>, IntTensor<Self>);
+
+    /// Gradient of [`AviaryBackend::aviary_max_pool2d`] for an input of `shape`.
+    fn aviary_max_pool2d_backward(
+        grad: FloatTensor<Self>,
+        indices: IntTensor<Self>,
+        shape: [usize; 4],
+        params: PoolParams,
+    ) -> FloatTensor<Self>;
 }
 
 fn dims4(t: &FlexTensor) -> [usize; 4] {
@@ -81,6 +100,14 @@ fn tensor(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, shape))
 }
 
+fn pool_geometry(x: [usize; 4], params: PoolParams) -> PoolGeometry {
+    let [kernel, stride, padding] = params;
+    match PoolGeometry::new(x, kernel, stride, padding) {
+        Ok(g) => g,
+        Err(e) => panic!("aviary max_pool2d: {e}"),
+    }
+}
+
 /// Geometry of the convolution whose input is `x` and weight `w` (`[cout, cin, kh, kw]`).
 fn geometry(x: [usize; 4], w: [usize; 4], params: ConvParams) -> ConvGeometry {
     let [stride, padding, dilation] = params;
@@ -91,7 +118,7 @@ fn geometry(x: [usize; 4], w: [usize; 4], params: ConvParams) -> ConvGeometry {
     }
 }
 
-impl AviaryConvBackend for Flex {
+impl AviaryBackend for Flex {
     fn aviary_conv2d(
         x: FlexTensor,
         weight: FlexTensor,
@@ -189,12 +216,41 @@ impl AviaryConvBackend for Flex {
             tensor(db, vec![cout]),
         )
     }
+
+    fn aviary_max_pool2d(x: FlexTensor, params: PoolParams) -> (FlexTensor, FlexTensor) {
+        let x = values(&x);
+        let shape = dims4(&x);
+        let g = pool_geometry(shape, params);
+        let (out, arg) = pool::forward(slice(&x), &g);
+        let arg: Vec<i32> = arg.into_iter().map(|a| a as i32).collect();
+        (
+            tensor(out, vec![shape[0], shape[1], g.oh, g.ow]),
+            FlexTensor::from_data(TensorData::new(arg, vec![shape[0], shape[1], g.oh, g.ow])),
+        )
+    }
+
+    fn aviary_max_pool2d_backward(
+        grad: FlexTensor,
+        indices: FlexTensor,
+        shape: [usize; 4],
+        params: PoolParams,
+    ) -> FlexTensor {
+        let (grad, indices) = (values(&grad), values(&indices));
+        let g = pool_geometry(shape, params);
+        let arg: Vec<u32> = indices
+            .as_slice::<i32>()
+            .unwrap_or(&[])
+            .iter()
+            .map(|a| *a as u32)
+            .collect();
+        tensor(pool::backward(slice(&grad), &arg, &g), shape.to_vec())
+    }
 }
 
 #[derive(Debug)]
 struct Conv2dBackward;
 
-impl<B: AviaryConvBackend> Backward<B, 3> for Conv2dBackward {
+impl<B: AviaryBackend> Backward<B, 3> for Conv2dBackward {
     type State = (NodeId, NodeId, ConvParams);
 
     fn backward(
@@ -225,7 +281,7 @@ impl<B: AviaryConvBackend> Backward<B, 3> for Conv2dBackward {
 #[derive(Debug)]
 struct ConvTranspose2dBackward;
 
-impl<B: AviaryConvBackend> Backward<B, 3> for ConvTranspose2dBackward {
+impl<B: AviaryBackend> Backward<B, 3> for ConvTranspose2dBackward {
     type State = (NodeId, NodeId, ConvParams);
 
     fn backward(
@@ -258,7 +314,31 @@ impl<B: AviaryConvBackend> Backward<B, 3> for ConvTranspose2dBackward {
     }
 }
 
-impl<B: AviaryConvBackend, C: CheckpointStrategy> AviaryConvBackend for Autodiff<B, C> {
+#[derive(Debug)]
+struct MaxPool2dBackward;
+
+impl<B: AviaryBackend> Backward<B, 1> for MaxPool2dBackward {
+    type State = (IntTensor<B>, [usize; 4], PoolParams);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (indices, shape, params) = ops.state;
+        if let Some(n) = node_x {
+            grads.register::<B>(
+                n.id,
+                B::aviary_max_pool2d_backward(grad, indices, shape, params),
+            );
+        }
+    }
+}
+
+impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
     fn aviary_conv2d(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -345,6 +425,39 @@ impl<B: AviaryConvBackend, C: CheckpointStrategy> AviaryConvBackend for Autodiff
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
         unimplemented!("second-order gradients of aviary_conv_transpose2d")
     }
+
+    fn aviary_max_pool2d(
+        x: FloatTensor<Self>,
+        params: PoolParams,
+    ) -> (FloatTensor<Self>, IntTensor<Self>) {
+        let shape = {
+            let s = x.primitive().shape();
+            [s[0], s[1], s[2], s[3]]
+        };
+        match MaxPool2dBackward
+            .prepare::<C>([x.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (out, indices) = B::aviary_max_pool2d(x.into_primitive(), params);
+                (prep.finish((indices.clone(), shape, params), out), indices)
+            }
+            OpsKind::UnTracked(prep) => {
+                let (out, indices) = B::aviary_max_pool2d(x.into_primitive(), params);
+                (prep.finish(out), indices)
+            }
+        }
+    }
+
+    fn aviary_max_pool2d_backward(
+        _grad: FloatTensor<Self>,
+        _indices: IntTensor<Self>,
+        _shape: [usize; 4],
+        _params: PoolParams,
+    ) -> FloatTensor<Self> {
+        unimplemented!("second-order gradients of aviary_max_pool2d")
+    }
 }
 
 fn on_flex(t: &Tensor<4>) -> bool {
@@ -401,6 +514,22 @@ pub fn conv_transpose2d(
             weight,
             Some(bias),
             ConvTransposeOptions::new(stride, padding, padding_out, dilation, 1),
+        )
+    }
+}
+
+/// Max pooling with aviary's kernel on the CPU backend, burn's elsewhere.
+pub fn max_pool2d(x: Tensor<4>, params: PoolParams) -> Tensor<4> {
+    if on_flex(&x) {
+        let (out, _) = Dispatch::aviary_max_pool2d(x.into_dispatch(), params);
+        Tensor::from_dispatch(out)
+    } else {
+        let [kernel, stride, padding] = params;
+        burn::tensor::module::max_pool2d(
+            x,
+            MaxPoolOptions::new(kernel)
+                .with_stride(stride)
+                .with_padding(padding),
         )
     }
 }

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use aviary_proto::FieldError;
 
 use crate::bins::LOGITS;
-use crate::layers::conv2d;
+use crate::layers::{conv2d, max_pool2d};
 
 /// Architecture parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -166,7 +166,7 @@ pub struct ResNet8 {
 impl ResNet8 {
     /// `[B, C, H, W]` images to `[B, 1800]` logits.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let x = self.pool.forward(conv2d(&self.stem, x));
+        let x = max_pool2d(&self.pool, conv2d(&self.stem, x));
         let x = self.block2.forward(self.block1.forward(x));
         let x = relu(x).flatten::<2>(1, 3);
         self.head.forward(relu(self.fc.forward(x)))

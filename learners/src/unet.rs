@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use aviary_proto::FieldError;
 
-use crate::layers::{conv_transpose2d, conv2d};
+use crate::layers::{conv_transpose2d, conv2d, max_pool2d};
 
 /// Architecture parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -134,8 +134,8 @@ impl UNet {
     /// `[B, 3, H, W]` images to `[B, 1, H, W]` mask logits.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let e1 = self.enc1.forward(x);
-        let e2 = self.enc2.forward(self.pool.forward(e1.clone()));
-        let m = self.mid.forward(self.pool.forward(e2.clone()));
+        let e2 = self.enc2.forward(max_pool2d(&self.pool, e1.clone()));
+        let m = self.mid.forward(max_pool2d(&self.pool, e2.clone()));
         let d2 = self
             .dec2
             .forward(Tensor::cat(vec![conv_transpose2d(&self.up2, m), e2], 1));

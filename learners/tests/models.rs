@@ -196,3 +196,40 @@ fn aviary_convolutions_agree_with_burn() {
             burn::tensor::Tolerance::absolute(1e-2),
         );
 }
+
+/// aviary's max-pool kernel gives burn's outputs and input gradients, padded or not.
+#[test]
+fn aviary_max_pool_agrees_with_burn() {
+    use aviary_learners::layers;
+    use burn::nn::PaddingConfig2d;
+    use burn::nn::pool::MaxPool2dConfig;
+    let device = Device::flex().autodiff();
+    let cases = [
+        ([2, 3, 13, 11], [3, 3], [2, 2], 1usize),
+        ([1, 4, 8, 8], [2, 2], [2, 2], 0),
+        ([2, 2, 7, 9], [3, 3], [1, 1], 1),
+    ];
+    for (shape, k, s, p) in cases {
+        let pool = MaxPool2dConfig::new(k)
+            .with_strides(s)
+            .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+            .init();
+        let n: usize = shape.iter().product();
+        // Values in [-1, 0): a zero-padded pool would wrongly pick the padding.
+        let data: Vec<f32> = rand_data(n, 21).into_iter().map(|v| v - 1.0).collect();
+        let xd = TensorData::new(data, shape);
+        let x1 = Tensor::<4>::from_data(xd.clone(), &device).require_grad();
+        let x2 = Tensor::<4>::from_data(xd, &device).require_grad();
+        let ours = layers::max_pool2d(&pool, x1.clone());
+        let theirs = pool.forward(x2.clone());
+        assert_eq!(ours.dims(), theirs.dims());
+        ours.to_data()
+            .assert_approx_eq::<f32>(&theirs.to_data(), burn::tensor::Tolerance::absolute(1e-6));
+        let g1 = (ours.clone() * ours).sum().backward();
+        let g2 = (theirs.clone() * theirs).sum().backward();
+        x1.grad(&g1).unwrap().to_data().assert_approx_eq::<f32>(
+            &x2.grad(&g2).unwrap().to_data(),
+            burn::tensor::Tolerance::absolute(1e-5),
+        );
+    }
+}

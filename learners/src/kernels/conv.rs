@@ -112,6 +112,18 @@ impl ConvGeometry {
 
 thread_local! {
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    static PHASES: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Like [`with_scratch`] with a second buffer (for strided inputs split into phases).
+fn with_phase_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    PHASES.with(|s| {
+        let mut buf = s.borrow_mut();
+        if buf.len() < len {
+            buf.resize(len, 0.0);
+        }
+        f(&mut buf[..len])
+    })
 }
 
 /// Runs `f` on this thread's scratch buffer of at least `len` elements (reused across calls:
@@ -126,50 +138,72 @@ fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
     })
 }
 
-/// Valid output columns `[lo, hi)` of a kernel tap at offset `off = j * d - p` with stride 1.
-fn valid_span(off: isize, w: usize, ow: usize) -> (usize, usize) {
-    let lo = (-off).clamp(0, ow as isize) as usize;
-    let hi = (w as isize - off).clamp(lo as isize, ow as isize) as usize;
+/// Valid output columns `[lo, hi)` of a kernel tap at offset `off = j * d - p` with stride
+/// `s`: those with `0 <= ox * s + off < w`.
+fn valid_span(off: isize, s: usize, w: usize, ow: usize) -> (usize, usize) {
+    let s = s as isize;
+    let lo = (-off + s - 1).div_euclid(s).clamp(0, ow as isize) as usize;
+    let hi = (w as isize - off + s - 1)
+        .div_euclid(s)
+        .clamp(lo as isize, ow as isize) as usize;
     (lo, hi)
 }
 
 /// Writes the im2col matrix (`k x n`, row-major) of one image.
+///
+/// With a horizontal stride `s > 1` the input is first split into `s` column phases (phase
+/// `p` holds columns `p, p + s, ...`), so every kernel tap copies contiguous runs instead of
+/// gathering every `s`-th element.
 fn im2col(x: &[f32], g: &ConvGeometry, cols: &mut [f32]) {
+    let [_, sx] = g.stride;
+    if sx == 1 {
+        return im2col_phased(x, g, cols, g.w, 1);
+    }
+    let pw = g.w.div_ceil(sx);
+    with_phase_scratch(g.cin * g.h * sx * pw, |phases| {
+        for (plane, out) in x
+            .chunks_exact(g.h * g.w)
+            .zip(phases.chunks_exact_mut(g.h * sx * pw))
+        {
+            for (row, dst) in plane.chunks_exact(g.w).zip(out.chunks_exact_mut(sx * pw)) {
+                for (ix, v) in row.iter().enumerate() {
+                    dst[(ix % sx) * pw + ix / sx] = *v;
+                }
+            }
+        }
+        im2col_phased(phases, g, cols, pw, sx);
+    });
+}
+
+/// im2col from an input whose rows are stored as `phases` runs of `pw` elements (the column
+/// phases of a stride-`phases` convolution; `phases = 1` is the plain layout).
+fn im2col_phased(x: &[f32], g: &ConvGeometry, cols: &mut [f32], pw: usize, phases: usize) {
     let n = g.n();
     let [sy, sx] = g.stride;
     let [py, px] = g.padding;
     let [dy, dx] = g.dilation;
+    let row_len = pw * phases;
     for c in 0..g.cin {
-        let xc = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+        let xc = &x[c * g.h * row_len..(c + 1) * g.h * row_len];
         for i in 0..g.kh {
             for j in 0..g.kw {
                 let row = &mut cols[((c * g.kh + i) * g.kw + j) * n..][..n];
                 let off = (j * dx) as isize - px as isize;
+                let (lo, hi) = valid_span(off, sx, g.w, g.ow);
+                // Input column of output column `lo`, and where it sits in the phased row.
+                let ix = (lo as isize * sx as isize + off).max(0) as usize;
+                let start = (ix % sx) * pw + ix / sx;
                 for oy in 0..g.oh {
                     let dst = &mut row[oy * g.ow..(oy + 1) * g.ow];
                     let iy = (oy * sy + i * dy) as isize - py as isize;
-                    if iy < 0 || iy >= g.h as isize {
+                    if iy < 0 || iy >= g.h as isize || hi == lo {
                         dst.fill(0.0);
                         continue;
                     }
-                    let src = &xc[iy as usize * g.w..(iy as usize + 1) * g.w];
-                    if sx == 1 {
-                        let (lo, hi) = valid_span(off, g.w, g.ow);
-                        dst[..lo].fill(0.0);
-                        dst[lo..hi].copy_from_slice(
-                            &src[(lo as isize + off) as usize..(hi as isize + off) as usize],
-                        );
-                        dst[hi..].fill(0.0);
-                    } else {
-                        for (ox, d) in dst.iter_mut().enumerate() {
-                            let ix = (ox * sx) as isize + off;
-                            *d = if ix >= 0 && ix < g.w as isize {
-                                src[ix as usize]
-                            } else {
-                                0.0
-                            };
-                        }
-                    }
+                    let src = &xc[iy as usize * row_len..(iy as usize + 1) * row_len];
+                    dst[..lo].fill(0.0);
+                    dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+                    dst[hi..].fill(0.0);
                 }
             }
         }
@@ -189,26 +223,25 @@ fn col2im(cols: &[f32], g: &ConvGeometry, dx: &mut [f32]) {
             for j in 0..g.kw {
                 let row = &cols[((c * g.kh + i) * g.kw + j) * n..][..n];
                 let off = (j * ddx) as isize - px as isize;
+                let (lo, hi) = valid_span(off, sx, g.w, g.ow);
+                if hi == lo {
+                    continue;
+                }
+                let first = (lo as isize * sx as isize + off) as usize;
                 for oy in 0..g.oh {
                     let iy = (oy * sy + i * dy) as isize - py as isize;
                     if iy < 0 || iy >= g.h as isize {
                         continue;
                     }
-                    let src = &row[oy * g.ow..(oy + 1) * g.ow];
+                    let src = &row[oy * g.ow + lo..oy * g.ow + hi];
                     let dst = &mut xc[iy as usize * g.w..(iy as usize + 1) * g.w];
                     if sx == 1 {
-                        let (lo, hi) = valid_span(off, g.w, g.ow);
-                        let d =
-                            &mut dst[(lo as isize + off) as usize..(hi as isize + off) as usize];
-                        for (a, b) in d.iter_mut().zip(&src[lo..hi]) {
+                        for (a, b) in dst[first..first + (hi - lo)].iter_mut().zip(src) {
                             *a += b;
                         }
                     } else {
-                        for (ox, s) in src.iter().enumerate() {
-                            let ix = (ox * sx) as isize + off;
-                            if ix >= 0 && ix < g.w as isize {
-                                dst[ix as usize] += s;
-                            }
+                        for (a, b) in dst[first..].iter_mut().step_by(sx).zip(src) {
+                            *a += b;
                         }
                     }
                 }

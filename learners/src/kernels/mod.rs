@@ -10,3 +10,4 @@
 
 pub mod conv;
 mod gemm;
+pub mod pool;
