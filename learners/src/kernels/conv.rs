@@ -166,13 +166,32 @@ fn im2col(x: &[f32], g: &ConvGeometry, cols: &mut [f32]) {
             .zip(phases.chunks_exact_mut(g.h * sx * pw))
         {
             for (row, dst) in plane.chunks_exact(g.w).zip(out.chunks_exact_mut(sx * pw)) {
-                for (ix, v) in row.iter().enumerate() {
-                    dst[(ix % sx) * pw + ix / sx] = *v;
-                }
+                split_phases(row, dst, sx, pw);
             }
         }
         im2col_phased(phases, g, cols, pw, sx);
     });
+}
+
+/// Splits one input row into `sx` column phases of `pw` elements each (phase `p` holds
+/// columns `p, p + sx, ...`). No integer division per element: it dominated im2col's time.
+fn split_phases(row: &[f32], dst: &mut [f32], sx: usize, pw: usize) {
+    if sx == 2 {
+        let (even, odd) = dst.split_at_mut(pw);
+        for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+            *e = pair[0];
+            *o = pair[1];
+        }
+        if row.len() % 2 == 1 {
+            even[pw - 1] = row[row.len() - 1];
+        }
+        return;
+    }
+    for (p, phase) in dst.chunks_exact_mut(pw).enumerate() {
+        for (d, v) in phase.iter_mut().zip(row.iter().skip(p).step_by(sx)) {
+            *d = *v;
+        }
+    }
 }
 
 /// im2col from an input whose rows are stored as `phases` runs of `pw` elements (the column
@@ -415,6 +434,7 @@ mod tests {
             mk([2, 6, 8, 8], [4, 6, 1, 1], [2, 2], [0, 0], [1, 1]),
             mk([2, 6, 5, 6], [4, 6, 1, 1], [1, 1], [0, 0], [1, 1]),
             mk([1, 2, 9, 9], [2, 2, 3, 3], [1, 2], [2, 1], [2, 1]),
+            mk([1, 2, 8, 10], [3, 2, 3, 3], [3, 3], [1, 1], [1, 1]),
         ]
     }
 

@@ -85,11 +85,12 @@ pub fn forward(x: &[f32], g: &PoolGeometry) -> (Vec<f32>, Vec<u32>) {
                         let row = &xp[y * g.w..(y + 1) * g.w];
                         for xi in xs.clone() {
                             // `>` keeps the first maximum; NaN wins so it propagates.
+                            // Selects rather than branches: the winner is data-dependent and
+                            // mispredicted branches cost more than the comparisons.
                             let v = row[xi];
-                            if v > best || v.is_nan() {
-                                best = v;
-                                at = y * g.w + xi;
-                            }
+                            let better = v > best || v.is_nan();
+                            best = if better { v } else { best };
+                            at = if better { y * g.w + xi } else { at };
                         }
                     }
                     o[oy * g.ow + ox] = best;
