@@ -342,20 +342,14 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
         .par_chunks(g.input_len())
         .zip(grad.par_chunks(g.output_len()))
         .fold(zero, |(mut dwt, mut db), (xb, gb)| {
-            with_scratch(k * n + n * cout, |buf| {
-                let (cols, gt) = buf.split_at_mut(k * n);
-                for (co, row) in gb.chunks_exact(n).enumerate() {
-                    for (nn, v) in row.iter().enumerate() {
-                        gt[nn * cout + co] = *v;
-                    }
-                }
+            with_scratch(k * n, |cols| {
                 let lhs = if g.pointwise() {
                     Mat::rows(xb, k, n)
                 } else {
                     im2col(xb, g, cols);
                     Mat::rows(cols, k, n)
                 };
-                matmul(&mut dwt, lhs, Mat::rows(gt, n, cout), true);
+                matmul(&mut dwt, lhs, Mat::transposed(gb, n, cout), true);
             });
             for (d, row) in db.iter_mut().zip(gb.chunks_exact(n)) {
                 *d += row.iter().sum::<f32>();
