@@ -13,6 +13,20 @@ use aviary_learners::losses::{bce_with_logits, binned_cross_entropy};
 use aviary_learners::resnet8::ResNet8Config;
 use aviary_learners::unet::UNetConfig;
 
+/// Pseudo-random inputs in [0, 1): constant inputs make every max-pool and ReLU decision the
+/// same and flatter the timings.
+fn noise(n: usize) -> Vec<f32> {
+    let mut s = 0x9E37_79B9_7F4A_7C15u64;
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 40) as f32) / (1u64 << 24) as f32
+        })
+        .collect()
+}
+
 /// Step timings.
 #[derive(Default)]
 struct Timings {
@@ -68,7 +82,7 @@ fn main() {
         let mut model = cfg.init(&device);
         let (h, w) = (cfg.height, cfg.width);
         let x = Tensor::<4>::from_data(
-            TensorData::new(vec![0.5f32; 32 * 4 * h * w], [32, 4, h, w]),
+            TensorData::new(noise(32 * 4 * h * w), [32, 4, h, w]),
             &device,
         );
         let y =
@@ -86,7 +100,7 @@ fn main() {
     } else {
         let mut model = UNetConfig::default().init(&device);
         let x = Tensor::<4>::from_data(
-            TensorData::new(vec![0.5f32; 16 * 3 * 64 * 64], [16, 3, 64, 64]),
+            TensorData::new(noise(16 * 3 * 64 * 64), [16, 3, 64, 64]),
             &device,
         );
         let y = Tensor::<4>::from_data(

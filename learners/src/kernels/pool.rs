@@ -71,34 +71,112 @@ pub fn forward(x: &[f32], g: &PoolGeometry) -> (Vec<f32>, Vec<u32>) {
     out.par_chunks_mut(plane_out)
         .zip(arg.par_chunks_mut(plane_out))
         .zip(x.par_chunks(plane_in))
-        .for_each(|((o, a), xp)| {
-            for oy in 0..g.oh {
-                let y0 = (oy * g.stride[0]) as isize - g.padding[0] as isize;
-                let ys =
-                    y0.max(0) as usize..((y0 + g.kernel[0] as isize).min(g.h as isize)) as usize;
-                for ox in 0..g.ow {
-                    let x0 = (ox * g.stride[1]) as isize - g.padding[1] as isize;
-                    let xs = x0.max(0) as usize
-                        ..((x0 + g.kernel[1] as isize).min(g.w as isize)) as usize;
-                    let (mut best, mut at) = (f32::NEG_INFINITY, ys.start * g.w + xs.start);
-                    for y in ys.clone() {
-                        let row = &xp[y * g.w..(y + 1) * g.w];
-                        for xi in xs.clone() {
-                            // `>` keeps the first maximum; NaN wins so it propagates.
-                            // Selects rather than branches: the winner is data-dependent and
-                            // mispredicted branches cost more than the comparisons.
-                            let v = row[xi];
-                            let better = v > best || v.is_nan();
-                            best = if better { v } else { best };
-                            at = if better { y * g.w + xi } else { at };
-                        }
-                    }
-                    o[oy * g.ow + ox] = best;
-                    a[oy * g.ow + ox] = at as u32;
-                }
-            }
+        .with_min_len(8)
+        .for_each_with(Vec::new(), |phased, ((o, a), xp)| {
+            pool_plane(xp, o, a, g, phased)
         });
     (out, arg)
+}
+
+/// Output columns `[lo, hi)` whose tap at column offset `off` lands inside a row of `w`, and
+/// where the input column of output `lo` sits in the row split into `sx` phases of `pw`.
+fn tap_span(off: isize, sx: usize, w: usize, ow: usize, pw: usize) -> (usize, usize, usize) {
+    let lo = ((-off).max(0) as usize).div_ceil(sx).min(ow);
+    let hi = ((w as isize - off).max(0) as usize)
+        .div_ceil(sx)
+        .clamp(lo, ow);
+    let ix = ((lo * sx) as isize + off).max(0) as usize;
+    (lo, hi, (ix % sx) * pw + ix / sx)
+}
+
+/// Pools one plane in two branch-free passes per output row: the window maxima, then each
+/// window's first tap equal to its maximum (window order: rows, then columns). Rows are first
+/// split into column phases (as for strided convolution) so that every tap reads a contiguous
+/// run, and taps are the outer loops, so the inner loops vectorise. (A window-at-a-time scan
+/// with compare-and-branch was mispredicted on real data and ran at ~4 ns per tap.) A plane
+/// holding NaN takes [`pool_plane_nan`] so NaN propagates.
+fn pool_plane(xp: &[f32], o: &mut [f32], a: &mut [u32], g: &PoolGeometry, phased: &mut Vec<f32>) {
+    // A fold, not `any`: without the early exit the scan vectorises.
+    if xp.iter().fold(false, |nan, v| nan | v.is_nan()) {
+        return pool_plane_nan(xp, o, a, g);
+    }
+    const NONE: u32 = u32::MAX;
+    let [kh, kw] = g.kernel;
+    let [sy, sx] = g.stride;
+    let [py, px] = g.padding;
+    let pw = g.w.div_ceil(sx);
+    phased.clear();
+    phased.resize(g.h * sx * pw, 0.0);
+    for (row, dst) in xp.chunks_exact(g.w).zip(phased.chunks_exact_mut(sx * pw)) {
+        for (p, phase) in dst.chunks_exact_mut(pw).enumerate() {
+            for (d, v) in phase.iter_mut().zip(row.iter().skip(p).step_by(sx)) {
+                *d = *v;
+            }
+        }
+    }
+    let spans: Vec<(usize, usize, usize)> = (0..kw)
+        .map(|j| tap_span(j as isize - px as isize, sx, g.w, g.ow, pw))
+        .collect();
+    for oy in 0..g.oh {
+        let best = &mut o[oy * g.ow..(oy + 1) * g.ow];
+        let at = &mut a[oy * g.ow..(oy + 1) * g.ow];
+        best.fill(f32::NEG_INFINITY);
+        at.fill(NONE);
+        let rows = (0..kh).filter_map(|i| {
+            let iy = (oy * sy + i) as isize - py as isize;
+            (iy >= 0 && iy < g.h as isize).then_some(iy as usize)
+        });
+        for iy in rows.clone() {
+            let row = &phased[iy * sx * pw..(iy + 1) * sx * pw];
+            for &(lo, hi, start) in &spans {
+                for (b, &v) in best[lo..hi].iter_mut().zip(&row[start..]) {
+                    *b = b.max(v);
+                }
+            }
+        }
+        for iy in rows {
+            let row = &phased[iy * sx * pw..(iy + 1) * sx * pw];
+            for (j, &(lo, hi, start)) in spans.iter().enumerate() {
+                // Plane index of output `lo`'s tap; each later output is `sx` further on.
+                let first = (iy * g.w) as isize + (lo * sx) as isize + j as isize - px as isize;
+                for (k, ((a, &b), &v)) in at[lo..hi]
+                    .iter_mut()
+                    .zip(&best[lo..hi])
+                    .zip(&row[start..])
+                    .enumerate()
+                {
+                    // All ones where this tap is the first maximum, else zero.
+                    let hit = (u32::from(*a == NONE) & u32::from(v == b)).wrapping_neg();
+                    let index = (first + (k * sx) as isize) as u32;
+                    *a ^= (*a ^ index) & hit;
+                }
+            }
+        }
+    }
+}
+
+/// [`pool_plane`] for planes holding NaN: one scan per window, NaN wins.
+fn pool_plane_nan(xp: &[f32], o: &mut [f32], a: &mut [u32], g: &PoolGeometry) {
+    for oy in 0..g.oh {
+        let y0 = (oy * g.stride[0]) as isize - g.padding[0] as isize;
+        let ys = y0.max(0) as usize..((y0 + g.kernel[0] as isize).min(g.h as isize)) as usize;
+        for ox in 0..g.ow {
+            let x0 = (ox * g.stride[1]) as isize - g.padding[1] as isize;
+            let xs = x0.max(0) as usize..((x0 + g.kernel[1] as isize).min(g.w as isize)) as usize;
+            let (mut best, mut at) = (f32::NEG_INFINITY, ys.start * g.w + xs.start);
+            for y in ys.clone() {
+                for xi in xs.clone() {
+                    let v = xp[y * g.w + xi];
+                    if v > best || (v.is_nan() && !best.is_nan()) {
+                        best = v;
+                        at = y * g.w + xi;
+                    }
+                }
+            }
+            o[oy * g.ow + ox] = best;
+            a[oy * g.ow + ox] = at as u32;
+        }
+    }
 }
 
 /// Gradient of max pooling: each output gradient added to its window's winning input.
