@@ -35,6 +35,9 @@ pub enum VisionError {
     /// Rendering failed.
     #[error(transparent)]
     Render(#[from] RenderError),
+    /// A policy broke its contract (e.g. returned the wrong number of commands).
+    #[error("policy: {0}")]
+    Policy(String),
 }
 
 impl Episode {
@@ -49,6 +52,14 @@ impl Episode {
 pub trait ImagePolicy: Send {
     /// The command for `episode`, seeing `frame`.
     fn act(&mut self, episode: &Episode, frame: &Frame) -> Command;
+}
+
+/// Chooses commands for many episodes at once (so a network can run one batch per step).
+pub trait BatchImagePolicy {
+    /// One command per entry: `episodes[i]` (index `ids[i]` among the batch's episodes) sees
+    /// `frames[i]`. Only episodes still flying are passed.
+    fn act_batch(&mut self, ids: &[usize], episodes: &[&Episode], frames: &[Frame])
+    -> Vec<Command>;
 }
 
 /// Episodes stepped in lock step with a rendered frame per episode per step.
@@ -122,6 +133,54 @@ impl ImageEpisodes {
                 .try_for_each(|(e, c)| e.step(c).map(|_| ()))?;
         }
         Ok(())
+    }
+
+    /// Runs until every episode ends, rendering only the episodes still flying and asking
+    /// `policy` for all their commands at once.
+    pub fn run_batched(
+        &mut self,
+        renderer: &mut Renderer,
+        policy: &mut dyn BatchImagePolicy,
+    ) -> Result<(), VisionError> {
+        loop {
+            let active: Vec<usize> = (0..self.episodes.len())
+                .filter(|&i| self.episodes[i].outcome().is_none())
+                .collect();
+            if active.is_empty() {
+                return Ok(());
+            }
+            let views: Vec<ViewRequest<'_>> = active
+                .iter()
+                .map(|&i| ViewRequest {
+                    scene: &self.scenes[i],
+                    camera: self.episodes[i].camera(self.config.intrinsics, &self.config.mount),
+                })
+                .collect();
+            let frames = renderer.render(&views)?;
+            let refs: Vec<&Episode> = active.iter().map(|&i| &self.episodes[i]).collect();
+            let commands = policy.act_batch(&active, &refs, &frames);
+            if commands.len() != active.len() {
+                return Err(VisionError::Policy(format!(
+                    "{} commands for {} episodes",
+                    commands.len(),
+                    active.len()
+                )));
+            }
+            let mut flying: Vec<&mut Episode> = self
+                .episodes
+                .iter_mut()
+                .filter(|e| e.outcome().is_none())
+                .collect();
+            flying
+                .par_iter_mut()
+                .zip(commands.par_iter())
+                .try_for_each(|(e, c)| e.step(c).map(|_| ()))?;
+        }
+    }
+
+    /// The scene of episode `i` (object classes, lighting).
+    pub fn scene(&self, i: usize) -> Option<&Scene> {
+        self.scenes.get(i)
     }
 
     /// Like [`ImageEpisodes::run`], but double-buffered: while one half of the episodes

@@ -53,11 +53,26 @@ pub fn plan(
     teacher_problem(orchard, position, velocity, yaw, drone_radius).map(|p| solve(&p, params, t0))
 }
 
+/// Distance of the no-fruit expert's orbit outside the canopy, metres.
+pub const ORBIT_CLEARANCE_M: f64 = 0.7;
+
 /// One slow orbit around the target tree, facing it, at the current height: the no-fruit
 /// expert.
 pub fn orbit(orchard: &Orchard, t0: f64, position: DVec3, speed: f64) -> Reference {
+    orbit_at(orchard, t0, position, speed, ORBIT_CLEARANCE_M)
+}
+
+/// A counter-clockwise orbit (seen from above) around the target tree, facing it, at the
+/// current height, `clearance` metres outside the leafy canopy, at `speed` m/s.
+pub fn orbit_at(
+    orchard: &Orchard,
+    t0: f64,
+    position: DVec3,
+    speed: f64,
+    clearance: f64,
+) -> Reference {
     let c = orchard.target().base;
-    let r = orchard.config.canopy_radius_m + 0.7;
+    let r = orchard.config.canopy_radius_m + clearance;
     let th0 = (position.y - c.y).atan2(position.x - c.x);
     let start_r = (position.truncate() - c).length();
     let knots_n = 64;
