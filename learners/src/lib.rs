@@ -10,6 +10,7 @@ pub mod kernels;
 pub mod layers;
 pub mod losses;
 pub mod ops;
+pub mod orchard;
 pub mod resnet8;
 pub mod unet;
 
@@ -32,6 +33,17 @@ pub enum LearnError {
         /// What is wrong.
         problem: String,
     },
+    /// A dataset file is missing, corrupt or of another format.
+    #[error("dataset {path}: {problem}")]
+    Data {
+        /// The file or directory.
+        path: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The simulator or renderer failed.
+    #[error("simulator: {0}")]
+    Sim(String),
     /// Invalid input data or configuration.
     #[error(transparent)]
     Invalid(#[from] aviary_proto::FieldError),

@@ -3,9 +3,11 @@
 mod ar_dataset;
 mod bench;
 mod episode;
+mod eval;
 mod instructions;
 mod metrics;
 mod render;
+mod train;
 
 use std::process::ExitCode;
 
@@ -34,6 +36,10 @@ enum Command {
     Instructions(instructions::InstructionsArgs),
     /// Measure throughput.
     Bench(bench::BenchArgs),
+    /// Train a policy (`aviary train orchard --config FILE.json --out DIR`).
+    Train(train::TrainArgs),
+    /// Evaluate a trained policy (`aviary eval orchard --checkpoint DIR`).
+    Eval(eval::EvalArgs),
 }
 
 /// An error the user can fix: printed as `error: <field>: <problem>`, exit code 2.
@@ -63,6 +69,19 @@ pub fn sim_error(e: aviary_sim::SimError) -> anyhow::Error {
     }
 }
 
+/// Maps a learner error to a usage error when the user's input caused it (a bad config, a
+/// corrupt or foreign checkpoint or dataset).
+pub fn learn_error(e: aviary_learners::LearnError) -> anyhow::Error {
+    use aviary_learners::LearnError as L;
+    match e {
+        L::Invalid(f) => UsageError::from(f).into(),
+        e @ (L::Checkpoint { .. } | L::Data { .. } | L::Device(_)) => {
+            UsageError(e.to_string()).into()
+        }
+        other => other.into(),
+    }
+}
+
 /// Parses arguments, runs the command and maps errors to exit codes.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -73,6 +92,8 @@ pub fn main() -> ExitCode {
         Command::Render(a) => render::run(a),
         Command::ArDataset(a) => ar_dataset::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Eval(a) => eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

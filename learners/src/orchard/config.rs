@@ -1,0 +1,467 @@
+//! The orchard learner's configuration (`aviary train orchard --config FILE.json`): every
+//! field has a default, so `{}` is the documented default run (see `examples/orchard.json`).
+
+use aviary_proto::{FieldError, OrchardScenario};
+use aviary_sim::episode::vision::VisionConfig;
+use aviary_sim::experts::SearchingTeacherParams;
+use serde::{Deserialize, Serialize};
+
+use crate::bins::BinRanges;
+use crate::resnet8::ResNet8Config;
+use crate::unet::UNetConfig;
+
+use super::sample::ImageSize;
+
+/// Everything a training run needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OrchardTrainConfig {
+    /// Seed of the whole run (episode seeds, shuffling, initial weights).
+    pub seed: u64,
+    /// Camera and scene randomisation of every episode (rendered at 128x96 by default).
+    pub vision: VisionConfig,
+    /// Rendered frames are box-downsampled by this factor for the networks (2: 64x48).
+    pub downsample: usize,
+    /// Teacher demonstrations.
+    pub teacher: TeacherDataConfig,
+    /// The fruit segmenter.
+    pub segmenter: SegmenterConfig,
+    /// The waypoint classifier trained by imitation.
+    pub student: StudentConfig,
+    /// DAgger after imitation.
+    pub dagger: DaggerConfig,
+    /// The closed-loop policy's failsafes.
+    pub policy: ClosedLoopConfig,
+    /// The evaluation at the end.
+    pub eval: EvalConfig,
+}
+
+impl Default for OrchardTrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            vision: VisionConfig::default(),
+            downsample: 2,
+            teacher: TeacherDataConfig::default(),
+            segmenter: SegmenterConfig::default(),
+            student: StudentConfig::default(),
+            dagger: DaggerConfig::default(),
+            policy: ClosedLoopConfig::default(),
+            eval: EvalConfig::default(),
+        }
+    }
+}
+
+/// Mix of orchard scenarios, as relative weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioMix {
+    /// Weight of `head-on` episodes (fruit visible from the start).
+    pub head_on: f64,
+    /// Weight of `hidden` episodes (fruit occluded or behind the tree at the start).
+    pub hidden: f64,
+    /// Weight of `no-fruit` episodes (the search behaviour).
+    pub no_fruit: f64,
+}
+
+impl Default for ScenarioMix {
+    fn default() -> Self {
+        Self {
+            head_on: 0.45,
+            hidden: 0.45,
+            no_fruit: 0.1,
+        }
+    }
+}
+
+impl ScenarioMix {
+    /// The scenario of episode `i` of `n`: deterministic proportions, interleaved.
+    pub fn scenario(&self, i: usize) -> OrchardScenario {
+        let total = self.head_on + self.hidden + self.no_fruit;
+        // A low-discrepancy position in [0, 1) so any prefix of episodes follows the mix.
+        let u = ((i as f64 + 0.5) * 0.618_033_988_749_895).fract() * total;
+        if u < self.head_on {
+            OrchardScenario::HeadOn
+        } else if u < self.head_on + self.hidden {
+            OrchardScenario::Hidden
+        } else {
+            OrchardScenario::NoFruit
+        }
+    }
+
+    fn validate(&self, field: &str) -> Result<(), FieldError> {
+        let w = [self.head_on, self.hidden, self.no_fruit];
+        if w.iter().any(|v| !v.is_finite() || *v < 0.0) || w.iter().sum::<f64>() <= 0.0 {
+            return Err(FieldError::new(
+                field,
+                "weights must be non-negative and not all zero",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Teacher demonstrations (the thesis: 300 trajectories x 500 steps).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TeacherDataConfig {
+    /// Episodes flown by the teacher.
+    pub episodes: usize,
+    /// Scenario mix of those episodes.
+    pub scenarios: ScenarioMix,
+    /// Record every n-th action step (one step is 0.1 s).
+    pub record_every: usize,
+    /// Episodes rendered per batch.
+    pub batch: usize,
+    /// The searching teacher.
+    pub teacher: SearchingTeacherParams,
+}
+
+impl Default for TeacherDataConfig {
+    fn default() -> Self {
+        Self {
+            episodes: 300,
+            scenarios: ScenarioMix::default(),
+            record_every: 1,
+            batch: 64,
+            teacher: SearchingTeacherParams::default(),
+        }
+    }
+}
+
+/// Segmenter training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SegmenterConfig {
+    /// The U-Net (its input size must be the rendered frame size).
+    pub model: UNetConfig,
+    /// Optimizer steps.
+    pub steps: usize,
+    /// Samples per step.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Weight of the Dice term added to the BCE loss.
+    pub dice_weight: f64,
+}
+
+impl Default for SegmenterConfig {
+    fn default() -> Self {
+        Self {
+            model: UNetConfig {
+                input_channels: 3,
+                channels: [8, 16, 32],
+                height: 96,
+                width: 128,
+            },
+            steps: 1500,
+            batch: 16,
+            learning_rate: 2e-3,
+            dice_weight: 0.5,
+        }
+    }
+}
+
+/// Imitation of the teacher.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StudentConfig {
+    /// The ResNet8 (its input size must be the downsampled frame size).
+    pub model: ResNet8Config,
+    /// Bin ranges of the 1800 logits.
+    pub bins: BinRanges,
+    /// Optimizer steps of imitation before DAgger.
+    pub steps: usize,
+    /// Samples per step.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Apply mirror augmentation (to samples where the teacher had seen the fruit: mirroring
+    /// the search would teach both orbit directions for the same view).
+    pub mirror: bool,
+    /// Save a resumable checkpoint every n steps.
+    pub checkpoint_every: usize,
+    /// Fraction of teacher episodes held out for validation (cross-entropy, IoU, errors).
+    pub held_out_fraction: f64,
+}
+
+impl Default for StudentConfig {
+    fn default() -> Self {
+        Self {
+            model: ResNet8Config {
+                height: 48,
+                width: 64,
+                ..ResNet8Config::default()
+            },
+            bins: BinRanges::default(),
+            steps: 12_000,
+            batch: 32,
+            learning_rate: 1e-3,
+            mirror: true,
+            checkpoint_every: 1000,
+            held_out_fraction: 0.1,
+        }
+    }
+}
+
+/// Asynchronous DAgger.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaggerConfig {
+    /// Learner steps while the rollout worker flies (0 turns DAgger off).
+    pub learner_steps: usize,
+    /// The learner publishes its weights every n steps.
+    pub publish_every: usize,
+    /// Episodes per rollout round.
+    pub episodes_per_round: usize,
+    /// Scenario mix of the rollouts.
+    pub scenarios: ScenarioMix,
+    /// Initial epsilon, metres (sum over waypoints, REFERENCE.md B).
+    pub epsilon_start_m: f64,
+    /// Final epsilon, metres.
+    pub epsilon_min_m: f64,
+    /// Epsilon is multiplied by this after every round.
+    pub epsilon_decay: f64,
+    /// Record every n-th visited state.
+    pub record_every: usize,
+}
+
+impl Default for DaggerConfig {
+    fn default() -> Self {
+        Self {
+            learner_steps: 6000,
+            publish_every: 250,
+            episodes_per_round: 48,
+            scenarios: ScenarioMix::default(),
+            epsilon_start_m: 0.2,
+            epsilon_min_m: 0.025,
+            epsilon_decay: 0.6,
+            record_every: 1,
+        }
+    }
+}
+
+/// What the policy does when the fruit mask is empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EmptyMaskMode {
+    /// Never override the network.
+    Never,
+    /// Always stop translating and yaw (the thesis's rule as written).
+    Always,
+    /// Only once the fruit has been seen in this episode and then lost (before that, the
+    /// network's learned search flies).
+    AfterSeen,
+}
+
+/// Failsafes of the closed loop (REFERENCE.md B).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClosedLoopConfig {
+    /// Hover when the mask covers more than this fraction of the image (the fruit is closer
+    /// than the pre-grasp pose: about 4x its area there).
+    pub max_mask_fraction: f64,
+    /// A mask with fewer pixels counts as empty.
+    pub min_mask_pixels: usize,
+    /// When the empty-mask failsafe acts.
+    pub empty_mask: EmptyMaskMode,
+    /// Yaw of the empty-mask failsafe per action, degrees (positive = left).
+    pub search_yaw_deg: f64,
+}
+
+impl Default for ClosedLoopConfig {
+    fn default() -> Self {
+        Self {
+            max_mask_fraction: 0.05,
+            min_mask_pixels: 1,
+            empty_mask: EmptyMaskMode::AfterSeen,
+            search_yaw_deg: 10.0,
+        }
+    }
+}
+
+/// The evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Head-on episodes.
+    pub head_on: usize,
+    /// Hidden episodes.
+    pub hidden: usize,
+    /// Episodes without fruit (angular coverage).
+    pub no_fruit: usize,
+    /// Head-on runs per 10% occlusion bin, 0-60% (0 skips the table).
+    pub per_occlusion_bin: usize,
+    /// Episodes rendered per batch.
+    pub batch: usize,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            head_on: 100,
+            hidden: 100,
+            no_fruit: 10,
+            per_occlusion_bin: 25,
+            batch: 64,
+        }
+    }
+}
+
+impl OrchardTrainConfig {
+    /// The rendered image size (the segmenter's input and the stored samples).
+    pub fn render_size(&self) -> ImageSize {
+        ImageSize {
+            width: self.vision.intrinsics.width as usize,
+            height: self.vision.intrinsics.height as usize,
+        }
+    }
+
+    /// The student's input size (the rendered size pooled by `downsample`).
+    pub fn student_size(&self) -> ImageSize {
+        let f = self.downsample.max(1);
+        let r = self.render_size();
+        ImageSize {
+            width: r.width / f,
+            height: r.height / f,
+        }
+    }
+
+    /// Checks the configuration, naming the first bad field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        let f = self.downsample;
+        let (w, h) = (self.vision.intrinsics.width, self.vision.intrinsics.height);
+        if f == 0 || !(w as usize).is_multiple_of(f) || !(h as usize).is_multiple_of(f) {
+            return Err(FieldError::new(
+                "downsample",
+                "must be positive and divide the image size",
+            ));
+        }
+        let full = self.render_size();
+        let size = self.student_size();
+        let s = &self.segmenter.model;
+        s.validate()
+            .map_err(|e| FieldError::new(format!("segmenter.{}", e.field), e.problem))?;
+        if (s.width, s.height, s.input_channels) != (full.width, full.height, 3) {
+            return Err(FieldError::new(
+                "segmenter.model",
+                format!(
+                    "input must be 3x{}x{} (the rendered frame)",
+                    full.height, full.width
+                ),
+            ));
+        }
+        let r = &self.student.model;
+        r.validate()
+            .map_err(|e| FieldError::new(format!("student.{}", e.field), e.problem))?;
+        if (r.width, r.height, r.input_channels) != (size.width, size.height, 4) {
+            return Err(FieldError::new(
+                "student.model",
+                format!(
+                    "input must be 4x{}x{} (downsampled RGB + mask)",
+                    size.height, size.width
+                ),
+            ));
+        }
+        if r.logits != crate::bins::LOGITS {
+            return Err(FieldError::new("student.model.logits", "must be 1800"));
+        }
+        self.student
+            .bins
+            .validate()
+            .map_err(|e| FieldError::new(format!("student.{}", e.field), e.problem))?;
+        self.teacher.scenarios.validate("teacher.scenarios")?;
+        self.dagger.scenarios.validate("dagger.scenarios")?;
+        let positive = [
+            ("teacher.episodes", self.teacher.episodes),
+            ("teacher.record_every", self.teacher.record_every),
+            ("teacher.batch", self.teacher.batch),
+            ("segmenter.batch", self.segmenter.batch),
+            ("student.batch", self.student.batch),
+            ("student.checkpoint_every", self.student.checkpoint_every),
+            ("dagger.publish_every", self.dagger.publish_every),
+            ("dagger.episodes_per_round", self.dagger.episodes_per_round),
+            ("dagger.record_every", self.dagger.record_every),
+            ("eval.batch", self.eval.batch),
+        ];
+        for (field, v) in positive {
+            if v == 0 {
+                return Err(FieldError::new(field, "must be at least 1"));
+            }
+        }
+        let rates = [
+            ("segmenter.learning_rate", self.segmenter.learning_rate),
+            ("student.learning_rate", self.student.learning_rate),
+            ("dagger.epsilon_start_m", self.dagger.epsilon_start_m),
+            ("dagger.epsilon_min_m", self.dagger.epsilon_min_m),
+        ];
+        for (field, v) in rates {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(FieldError::new(field, "must be a positive number"));
+            }
+        }
+        if !(self.dagger.epsilon_decay > 0.0 && self.dagger.epsilon_decay <= 1.0) {
+            return Err(FieldError::new("dagger.epsilon_decay", "must be in (0, 1]"));
+        }
+        if !(0.0..0.9).contains(&self.student.held_out_fraction) {
+            return Err(FieldError::new(
+                "student.held_out_fraction",
+                "must be in [0, 0.9)",
+            ));
+        }
+        if !(self.policy.max_mask_fraction > 0.0 && self.policy.max_mask_fraction <= 1.0) {
+            return Err(FieldError::new(
+                "policy.max_mask_fraction",
+                "must be in (0, 1]",
+            ));
+        }
+        if !self.segmenter.dice_weight.is_finite() || self.segmenter.dice_weight < 0.0 {
+            return Err(FieldError::new(
+                "segmenter.dice_weight",
+                "must be a non-negative number",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_is_valid_and_an_empty_object_parses_to_it() {
+        let c: OrchardTrainConfig = serde_json::from_str("{}").unwrap();
+        assert_eq!(c, OrchardTrainConfig::default());
+        c.validate().unwrap();
+        assert_eq!(
+            c.student_size(),
+            ImageSize {
+                width: 64,
+                height: 48
+            }
+        );
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let mut c = OrchardTrainConfig::default();
+        c.student.model.width = 128;
+        assert_eq!(c.validate().unwrap_err().field, "student.model");
+        let mut c = OrchardTrainConfig::default();
+        c.dagger.epsilon_decay = 1.5;
+        assert_eq!(c.validate().unwrap_err().field, "dagger.epsilon_decay");
+        let e = serde_json::from_str::<OrchardTrainConfig>(r#"{"studnet": {}}"#).unwrap_err();
+        assert!(e.to_string().contains("studnet"));
+    }
+
+    #[test]
+    fn the_scenario_mix_follows_its_weights() {
+        let m = ScenarioMix::default();
+        let n = 1000;
+        let head_on = (0..n)
+            .filter(|&i| m.scenario(i) == OrchardScenario::HeadOn)
+            .count();
+        assert!((440..=460).contains(&head_on), "{head_on}");
+    }
+}

@@ -1,0 +1,268 @@
+//! Asynchronous DAgger. A rollout worker flies the current student in parallel rendered
+//! episodes while the learner keeps training; the teacher labels every visited state, and
+//! states where the student's waypoints are more than epsilon from the teacher's are sent
+//! back; epsilon decays every round down to its floor (2.5 cm by default).
+//!
+//! Weights and samples cross the [`WeightBus`] and [`SampleBus`] traits as bytes (safetensors
+//! weights, dataset shards), so a worker can live in another process or machine behind
+//! another implementation; [`LocalBus`] is the in-process one.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+use aviary_proto::EpisodeSpec;
+use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes};
+use aviary_sim::episode::{Command, Episode};
+use aviary_sim::experts::{SearchingTeacher, SearchingTeacherParams};
+use aviary_sim::render::{Frame, Renderer};
+use burn::tensor::Device;
+use rayon::prelude::*;
+
+use crate::LearnError;
+
+use super::config::OrchardTrainConfig;
+use super::dataset::encode_shard;
+use super::policy::{Networks, StudentPolicy};
+use super::sample::{Sample, waypoint_distance, waypoints_of};
+use super::teacher_data::{fruit_id, fruit_visible, orchard_spec, sim_err};
+use super::tensors::weights_from_bytes;
+
+/// Weights published by the learner.
+#[derive(Debug, Clone)]
+pub struct WeightsMessage {
+    /// Increases with every publication.
+    pub version: u64,
+    /// Learner steps when published.
+    pub step: u64,
+    /// Segmenter weights, safetensors bytes.
+    pub segmenter: Arc<Vec<u8>>,
+    /// Student weights, safetensors bytes.
+    pub student: Arc<Vec<u8>>,
+}
+
+/// One rollout round's aggregated samples.
+#[derive(Debug, Clone)]
+pub struct SamplesMessage {
+    /// Round number (0-based, over the whole run).
+    pub round: u64,
+    /// Version of the weights that flew.
+    pub weights_version: u64,
+    /// Epsilon of the round, metres.
+    pub epsilon_m: f64,
+    /// Episodes flown.
+    pub episodes: usize,
+    /// Episodes that reached the pre-grasp pose.
+    pub successes: usize,
+    /// States visited.
+    pub visited: usize,
+    /// The kept samples as a dataset shard (`dataset::encode_shard`).
+    pub shard: Vec<u8>,
+}
+
+/// Where workers get weights from.
+pub trait WeightBus: Send + Sync {
+    /// Makes `weights` the latest.
+    fn publish(&self, weights: WeightsMessage);
+    /// The latest weights, if any were published.
+    fn latest(&self) -> Option<WeightsMessage>;
+}
+
+/// Where workers send samples to.
+pub trait SampleBus: Send + Sync {
+    /// Queues a round's samples.
+    fn send(&self, samples: SamplesMessage);
+    /// Takes every queued message.
+    fn drain(&self) -> Vec<SamplesMessage>;
+}
+
+/// In-process buses.
+#[derive(Debug, Default)]
+pub struct LocalBus {
+    weights: Mutex<Option<WeightsMessage>>,
+    samples: Mutex<Vec<SamplesMessage>>,
+}
+
+impl WeightBus for LocalBus {
+    fn publish(&self, weights: WeightsMessage) {
+        if let Ok(mut w) = self.weights.lock() {
+            *w = Some(weights);
+        }
+    }
+    fn latest(&self) -> Option<WeightsMessage> {
+        self.weights.lock().ok().and_then(|w| w.clone())
+    }
+}
+
+impl SampleBus for LocalBus {
+    fn send(&self, samples: SamplesMessage) {
+        if let Ok(mut s) = self.samples.lock() {
+            s.push(samples);
+        }
+    }
+    fn drain(&self) -> Vec<SamplesMessage> {
+        self.samples
+            .lock()
+            .map(|mut s| std::mem::take(&mut *s))
+            .unwrap_or_default()
+    }
+}
+
+/// Epsilon of round `round`, metres.
+pub fn epsilon(cfg: &OrchardTrainConfig, round: u64) -> f64 {
+    let d = &cfg.dagger;
+    (d.epsilon_start_m * d.epsilon_decay.powi(round.min(1000) as i32)).max(d.epsilon_min_m)
+}
+
+/// The student flying, the teacher labelling.
+struct LabellingPolicy {
+    student: StudentPolicy,
+    params: SearchingTeacherParams,
+    fruit: Vec<Option<u32>>,
+    seeds: Vec<u64>,
+    seen: Vec<bool>,
+    epsilon: f64,
+    record_every: u32,
+    visited: usize,
+    kept: Vec<Sample>,
+}
+
+impl BatchImagePolicy for LabellingPolicy {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        let commands = self.student.act_batch(ids, episodes, frames);
+        for (&i, f) in ids.iter().zip(frames) {
+            self.seen[i] |= fruit_visible(f, self.fruit[i]);
+        }
+        let labels: Vec<_> = ids
+            .par_iter()
+            .zip(episodes.par_iter())
+            .map(|(&i, ep)| waypoints_of(&SearchingTeacher::label(ep, self.seen[i], &self.params)))
+            .collect();
+        for (k, (&i, ep)) in ids.iter().zip(episodes).enumerate() {
+            if !ep.steps().is_multiple_of(self.record_every) {
+                continue;
+            }
+            let (Some(label), Some(p)) = (labels[k], self.student.last.get(k)) else {
+                continue;
+            };
+            self.visited += 1;
+            if waypoint_distance(&p.waypoints, &label) > self.epsilon {
+                self.kept.push(Sample {
+                    rgb: p.rgb.clone(),
+                    mask: p.true_mask.clone(),
+                    waypoints: label,
+                    seen: self.seen[i],
+                    seed: self.seeds[i],
+                });
+            }
+        }
+        commands
+    }
+}
+
+/// The specs of DAgger round `round`.
+pub fn round_specs(cfg: &OrchardTrainConfig, round: u64) -> Vec<EpisodeSpec> {
+    let n = cfg.dagger.episodes_per_round;
+    (0..n)
+        .map(|i| {
+            let k = round as usize * n + i;
+            let seed = cfg.seed.wrapping_mul(1_000_000) + 500_000 + k as u64;
+            orchard_spec(cfg.dagger.scenarios.scenario(k), seed)
+        })
+        .collect()
+}
+
+/// Networks for inference from published weights.
+pub fn networks_from(
+    cfg: &OrchardTrainConfig,
+    w: &WeightsMessage,
+    device: &Device,
+) -> Result<Networks, LearnError> {
+    Ok(Networks {
+        segmenter: weights_from_bytes(cfg.segmenter.model.init(device), &w.segmenter)?,
+        student: weights_from_bytes(cfg.student.model.init(device), &w.student)?,
+        bins: cfg.student.bins.clone(),
+        size: cfg.render_size(),
+        factor: cfg.downsample,
+    })
+}
+
+/// Flies one DAgger round with `nets` and returns its message.
+pub fn rollout_round(
+    cfg: &OrchardTrainConfig,
+    renderer: &mut Renderer,
+    nets: Networks,
+    weights_version: u64,
+    round: u64,
+    device: &Device,
+) -> Result<SamplesMessage, LearnError> {
+    let specs = round_specs(cfg, round);
+    let mut eps = ImageEpisodes::new(&specs, cfg.vision.clone()).map_err(sim_err)?;
+    let eps_m = epsilon(cfg, round);
+    let mut policy = LabellingPolicy {
+        student: StudentPolicy::new(nets, cfg.policy.clone(), device.clone(), specs.len()),
+        params: cfg.teacher.teacher.clone(),
+        fruit: eps.episodes().iter().map(fruit_id).collect(),
+        seeds: specs.iter().map(|s| s.seed).collect(),
+        seen: vec![false; specs.len()],
+        epsilon: eps_m,
+        record_every: cfg.dagger.record_every.max(1) as u32,
+        visited: 0,
+        kept: Vec::new(),
+    };
+    eps.run_batched(renderer, &mut policy).map_err(sim_err)?;
+    if let Some(e) = policy.student.error.take() {
+        return Err(e);
+    }
+    let successes = eps
+        .episodes()
+        .iter()
+        .filter(|e| e.summary().success)
+        .count();
+    let mut kept = policy.kept;
+    kept.sort_by_key(|s| s.seed);
+    Ok(SamplesMessage {
+        round,
+        weights_version,
+        epsilon_m: eps_m,
+        episodes: specs.len(),
+        successes,
+        visited: policy.visited,
+        shard: encode_shard(&kept, cfg.render_size()).map_err(LearnError::Sim)?,
+    })
+}
+
+/// The rollout worker's loop: wait for weights, fly a round with the newest, send its
+/// samples, repeat from round `first_round` until `stop` is set.
+pub fn run_worker(
+    cfg: &OrchardTrainConfig,
+    weights: &dyn WeightBus,
+    samples: &dyn SampleBus,
+    stop: &AtomicBool,
+    first_round: u64,
+) -> Result<(), LearnError> {
+    let mut renderer = Renderer::new().map_err(sim_err)?;
+    let device = Device::flex();
+    let mut round = first_round;
+    let mut current: Option<(u64, Networks)> = None;
+    while !stop.load(Ordering::Relaxed) {
+        let Some(w) = weights.latest() else {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            continue;
+        };
+        if current.as_ref().is_none_or(|(v, _)| *v != w.version) {
+            current = Some((w.version, networks_from(cfg, &w, &device)?));
+        }
+        let Some((version, nets)) = current.as_ref() else {
+            continue;
+        };
+        let msg = rollout_round(cfg, &mut renderer, nets.clone(), *version, round, &device)?;
+        samples.send(msg);
+        round += 1;
+    }
+    Ok(())
+}

@@ -1,0 +1,469 @@
+//! `aviary train orchard`: the whole run in resumable stages under one output directory.
+//!
+//! ```text
+//! <out>/
+//!   config.json       the run's configuration (a rerun must pass the same one)
+//!   dataset/          teacher demonstrations, then DAgger aggregates (dataset.rs)
+//!   segmenter/        U-Net checkpoint (with held-out IoU in its metadata)
+//!   student/step-N/   resumable ResNet8 checkpoints (imitation, then DAgger)
+//!   report.json       evaluation of the final student (and report.md)
+//! ```
+//! Killing the run loses at most the steps since the last checkpoint: rerunning on the same
+//! directory skips finished stages and resumes the student from its newest checkpoint.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use aviary_sim::render::Renderer;
+use burn::module::Module;
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::checkpoint::{self, Architecture, CheckpointConfig};
+use crate::unet::UNet;
+
+use super::baseline::NaiveBaseline;
+use super::config::OrchardTrainConfig;
+use super::dagger::{LocalBus, SampleBus, WeightBus, WeightsMessage, run_worker};
+use super::dataset::{Dataset, decode_shard};
+use super::eval::{EvalReport, PolicyFactory, evaluate};
+use super::policy::{Networks, StudentPolicy};
+use super::sample::Sample;
+use super::segmenter::{iou, predict_masks, train_segmenter};
+use super::student::{HeldOut, StudentTrainer, held_out};
+use super::teacher_data::{orchard_spec, record_teacher, sim_err};
+use super::tensors::weights_to_bytes;
+
+/// Progress reporting of a run (the CLI draws bars; tests ignore it).
+pub trait Progress {
+    /// A stage starts with `total` units of work.
+    fn stage(&mut self, name: &str, total: u64);
+    /// `done` units of the current stage are finished; `message` says how it goes.
+    fn update(&mut self, done: u64, message: &str);
+    /// A line for the log.
+    fn log(&mut self, line: &str);
+}
+
+/// Progress that goes nowhere.
+pub struct Silent;
+
+impl Progress for Silent {
+    fn stage(&mut self, _: &str, _: u64) {}
+    fn update(&mut self, _: u64, _: &str) {}
+    fn log(&mut self, _: &str) {}
+}
+
+/// What a finished run reports (`<out>/report.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Teacher episodes and how many reached the fruit.
+    pub teacher_episodes: usize,
+    /// Teacher successes.
+    pub teacher_successes: usize,
+    /// Samples in the dataset at the end (teacher + DAgger).
+    pub samples: usize,
+    /// DAgger rounds flown.
+    pub dagger_rounds: usize,
+    /// Segmenter IoU on held-out frames.
+    pub segmenter_iou: Option<f64>,
+    /// Student on held-out teacher frames, with the segmenter's masks.
+    pub held_out: HeldOut,
+    /// Closed-loop evaluation of the final student.
+    pub eval: EvalReport,
+    /// Student optimizer steps.
+    pub steps: u64,
+    /// Wall time of this invocation, seconds (a resumed run counts only its own part).
+    pub seconds: f64,
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> LearnError {
+    LearnError::Data {
+        path: path.display().to_string(),
+        problem: e.to_string(),
+    }
+}
+
+/// Whether a teacher episode's seed is held out for validation.
+pub fn held_out_seed(seed: u64, fraction: f64) -> bool {
+    (seed as f64 * 0.618_033_988_749_895).fract() < fraction
+}
+
+fn teacher_seed(cfg: &OrchardTrainConfig, i: usize) -> u64 {
+    cfg.seed.wrapping_mul(1_000_000) + i as u64
+}
+
+/// Loads the trained segmenter of `dir` onto `device`.
+pub fn load_segmenter(
+    dir: &Path,
+    cfg: &OrchardTrainConfig,
+    device: &Device,
+) -> Result<UNet, LearnError> {
+    checkpoint::load_weights(dir, cfg.segmenter.model.init(device), false)
+}
+
+/// The networks of a training output directory (its newest student checkpoint).
+pub fn load_networks(
+    out: &Path,
+    device: &Device,
+) -> Result<(OrchardTrainConfig, Networks, u64), LearnError> {
+    let cfg = read_config(out)?;
+    let seg = load_segmenter(&out.join("segmenter"), &cfg, device)?;
+    let latest =
+        checkpoint::latest(&out.join("student")).ok_or_else(|| LearnError::Checkpoint {
+            path: out.join("student").display().to_string(),
+            problem: "has no student checkpoint (train first)".into(),
+        })?;
+    let ck = checkpoint::load_config(&latest)?;
+    let bins = ck.bins.clone().unwrap_or_else(|| cfg.student.bins.clone());
+    let student = checkpoint::load_weights(&latest, cfg.student.model.init(device), false)?;
+    Ok((
+        cfg.clone(),
+        Networks {
+            segmenter: seg,
+            student,
+            bins,
+            size: cfg.render_size(),
+            factor: cfg.downsample,
+        },
+        ck.step,
+    ))
+}
+
+/// The configuration a run in `out` was started with.
+pub fn read_config(out: &Path) -> Result<OrchardTrainConfig, LearnError> {
+    let p = out.join("config.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
+    serde_json::from_str(&text).map_err(|e| io(&p, format!("not an orchard config: {e}")))
+}
+
+/// Evaluates networks in closed loop (or the naive baseline when `nets` is `None`).
+pub fn evaluate_policy(
+    cfg: &OrchardTrainConfig,
+    renderer: &mut Renderer,
+    nets: Option<&Networks>,
+    label: &str,
+    device: &Device,
+) -> Result<EvalReport, LearnError> {
+    let mut make: Box<PolicyFactory<'_>> = match nets {
+        Some(n) => Box::new(move |k| {
+            Ok(Box::new(StudentPolicy::new(
+                n.clone(),
+                cfg.policy.clone(),
+                device.clone(),
+                k,
+            ))
+                as Box<dyn aviary_sim::episode::vision::BatchImagePolicy>)
+        }),
+        None => Box::new(|k| {
+            Ok(Box::new(NaiveBaseline::new(cfg.vision.intrinsics, k))
+                as Box<dyn aviary_sim::episode::vision::BatchImagePolicy>)
+        }),
+    };
+    evaluate(renderer, &cfg.eval, &cfg.vision, label, make.as_mut())
+}
+
+fn split(samples: Vec<Sample>, fraction: f64) -> (Vec<Sample>, Vec<Sample>) {
+    samples
+        .into_iter()
+        .partition(|s| !held_out_seed(s.seed, fraction))
+}
+
+/// Runs (or resumes) a whole training run into `out`.
+pub fn train_orchard(
+    cfg: &OrchardTrainConfig,
+    out: &Path,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<TrainReport, LearnError> {
+    cfg.validate()?;
+    let t0 = Instant::now();
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let cfg_path = out.join("config.json");
+    if cfg_path.exists() {
+        let old = read_config(out)?;
+        if &old != cfg {
+            return Err(io(
+                &cfg_path,
+                "this directory holds a run with another configuration; pass the same config to resume, or another --out",
+            ));
+        }
+    } else {
+        let json = serde_json::to_string_pretty(cfg).map_err(|e| io(out, e))?;
+        let tmp = out.join("config.json.tmp");
+        std::fs::write(&tmp, json).map_err(|e| io(&tmp, e))?;
+        std::fs::rename(&tmp, &cfg_path).map_err(|e| io(&cfg_path, e))?;
+    }
+    let size = cfg.render_size();
+    let factor = cfg.downsample;
+    let mut renderer = Renderer::new().map_err(sim_err)?;
+
+    // 1. Teacher demonstrations, one shard per rendered batch.
+    let mut dataset = Dataset::open_or_create(&out.join("dataset"), size)?;
+    let teacher_shards = |d: &Dataset| {
+        d.index()
+            .shards
+            .iter()
+            .filter(|s| s.source == "teacher")
+            .count()
+    };
+    let batch = cfg.teacher.batch;
+    let total_batches = cfg.teacher.episodes.div_ceil(batch);
+    progress.stage("teacher demonstrations", cfg.teacher.episodes as u64);
+    while teacher_shards(&dataset) < total_batches {
+        let b = teacher_shards(&dataset);
+        let range = b * batch..((b + 1) * batch).min(cfg.teacher.episodes);
+        let specs: Vec<_> = range
+            .map(|i| orchard_spec(cfg.teacher.scenarios.scenario(i), teacher_seed(cfg, i)))
+            .collect();
+        let r = record_teacher(
+            &mut renderer,
+            &specs,
+            &cfg.vision,
+            &cfg.teacher.teacher,
+            cfg.teacher.record_every,
+        )?;
+        dataset.append(&r.samples, "teacher", r.episodes, r.successes)?;
+        progress.update(
+            ((b + 1) * batch).min(cfg.teacher.episodes) as u64,
+            &format!("{} samples", dataset.index().samples()),
+        );
+    }
+    let (teacher_episodes, teacher_successes) = dataset
+        .index()
+        .shards
+        .iter()
+        .filter(|s| s.source == "teacher")
+        .fold((0, 0), |(e, s), x| (e + x.episodes, s + x.successes));
+    progress.log(&format!(
+        "teacher: {teacher_successes}/{teacher_episodes} episodes reached the fruit, {} samples",
+        dataset.index().samples()
+    ));
+    let frac = cfg.student.held_out_fraction;
+    let mut teacher = Vec::new();
+    for (i, s) in dataset.index().shards.clone().iter().enumerate() {
+        if s.source == "teacher" {
+            teacher.extend(dataset.read_shard(i)?);
+        }
+    }
+    let (mut train, val) = split(teacher, frac);
+
+    // 2. Segmenter.
+    let seg_dir = out.join("segmenter");
+    let plain = device.clone();
+    let (segmenter, seg_iou) = if seg_dir.join("config.json").exists() {
+        let ck = checkpoint::load_config(&seg_dir)?;
+        let iou = ck.metadata.get("held_out_iou").and_then(|v| v.as_f64());
+        (load_segmenter(&seg_dir, cfg, &plain)?, iou)
+    } else {
+        progress.stage("segmenter", cfg.segmenter.steps as u64);
+        let (model, loss) = train_segmenter(
+            &cfg.segmenter,
+            &train,
+            size,
+            cfg.seed,
+            device,
+            &mut |s, l| progress.update(s as u64, &format!("loss {l:.4}")),
+        )?;
+        let model = model.valid();
+        let v = iou(&model, &val, size, &plain)?;
+        let mut ck = CheckpointConfig::new(
+            Architecture::Unet(cfg.segmenter.model.clone()),
+            cfg.segmenter.steps as u64,
+        );
+        ck.metadata = serde_json::json!({"held_out_iou": v, "final_loss": loss, "held_out_frames": val.len()});
+        checkpoint::save(&seg_dir, &ck, &model, None)?;
+        progress.log(&format!(
+            "segmenter: held-out IoU {v:?} on {} frames",
+            val.len()
+        ));
+        (model, v)
+    };
+    let val_masks = predict_masks(&segmenter, &val, size, &plain)?;
+
+    // 3. Imitation, then 4. DAgger, on one resumable student.
+    let student_root = out.join("student");
+    let mut trainer = match checkpoint::latest(&student_root) {
+        Some(dir) => {
+            let t = StudentTrainer::resume(&dir, &cfg.student, size, factor, cfg.seed, device)?;
+            progress.log(&format!("resuming the student at step {}", t.step));
+            t
+        }
+        None => StudentTrainer::new(&cfg.student, size, factor, cfg.seed, device),
+    };
+    // DAgger samples recorded before a restart join the training set again.
+    let mut dagger_rounds = 0usize;
+    for (i, s) in dataset.index().shards.clone().iter().enumerate() {
+        if s.source.starts_with("dagger") {
+            train.extend(dataset.read_shard(i)?);
+            dagger_rounds += 1;
+        }
+    }
+    let imitation_end = cfg.student.steps as u64;
+    let end = imitation_end + cfg.dagger.learner_steps as u64;
+    let save = |t: &StudentTrainer, ho: Option<&HeldOut>| -> Result<(), LearnError> {
+        t.save(
+            &student_root.join(checkpoint::step_name(t.step)),
+            serde_json::json!({"held_out": ho}),
+        )?;
+        // Keep the two newest checkpoints.
+        let mut steps: Vec<_> = std::fs::read_dir(&student_root)
+            .map_err(|e| io(&student_root, e))?
+            .flatten()
+            .filter_map(|e| {
+                e.file_name()
+                    .to_str()?
+                    .strip_prefix("step-")?
+                    .parse::<u64>()
+                    .ok()
+            })
+            .collect();
+        steps.sort_unstable();
+        for s in steps.iter().rev().skip(2) {
+            let _ = std::fs::remove_dir_all(student_root.join(checkpoint::step_name(*s)));
+        }
+        Ok(())
+    };
+    if trainer.step < imitation_end {
+        progress.stage("student imitation", imitation_end);
+        while trainer.step < imitation_end {
+            let report = trainer.step.is_multiple_of(100);
+            if let Some(l) = trainer.train_step(&train, report)? {
+                progress.update(trainer.step, &format!("cross-entropy {l:.3}"));
+            }
+            if trainer
+                .step
+                .is_multiple_of(cfg.student.checkpoint_every as u64)
+                || trainer.step == imitation_end
+            {
+                save(&trainer, None)?;
+            }
+        }
+    }
+    if trainer.step < end {
+        progress.stage("dagger", end);
+        let bus = Arc::new(LocalBus::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let seg_bytes = Arc::new(weights_to_bytes(&segmenter)?);
+        let mut version = 0u64;
+        let publish = |t: &StudentTrainer, version: u64| -> Result<(), LearnError> {
+            bus.publish(WeightsMessage {
+                version,
+                step: t.step,
+                segmenter: seg_bytes.clone(),
+                student: Arc::new(weights_to_bytes(&t.inference())?),
+            });
+            Ok(())
+        };
+        publish(&trainer, version)?;
+        let worker_result = std::thread::scope(|scope| -> Result<(), LearnError> {
+            let (wbus, sbus, wstop) = (bus.clone(), bus.clone(), stop.clone());
+            let first_round = dagger_rounds as u64;
+            let handle = scope
+                .spawn(move || run_worker(cfg, wbus.as_ref(), sbus.as_ref(), &wstop, first_round));
+            let mut result = Ok(());
+            while trainer.step < end {
+                for m in SampleBus::drain(bus.as_ref()) {
+                    let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
+                    progress.log(&format!(
+                        "dagger round {}: weights v{}, {}/{} successes, {} of {} states beyond epsilon {:.3} m",
+                        m.round, m.weights_version, m.successes, m.episodes, kept.len(), m.visited, m.epsilon_m
+                    ));
+                    dataset.append(
+                        &kept,
+                        &format!("dagger-{}", m.round),
+                        m.episodes,
+                        m.successes,
+                    )?;
+                    train.extend(kept);
+                    dagger_rounds += 1;
+                }
+                if handle.is_finished() {
+                    break;
+                }
+                let report = trainer.step.is_multiple_of(100);
+                match trainer.train_step(&train, report) {
+                    Ok(Some(l)) => progress.update(
+                        trainer.step,
+                        &format!("cross-entropy {l:.3}, {} samples", train.len()),
+                    ),
+                    Ok(None) => {}
+                    Err(e) => {
+                        result = Err(e);
+                        break;
+                    }
+                }
+                if trainer.step.is_multiple_of(cfg.dagger.publish_every as u64) {
+                    version += 1;
+                    publish(&trainer, version)?;
+                }
+                if trainer
+                    .step
+                    .is_multiple_of(cfg.student.checkpoint_every as u64)
+                    || trainer.step == end
+                {
+                    save(&trainer, None)?;
+                }
+            }
+            stop.store(true, Ordering::Relaxed);
+            let worker = handle
+                .join()
+                .map_err(|_| LearnError::Sim("the rollout worker panicked".into()))?;
+            result.and(worker)
+        });
+        worker_result?;
+        // Samples of the round that was in flight when the learner finished.
+        for m in SampleBus::drain(bus.as_ref()) {
+            let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
+            dataset.append(
+                &kept,
+                &format!("dagger-{}", m.round),
+                m.episodes,
+                m.successes,
+            )?;
+            dagger_rounds += 1;
+        }
+        save(&trainer, None)?;
+    }
+
+    // 5. Evaluation.
+    let student = trainer.inference();
+    let ho = held_out(
+        &student,
+        &val,
+        &val_masks,
+        &cfg.student,
+        size,
+        factor,
+        &plain,
+    )?;
+    save(&trainer, Some(&ho))?;
+    let nets = Networks {
+        segmenter,
+        student,
+        bins: cfg.student.bins.clone(),
+        size,
+        factor,
+    };
+    progress.stage("evaluation", 1);
+    let mut eval = evaluate_policy(cfg, &mut renderer, Some(&nets), "student", &plain)?;
+    eval.waypoint_error_cm = Some(ho.waypoint_error_m.map(|m| 100.0 * m));
+    progress.update(1, "done");
+    let report = TrainReport {
+        teacher_episodes,
+        teacher_successes,
+        samples: dataset.index().samples(),
+        dagger_rounds,
+        segmenter_iou: seg_iou,
+        held_out: ho,
+        eval,
+        steps: trainer.step,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    let json = serde_json::to_string_pretty(&report).map_err(|e| io(out, e))?;
+    std::fs::write(out.join("report.json"), json).map_err(|e| io(out, e))?;
+    std::fs::write(out.join("report.md"), report.eval.markdown()).map_err(|e| io(out, e))?;
+    Ok(report)
+}

@@ -1,0 +1,251 @@
+//! The closed loop: each frame goes through the U-Net (fruit mask), then the ResNet8 (three
+//! waypoints from RGB + mask), and the waypoints become the drone's reference (the simulator
+//! smooths them into a feasible trajectory for the tracker). The thesis's failsafes override
+//! the network: a mask larger than the pre-grasp view -> hover; an empty mask -> stop
+//! translating and yaw.
+
+use aviary_proto::{Action, PoseIncrement};
+use aviary_sim::episode::vision::BatchImagePolicy;
+use aviary_sim::episode::{Command, Episode};
+use aviary_sim::render::Frame;
+use burn::tensor::Device;
+
+use crate::bins::{BinRanges, LOGITS};
+use crate::resnet8::ResNet8;
+use crate::unet::UNet;
+
+use super::config::{ClosedLoopConfig, EmptyMaskMode};
+use super::sample::{ImageSize, Waypoints, frame_sample, waypoints_of};
+use super::teacher_data::fruit_id;
+use super::tensors::{rgb_batch, student_batch, to_vec};
+
+/// Time between the predicted waypoints, seconds.
+pub const WAYPOINT_PERIOD_S: f64 = 0.5;
+
+/// The trained networks, on an inference device.
+#[derive(Debug, Clone)]
+pub struct Networks {
+    /// The fruit segmenter.
+    pub segmenter: UNet,
+    /// The waypoint classifier.
+    pub student: ResNet8,
+    /// Its bin ranges.
+    pub bins: BinRanges,
+    /// The rendered frame size (the segmenter's input).
+    pub size: ImageSize,
+    /// The student sees frames pooled by this factor.
+    pub factor: usize,
+}
+
+/// What the networks made of one frame.
+#[derive(Debug, Clone)]
+pub struct Perception {
+    /// The frame's RGB.
+    pub rgb: Vec<u8>,
+    /// Its ground-truth fruit mask (for DAgger samples; the policy does not see it).
+    pub true_mask: Vec<u8>,
+    /// The segmenter's mask, at the frame's size.
+    pub mask: Vec<u8>,
+    /// The classifier's waypoints (from the segmenter's mask).
+    pub waypoints: Waypoints,
+}
+
+impl Networks {
+    /// Runs both networks on a batch of rendered frames.
+    pub fn perceive(
+        &self,
+        frames: &[Frame],
+        fruit: &[Option<u32>],
+        device: &Device,
+    ) -> Result<Vec<Perception>, crate::LearnError> {
+        if frames.is_empty() {
+            return Ok(Vec::new());
+        }
+        let small: Vec<(Vec<u8>, Vec<u8>)> = frames
+            .iter()
+            .zip(fruit)
+            .map(|(f, id)| frame_sample(f, *id))
+            .collect();
+        let rgbs: Vec<&[u8]> = small.iter().map(|s| s.0.as_slice()).collect();
+        let logits = to_vec(self.segmenter.forward(rgb_batch(&rgbs, self.size, device)))?;
+        let px = self.size.pixels();
+        let masks: Vec<Vec<u8>> = logits
+            .chunks(px)
+            .map(|c| c.iter().map(|&l| u8::from(l > 0.0)).collect())
+            .collect();
+        let mrefs: Vec<&[u8]> = masks.iter().map(Vec::as_slice).collect();
+        let out = to_vec(self.student.forward(student_batch(
+            &rgbs,
+            &mrefs,
+            self.size,
+            self.factor,
+            device,
+        )))?;
+        Ok(small
+            .into_iter()
+            .zip(masks)
+            .zip(out.chunks(LOGITS))
+            .map(|(((rgb, true_mask), mask), logits)| {
+                let incs = self.bins.decode_logits(logits);
+                let waypoints = incs.and_then(|i| waypoints_of(&i)).unwrap_or([[0.0; 6]; 3]);
+                Perception {
+                    rgb,
+                    true_mask,
+                    mask,
+                    waypoints,
+                }
+            })
+            .collect())
+    }
+}
+
+/// Which rule chose a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Decision {
+    /// The network's waypoints.
+    Network,
+    /// Mask too large: hover.
+    Hover,
+    /// Mask empty: yaw in place.
+    Search,
+}
+
+/// The failsafe logic for one frame, given the mask's pixel count and whether the fruit was
+/// seen earlier in the episode.
+pub fn decide(
+    cfg: &ClosedLoopConfig,
+    mask_pixels: usize,
+    pixels: usize,
+    seen_before: bool,
+) -> Decision {
+    if mask_pixels as f64 > cfg.max_mask_fraction * pixels as f64 {
+        return Decision::Hover;
+    }
+    let empty = mask_pixels < cfg.min_mask_pixels.max(1);
+    match (empty, cfg.empty_mask) {
+        (true, EmptyMaskMode::Always) => Decision::Search,
+        (true, EmptyMaskMode::AfterSeen) if seen_before => Decision::Search,
+        _ => Decision::Network,
+    }
+}
+
+/// The command of a decision.
+pub fn command(decision: Decision, waypoints: &Waypoints, cfg: &ClosedLoopConfig) -> Command {
+    match decision {
+        Decision::Network => Command::Action(Action::Waypoints {
+            increments: super::sample::increments_of(waypoints).to_vec(),
+            period_s: WAYPOINT_PERIOD_S,
+        }),
+        Decision::Hover => Command::Action(Action::Hover),
+        Decision::Search => Command::Action(Action::Waypoints {
+            increments: vec![PoseIncrement {
+                dyaw: cfg.search_yaw_deg.to_radians(),
+                ..PoseIncrement::default()
+            }],
+            period_s: WAYPOINT_PERIOD_S,
+        }),
+    }
+}
+
+/// The student flying a batch of episodes.
+pub struct StudentPolicy {
+    /// The networks.
+    pub nets: Networks,
+    cfg: ClosedLoopConfig,
+    device: Device,
+    seen: Vec<bool>,
+    /// Perceptions of the latest batch, in the order of its episodes.
+    pub last: Vec<Perception>,
+    /// Decisions of the latest batch.
+    pub decisions: Vec<Decision>,
+    /// Errors raised inside `act_batch` (the trait cannot return them).
+    pub error: Option<crate::LearnError>,
+}
+
+impl StudentPolicy {
+    /// A policy for `episodes` episodes.
+    pub fn new(nets: Networks, cfg: ClosedLoopConfig, device: Device, episodes: usize) -> Self {
+        Self {
+            nets,
+            cfg,
+            device,
+            seen: vec![false; episodes],
+            last: Vec::new(),
+            decisions: Vec::new(),
+            error: None,
+        }
+    }
+}
+
+impl BatchImagePolicy for StudentPolicy {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        let fruit: Vec<Option<u32>> = episodes.iter().map(|e| fruit_id(e)).collect();
+        let px = self.nets.size.pixels();
+        match self.nets.perceive(frames, &fruit, &self.device) {
+            Ok(p) => self.last = p,
+            Err(e) => {
+                self.error = Some(e);
+                self.last.clear();
+                self.decisions.clear();
+                return ids.iter().map(|_| Command::Action(Action::Hover)).collect();
+            }
+        }
+        self.decisions.clear();
+        let mut out = Vec::with_capacity(ids.len());
+        for (&i, p) in ids.iter().zip(&self.last) {
+            let n = p.mask.iter().filter(|&&m| m != 0).count();
+            let d = decide(&self.cfg, n, px, self.seen[i]);
+            if n >= self.cfg.min_mask_pixels.max(1) {
+                self.seen[i] = true;
+            }
+            self.decisions.push(d);
+            out.push(command(d, &p.waypoints, &self.cfg));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failsafes_follow_the_mask() {
+        let cfg = ClosedLoopConfig::default();
+        let px = 64 * 48;
+        assert_eq!(decide(&cfg, 10, px, false), Decision::Network);
+        assert_eq!(decide(&cfg, px / 10, px, true), Decision::Hover);
+        // Empty before the fruit was ever seen: the learned search flies.
+        assert_eq!(decide(&cfg, 0, px, false), Decision::Network);
+        assert_eq!(decide(&cfg, 0, px, true), Decision::Search);
+        let always = ClosedLoopConfig {
+            empty_mask: EmptyMaskMode::Always,
+            ..cfg.clone()
+        };
+        assert_eq!(decide(&always, 0, px, false), Decision::Search);
+        let never = ClosedLoopConfig {
+            empty_mask: EmptyMaskMode::Never,
+            ..cfg
+        };
+        assert_eq!(decide(&never, 0, px, true), Decision::Network);
+    }
+
+    #[test]
+    fn the_search_command_yaws_without_translating() {
+        let cfg = ClosedLoopConfig::default();
+        let Command::Action(Action::Waypoints { increments, .. }) =
+            command(Decision::Search, &[[0.0; 6]; 3], &cfg)
+        else {
+            panic!("not waypoints")
+        };
+        assert_eq!(increments.len(), 1);
+        let i = increments[0];
+        assert_eq!((i.dx, i.dy, i.dz), (0.0, 0.0, 0.0));
+        assert!((i.dyaw - 10f64.to_radians()).abs() < 1e-12);
+    }
+}

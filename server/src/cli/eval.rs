@@ -1,0 +1,103 @@
+//! `aviary eval orchard --checkpoint DIR [--json]`: closed-loop evaluation of a trained
+//! orchard policy (or of the naive baseline) by scenario, start occlusion and without fruit.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use aviary_learners::orchard::pipeline::{evaluate_policy, load_networks, read_config};
+use clap::{Args, Subcommand, ValueEnum};
+
+use super::UsageError;
+
+/// `aviary eval ...`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    #[command(subcommand)]
+    task: EvalTask,
+}
+
+#[derive(Debug, Subcommand)]
+enum EvalTask {
+    /// Evaluate an orchard policy.
+    Orchard(OrchardEvalArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Which {
+    /// The trained student (newest checkpoint in DIR).
+    Student,
+    /// The naive baseline (fly at the last mask centroid); DIR gives the config.
+    Baseline,
+}
+
+#[derive(Debug, Args)]
+struct OrchardEvalArgs {
+    /// A training output directory (`aviary train orchard --out DIR`).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Which policy flies.
+    #[arg(long, value_enum, default_value = "student")]
+    policy: Which,
+    /// Head-on and hidden episodes each (default: the run's eval config).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Runs per occlusion bin (default: the run's eval config; 0 skips).
+    #[arg(long)]
+    per_bin: Option<usize>,
+    /// Override the empty-mask failsafe: never, always, after-seen.
+    #[arg(long)]
+    empty_mask: Option<String>,
+    /// Print JSON instead of Markdown.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `aviary eval`.
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    let EvalTask::Orchard(a) = args.task;
+    // Inference runs on the CPU backend: batches are small and frames come from the CPU.
+    let (device, _) = aviary_learners::device::select(Some("flex")).map_err(super::learn_error)?;
+    let mut renderer = aviary_sim::render::Renderer::new().context("renderer")?;
+    let (mut cfg, nets) = match a.policy {
+        Which::Student => {
+            let (cfg, nets, step) = load_networks(&a.checkpoint, &device)
+                .map_err(|e| UsageError(format!("--checkpoint: {e}")))?;
+            tracing::info!(step, "evaluating the student");
+            (cfg, Some(nets))
+        }
+        Which::Baseline => (
+            read_config(&a.checkpoint).map_err(|e| UsageError(format!("--checkpoint: {e}")))?,
+            None,
+        ),
+    };
+    if let Some(n) = a.episodes {
+        cfg.eval.head_on = n;
+        cfg.eval.hidden = n;
+    }
+    if let Some(m) = &a.empty_mask {
+        cfg.policy.empty_mask = serde_json::from_value(serde_json::Value::String(m.clone()))
+            .map_err(|_| {
+                UsageError(format!(
+                    "--empty-mask: {m:?} is not never, always or after-seen"
+                ))
+            })?;
+    }
+    if let Some(n) = a.per_bin {
+        cfg.eval.per_occlusion_bin = n;
+    }
+    let label = match a.policy {
+        Which::Student => "student",
+        Which::Baseline => "naive-baseline",
+    };
+    let report = evaluate_policy(&cfg, &mut renderer, nets.as_ref(), label, &device)
+        .map_err(super::learn_error)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).context("report")?
+        );
+    } else {
+        println!("{}", report.markdown());
+    }
+    Ok(())
+}
