@@ -117,11 +117,69 @@ impl BinRanges {
         }
         Some(self.decode(&labels))
     }
+
+    /// Increments from 1800 logits, refined below the bin width: the probability-weighted
+    /// mean of the bin centres within `window` bins of the most likely bin (the argmax picks
+    /// the mode; the local mean removes the quantisation and follows a shifting mode
+    /// smoothly from frame to frame). `window = 0` is [`BinRanges::decode_logits`].
+    pub fn decode_logits_local_mean(
+        &self,
+        logits: &[f32],
+        window: usize,
+    ) -> Option<[PoseIncrement; WAYPOINTS]> {
+        if logits.len() != LOGITS {
+            return None;
+        }
+        let mut out = [PoseIncrement::default(); WAYPOINTS];
+        for (w, inc) in out.iter_mut().enumerate() {
+            let mut v = [0.0; AXES];
+            for (a, x) in v.iter_mut().enumerate() {
+                let k = w * AXES + a;
+                let row = &logits[k * BINS..(k + 1) * BINS];
+                let (best, top) = row
+                    .iter()
+                    .enumerate()
+                    .max_by(|p, q| p.1.total_cmp(q.1))
+                    .map_or((0, 0.0), |(i, v)| (i, *v));
+                let lo = best.saturating_sub(window);
+                let hi = (best + window).min(BINS - 1);
+                let (mut sw, mut sx) = (0.0f64, 0.0f64);
+                for (b, l) in row.iter().enumerate().take(hi + 1).skip(lo) {
+                    let p = f64::from(l - top).exp();
+                    sw += p;
+                    sx += p * self.centre(w, a, b);
+                }
+                *x = if sw > 0.0 {
+                    sx / sw
+                } else {
+                    self.centre(w, a, best)
+                };
+            }
+            *inc = PoseIncrement::from_array(v);
+        }
+        Some(out)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_local_mean_sits_between_two_equally_likely_bins() {
+        let r = BinRanges::default();
+        let mut logits = vec![-10.0f32; LOGITS];
+        // Axis 0 of waypoint 0: bins 40 and 41 equally likely, a far bin 90 nearly so.
+        logits[40] = 2.0;
+        logits[41] = 2.0;
+        logits[90] = 1.9;
+        let m = r.decode_logits_local_mean(&logits, 3).unwrap();
+        let mid = 0.5 * (r.centre(0, 0, 40) + r.centre(0, 0, 41));
+        assert!((m[0].dx - mid).abs() < 1e-3, "{} vs {mid}", m[0].dx);
+        let plain = r.decode_logits(&logits).unwrap();
+        let zero = r.decode_logits_local_mean(&logits, 0).unwrap();
+        assert_eq!(plain, zero);
+    }
 
     #[test]
     fn value_to_bin_to_value_is_within_half_a_bin() {

@@ -41,6 +41,9 @@ pub enum LearnError {
         /// What is wrong.
         problem: String,
     },
+    /// The run was cancelled (by its `Progress`); checkpoints written so far stay.
+    #[error("cancelled")]
+    Cancelled,
     /// The simulator or renderer failed.
     #[error("simulator: {0}")]
     Sim(String),

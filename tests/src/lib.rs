@@ -1,6 +1,8 @@
 //! Cross-crate end-to-end tests live in `tests/tests/`; this library holds their shared
 //! helpers.
 
+pub mod server;
+
 use aviary_proto::{EpisodeSpec, PolicySpec, WorldKind, WorldSpec};
 
 /// A spec for the expert flying `kind` with `seed`.

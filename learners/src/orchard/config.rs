@@ -154,7 +154,7 @@ impl Default for SegmenterConfig {
                 height: 96,
                 width: 128,
             },
-            steps: 1500,
+            steps: 800,
             batch: 16,
             learning_rate: 2e-3,
             dice_weight: 0.5,
@@ -224,6 +224,11 @@ pub struct DaggerConfig {
     pub epsilon_decay: f64,
     /// Record every n-th visited state.
     pub record_every: usize,
+    /// Share of each learner batch drawn from the DAgger aggregate (the rest from the
+    /// teacher's demonstrations).
+    pub aggregate_fraction: f64,
+    /// Adam learning rate while DAgger runs.
+    pub learning_rate: f64,
 }
 
 impl Default for DaggerConfig {
@@ -237,6 +242,8 @@ impl Default for DaggerConfig {
             epsilon_min_m: 0.025,
             epsilon_decay: 0.6,
             record_every: 1,
+            aggregate_fraction: 0.5,
+            learning_rate: 3e-4,
         }
     }
 }
@@ -267,6 +274,9 @@ pub struct ClosedLoopConfig {
     pub empty_mask: EmptyMaskMode,
     /// Yaw of the empty-mask failsafe per action, degrees (positive = left).
     pub search_yaw_deg: f64,
+    /// Waypoints are decoded as the probability-weighted mean of the bins within this many
+    /// bins of the most likely one (0: the thesis's plain argmax).
+    pub decode_window: usize,
 }
 
 impl Default for ClosedLoopConfig {
@@ -276,6 +286,7 @@ impl Default for ClosedLoopConfig {
             min_mask_pixels: 1,
             empty_mask: EmptyMaskMode::AfterSeen,
             search_yaw_deg: 10.0,
+            decode_window: 0,
         }
     }
 }
@@ -394,6 +405,7 @@ impl OrchardTrainConfig {
             ("student.learning_rate", self.student.learning_rate),
             ("dagger.epsilon_start_m", self.dagger.epsilon_start_m),
             ("dagger.epsilon_min_m", self.dagger.epsilon_min_m),
+            ("dagger.learning_rate", self.dagger.learning_rate),
         ];
         for (field, v) in rates {
             if !(v.is_finite() && v > 0.0) {
@@ -402,6 +414,12 @@ impl OrchardTrainConfig {
         }
         if !(self.dagger.epsilon_decay > 0.0 && self.dagger.epsilon_decay <= 1.0) {
             return Err(FieldError::new("dagger.epsilon_decay", "must be in (0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&self.dagger.aggregate_fraction) {
+            return Err(FieldError::new(
+                "dagger.aggregate_fraction",
+                "must be in [0, 1]",
+            ));
         }
         if !(0.0..0.9).contains(&self.student.held_out_fraction) {
             return Err(FieldError::new(
@@ -441,6 +459,13 @@ mod tests {
                 height: 48
             }
         );
+    }
+
+    #[test]
+    fn the_documented_example_is_the_default() {
+        let text = include_str!("../../../examples/orchard.json");
+        let c: OrchardTrainConfig = serde_json::from_str(text).unwrap();
+        assert_eq!(c, OrchardTrainConfig::default());
     }
 
     #[test]

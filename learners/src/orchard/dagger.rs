@@ -20,9 +20,10 @@ use rayon::prelude::*;
 
 use crate::LearnError;
 
+use super::config::ClosedLoopConfig;
 use super::config::OrchardTrainConfig;
 use super::dataset::encode_shard;
-use super::policy::{Networks, StudentPolicy};
+use super::policy::{Decision, Networks, StudentPolicy, network_acts};
 use super::sample::{Sample, waypoint_distance, waypoints_of};
 use super::teacher_data::{fruit_id, fruit_visible, orchard_spec, sim_err};
 use super::tensors::weights_from_bytes;
@@ -116,6 +117,7 @@ pub fn epsilon(cfg: &OrchardTrainConfig, round: u64) -> f64 {
 /// The student flying, the teacher labelling.
 struct LabellingPolicy {
     student: StudentPolicy,
+    policy: ClosedLoopConfig,
     params: SearchingTeacherParams,
     fruit: Vec<Option<u32>>,
     seeds: Vec<u64>,
@@ -150,7 +152,9 @@ impl BatchImagePolicy for LabellingPolicy {
                 continue;
             };
             self.visited += 1;
-            if waypoint_distance(&p.waypoints, &label) > self.epsilon {
+            let relevant = self.student.decisions.get(k) == Some(&Decision::Network)
+                && network_acts(&self.policy, &p.true_mask, self.seen[i]);
+            if relevant && waypoint_distance(&p.waypoints, &label) > self.epsilon {
                 self.kept.push(Sample {
                     rgb: p.rgb.clone(),
                     mask: p.true_mask.clone(),
@@ -205,6 +209,7 @@ pub fn rollout_round(
     let eps_m = epsilon(cfg, round);
     let mut policy = LabellingPolicy {
         student: StudentPolicy::new(nets, cfg.policy.clone(), device.clone(), specs.len()),
+        policy: cfg.policy.clone(),
         params: cfg.teacher.teacher.clone(),
         fruit: eps.episodes().iter().map(fruit_id).collect(),
         seeds: specs.iter().map(|s| s.seed).collect(),

@@ -126,6 +126,25 @@ pub fn fly(
     Ok(out)
 }
 
+/// Like [`fly`], but returns every episode's full record (trajectory, actions, objects).
+pub fn fly_records(
+    renderer: &mut Renderer,
+    specs: &[EpisodeSpec],
+    vision: &VisionConfig,
+    batch: usize,
+    make: &mut PolicyFactory<'_>,
+) -> Result<Vec<aviary_proto::EpisodeRecord>, LearnError> {
+    let mut out = Vec::with_capacity(specs.len());
+    for chunk in specs.chunks(batch.max(1)) {
+        let mut eps = ImageEpisodes::new(chunk, vision.clone()).map_err(sim_err)?;
+        let mut policy = make(chunk.len())?;
+        eps.run_batched(renderer, policy.as_mut())
+            .map_err(sim_err)?;
+        out.extend(eps.episodes().iter().map(Episode::record));
+    }
+    Ok(out)
+}
+
 fn start_occlusion(ep: &Episode) -> Option<f64> {
     match ep.task() {
         Task::Orchard(o) => o.orchard.occlusion.map(|occ| occ.fraction),

@@ -30,7 +30,7 @@ use super::config::OrchardTrainConfig;
 use super::dagger::{LocalBus, SampleBus, WeightBus, WeightsMessage, run_worker};
 use super::dataset::{Dataset, decode_shard};
 use super::eval::{EvalReport, PolicyFactory, evaluate};
-use super::policy::{Networks, StudentPolicy};
+use super::policy::{Networks, StudentPolicy, network_acts};
 use super::sample::Sample;
 use super::segmenter::{iou, predict_masks, train_segmenter};
 use super::student::{HeldOut, StudentTrainer, held_out};
@@ -45,6 +45,14 @@ pub trait Progress {
     fn update(&mut self, done: u64, message: &str);
     /// A line for the log.
     fn log(&mut self, line: &str);
+    /// A named scalar for the metric history (`step` is the student step, or the stage's
+    /// progress).
+    fn metric(&mut self, _name: &str, _step: u64, _value: f64) {}
+    /// Whether the run should stop now (checked between steps; the run returns
+    /// [`LearnError::Cancelled`] after its last checkpoint).
+    fn cancelled(&self) -> bool {
+        false
+    }
 }
 
 /// Progress that goes nowhere.
@@ -139,6 +147,47 @@ pub fn read_config(out: &Path) -> Result<OrchardTrainConfig, LearnError> {
     serde_json::from_str(&text).map_err(|e| io(&p, format!("not an orchard config: {e}")))
 }
 
+/// Flies the student on `n` head-on and `n` hidden evaluation episodes and returns their
+/// records (what jobs log as episodes).
+pub fn record_student_episodes(
+    cfg: &OrchardTrainConfig,
+    nets: &Networks,
+    n: usize,
+    device: &Device,
+) -> Result<Vec<aviary_proto::EpisodeRecord>, LearnError> {
+    let mut renderer = Renderer::new().map_err(sim_err)?;
+    let specs: Vec<_> = (0..n as u64)
+        .flat_map(|i| {
+            [
+                orchard_spec(
+                    aviary_proto::OrchardScenario::HeadOn,
+                    super::eval::EVAL_SEED_BASE + i,
+                ),
+                orchard_spec(
+                    aviary_proto::OrchardScenario::Hidden,
+                    super::eval::EVAL_SEED_BASE + 100_000 + i,
+                ),
+            ]
+        })
+        .collect();
+    let mut make =
+        |k: usize| -> Result<Box<dyn aviary_sim::episode::vision::BatchImagePolicy>, LearnError> {
+            Ok(Box::new(StudentPolicy::new(
+                nets.clone(),
+                cfg.policy.clone(),
+                device.clone(),
+                k,
+            )))
+        };
+    super::eval::fly_records(
+        &mut renderer,
+        &specs,
+        &cfg.vision,
+        cfg.eval.batch,
+        &mut make,
+    )
+}
+
 /// Evaluates networks in closed loop (or the naive baseline when `nets` is `None`).
 pub fn evaluate_policy(
     cfg: &OrchardTrainConfig,
@@ -213,6 +262,9 @@ pub fn train_orchard(
     let total_batches = cfg.teacher.episodes.div_ceil(batch);
     progress.stage("teacher demonstrations", cfg.teacher.episodes as u64);
     while teacher_shards(&dataset) < total_batches {
+        if progress.cancelled() {
+            return Err(LearnError::Cancelled);
+        }
         let b = teacher_shards(&dataset);
         let range = b * batch..((b + 1) * batch).min(cfg.teacher.episodes);
         let specs: Vec<_> = range
@@ -248,7 +300,15 @@ pub fn train_orchard(
             teacher.extend(dataset.read_shard(i)?);
         }
     }
-    let (mut train, val) = split(teacher, frac);
+    let (train, val) = split(teacher, frac);
+    // The student learns only from frames where its output flies (see `network_acts`).
+    let relevant = |s: &Sample| network_acts(&cfg.policy, &s.mask, s.seen);
+    let student_train: Vec<Sample> = train.iter().filter(|s| relevant(s)).cloned().collect();
+    progress.log(&format!(
+        "student: {} of {} training frames are ones where the network flies",
+        student_train.len(),
+        train.len()
+    ));
 
     // 2. Segmenter.
     let seg_dir = out.join("segmenter");
@@ -293,11 +353,12 @@ pub fn train_orchard(
         }
         None => StudentTrainer::new(&cfg.student, size, factor, cfg.seed, device),
     };
-    // DAgger samples recorded before a restart join the training set again.
+    // DAgger samples recorded before a restart join the aggregate again.
     let mut dagger_rounds = 0usize;
+    let mut aggregate: Vec<Sample> = Vec::new();
     for (i, s) in dataset.index().shards.clone().iter().enumerate() {
         if s.source.starts_with("dagger") {
-            train.extend(dataset.read_shard(i)?);
+            aggregate.extend(dataset.read_shard(i)?.into_iter().filter(|s| relevant(s)));
             dagger_rounds += 1;
         }
     }
@@ -329,9 +390,14 @@ pub fn train_orchard(
     if trainer.step < imitation_end {
         progress.stage("student imitation", imitation_end);
         while trainer.step < imitation_end {
+            if progress.cancelled() {
+                save(&trainer, None)?;
+                return Err(LearnError::Cancelled);
+            }
             let report = trainer.step.is_multiple_of(100);
-            if let Some(l) = trainer.train_step(&train, report)? {
+            if let Some(l) = trainer.train_step(&student_train, report)? {
                 progress.update(trainer.step, &format!("cross-entropy {l:.3}"));
+                progress.metric("train/cross_entropy", trainer.step, f64::from(l));
             }
             if trainer
                 .step
@@ -358,11 +424,14 @@ pub fn train_orchard(
             Ok(())
         };
         publish(&trainer, version)?;
-        let worker_result = std::thread::scope(|scope| -> Result<(), LearnError> {
-            let (wbus, sbus, wstop) = (bus.clone(), bus.clone(), stop.clone());
-            let first_round = dagger_rounds as u64;
-            let handle = scope
-                .spawn(move || run_worker(cfg, wbus.as_ref(), sbus.as_ref(), &wstop, first_round));
+        // A detached thread, not a scoped one: a cancelled run returns at once while the
+        // worker finishes its round in the background and drops it.
+        let (wbus, sbus, wstop, wcfg) = (bus.clone(), bus.clone(), stop.clone(), cfg.clone());
+        let first_round = dagger_rounds as u64;
+        let handle = std::thread::spawn(move || {
+            run_worker(&wcfg, wbus.as_ref(), sbus.as_ref(), &wstop, first_round)
+        });
+        let worker_result = (|| -> Result<(), LearnError> {
             let mut result = Ok(());
             while trainer.step < end {
                 for m in SampleBus::drain(bus.as_ref()) {
@@ -377,18 +446,35 @@ pub fn train_orchard(
                         m.episodes,
                         m.successes,
                     )?;
-                    train.extend(kept);
+                    progress.metric(
+                        "dagger/success_rate",
+                        trainer.step,
+                        m.successes as f64 / m.episodes.max(1) as f64,
+                    );
+                    aggregate.extend(kept);
                     dagger_rounds += 1;
                 }
-                if handle.is_finished() {
+                if handle.is_finished() || progress.cancelled() {
                     break;
                 }
                 let report = trainer.step.is_multiple_of(100);
-                match trainer.train_step(&train, report) {
-                    Ok(Some(l)) => progress.update(
-                        trainer.step,
-                        &format!("cross-entropy {l:.3}, {} samples", train.len()),
-                    ),
+                match trainer.train_step_mixed(
+                    &student_train,
+                    &aggregate,
+                    cfg.dagger.aggregate_fraction,
+                    cfg.dagger.learning_rate,
+                    report,
+                ) {
+                    Ok(Some(l)) => {
+                        progress.update(
+                            trainer.step,
+                            &format!(
+                                "cross-entropy {l:.3}, {} aggregated samples",
+                                aggregate.len()
+                            ),
+                        );
+                        progress.metric("train/cross_entropy", trainer.step, f64::from(l));
+                    }
                     Ok(None) => {}
                     Err(e) => {
                         result = Err(e);
@@ -408,12 +494,17 @@ pub fn train_orchard(
                 }
             }
             stop.store(true, Ordering::Relaxed);
-            let worker = handle
-                .join()
-                .map_err(|_| LearnError::Sim("the rollout worker panicked".into()))?;
-            result.and(worker)
-        });
-        worker_result?;
+            result
+        })();
+        stop.store(true, Ordering::Relaxed);
+        if progress.cancelled() {
+            save(&trainer, None)?;
+            return Err(LearnError::Cancelled);
+        }
+        let worker = handle
+            .join()
+            .map_err(|_| LearnError::Sim("the rollout worker panicked".into()))?;
+        worker_result.and(worker)?;
         // Samples of the round that was in flight when the learner finished.
         for m in SampleBus::drain(bus.as_ref()) {
             let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;

@@ -56,6 +56,7 @@ impl Networks {
         &self,
         frames: &[Frame],
         fruit: &[Option<u32>],
+        decode_window: usize,
         device: &Device,
     ) -> Result<Vec<Perception>, crate::LearnError> {
         if frames.is_empty() {
@@ -86,7 +87,7 @@ impl Networks {
             .zip(masks)
             .zip(out.chunks(LOGITS))
             .map(|(((rgb, true_mask), mask), logits)| {
-                let incs = self.bins.decode_logits(logits);
+                let incs = self.bins.decode_logits_local_mean(logits, decode_window);
                 let waypoints = incs.and_then(|i| waypoints_of(&i)).unwrap_or([[0.0; 6]; 3]);
                 Perception {
                     rgb,
@@ -127,6 +128,16 @@ pub fn decide(
         (true, EmptyMaskMode::AfterSeen) if seen_before => Decision::Search,
         _ => Decision::Network,
     }
+}
+
+/// Whether the network's output is what flies for a sample with this mask (judged on the
+/// exact mask), given whether the fruit was seen before: samples the failsafes would
+/// override teach the network nothing it uses, and "seen but not in view now" samples carry
+/// labels no single frame can explain (where the teacher remembers the fruit), so training
+/// leaves them out.
+pub fn network_acts(cfg: &ClosedLoopConfig, mask: &[u8], seen: bool) -> bool {
+    let n = mask.iter().filter(|&&m| m != 0).count();
+    decide(cfg, n, mask.len(), seen && n == 0) == Decision::Network
 }
 
 /// The command of a decision.
@@ -186,7 +197,10 @@ impl BatchImagePolicy for StudentPolicy {
     ) -> Vec<Command> {
         let fruit: Vec<Option<u32>> = episodes.iter().map(|e| fruit_id(e)).collect();
         let px = self.nets.size.pixels();
-        match self.nets.perceive(frames, &fruit, &self.device) {
+        match self
+            .nets
+            .perceive(frames, &fruit, self.cfg.decode_window, &self.device)
+        {
             Ok(p) => self.last = p,
             Err(e) => {
                 self.error = Some(e);

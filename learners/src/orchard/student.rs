@@ -110,13 +110,30 @@ impl StudentTrainer {
     /// One optimizer step on a minibatch drawn from `data` (mirrored at random where the
     /// teacher had seen the fruit; exact masks). Returns the loss when `report` is set.
     pub fn train_step(&mut self, data: &[Sample], report: bool) -> Result<Option<f32>, LearnError> {
+        self.train_step_mixed(data, &[], 0.0, self.cfg.learning_rate, report)
+    }
+
+    /// Like [`StudentTrainer::train_step`], drawing each sample from `extra` with probability
+    /// `extra_fraction` (when it has any) and from `data` otherwise, at `learning_rate`:
+    /// DAgger keeps the demonstrations' share of every batch fixed while its aggregate grows.
+    pub fn train_step_mixed(
+        &mut self,
+        data: &[Sample],
+        extra: &[Sample],
+        extra_fraction: f64,
+        learning_rate: f64,
+        report: bool,
+    ) -> Result<Option<f32>, LearnError> {
         if data.is_empty() {
             return Err(LearnError::Sim("no samples to train the student on".into()));
         }
         let mut rng = aviary_sim::rng::stream(self.seed.wrapping_add(self.step), 202);
         let batch: Vec<Sample> = (0..self.cfg.batch)
             .map(|_| {
-                let s = &data[rng.random_range(0..data.len())];
+                let from_extra =
+                    !extra.is_empty() && rng.random_bool(extra_fraction.clamp(0.0, 1.0));
+                let pool = if from_extra { extra } else { data };
+                let s = &pool[rng.random_range(0..pool.len())];
                 if self.cfg.mirror && s.seen && rng.random_bool(0.5) {
                     mirrored(s, self.size)
                 } else {
@@ -136,9 +153,7 @@ impl StudentTrainer {
             None
         };
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        self.model = self
-            .optim
-            .step(self.cfg.learning_rate, self.model.clone(), grads);
+        self.model = self.optim.step(learning_rate, self.model.clone(), grads);
         self.step += 1;
         Ok(value)
     }

@@ -47,6 +47,9 @@ struct OrchardEvalArgs {
     /// Override the empty-mask failsafe: never, always, after-seen.
     #[arg(long)]
     empty_mask: Option<String>,
+    /// Override the waypoint decoding window (0 = argmax).
+    #[arg(long)]
+    decode_window: Option<usize>,
     /// Print JSON instead of Markdown.
     #[arg(long)]
     json: bool,
@@ -81,6 +84,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
                     "--empty-mask: {m:?} is not never, always or after-seen"
                 ))
             })?;
+    }
+    if let Some(w) = a.decode_window {
+        cfg.policy.decode_window = w;
     }
     if let Some(n) = a.per_bin {
         cfg.eval.per_occlusion_bin = n;

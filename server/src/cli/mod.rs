@@ -7,6 +7,7 @@ mod eval;
 mod instructions;
 mod metrics;
 mod render;
+mod serve;
 mod train;
 
 use std::process::ExitCode;
@@ -17,12 +18,15 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "aviary", version, about, long_about = None)]
 struct Cli {
+    /// Without a command, `aviary` runs `serve` with its defaults.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the training server (the default command): HTTP API on --addr, data in --data-dir.
+    Serve(serve::ServeArgs),
     /// Fly one episode and print its summary as JSON.
     Episode(episode::EpisodeArgs),
     /// Score flown paths against ground truth (success, EMD, nEMD, SEMD, stop distance).
@@ -85,7 +89,11 @@ pub fn learn_error(e: aviary_learners::LearnError) -> anyhow::Error {
 /// Parses arguments, runs the command and maps errors to exit codes.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    let result = match cli
+        .command
+        .unwrap_or(Command::Serve(serve::ServeArgs::default()))
+    {
+        Command::Serve(a) => serve::run(a),
         Command::Episode(a) => episode::run(a),
         Command::Metrics(a) => metrics::run(a),
         Command::Instructions(a) => instructions::run(a),

@@ -72,17 +72,66 @@ pub fn orbit_at(
     clearance: f64,
 ) -> Reference {
     let c = orchard.target().base;
+    let facing = (c.y - position.y).atan2(c.x - position.x);
+    orbit_knots(
+        orchard,
+        t0,
+        position,
+        DVec3::ZERO,
+        facing,
+        speed,
+        clearance,
+        1.0,
+    )
+}
+
+/// The counter-clockwise orbit of [`orbit_at`] joined from a moving state: the reference
+/// starts at the current position, velocity and yaw and meets the orbit where a drone
+/// flying it would be after the join time, so a plan made afresh from any state along the
+/// orbit continues the orbit already flown (what DAgger's labels from visited states need).
+pub fn orbit_from(
+    orchard: &Orchard,
+    t0: f64,
+    position: DVec3,
+    velocity: DVec3,
+    yaw: f64,
+    speed: f64,
+    clearance: f64,
+) -> Reference {
+    orbit_knots(orchard, t0, position, velocity, yaw, speed, clearance, 0.4)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn orbit_knots(
+    orchard: &Orchard,
+    t0: f64,
+    position: DVec3,
+    velocity: DVec3,
+    yaw: f64,
+    speed: f64,
+    clearance: f64,
+    min_join_s: f64,
+) -> Reference {
+    let c = orchard.target().base;
     let r = orchard.config.canopy_radius_m + clearance;
-    let th0 = (position.y - c.y).atan2(position.x - c.x);
+    let th_now = (position.y - c.y).atan2(position.x - c.x);
     let start_r = (position.truncate() - c).length();
     let knots_n = 64;
     let period = std::f64::consts::TAU * r / speed;
-    let approach = ((start_r - r).abs() / speed).max(1.0);
+    let approach = ((start_r - r).abs() / speed).max(min_join_s);
+    // Where the orbit is joined: ahead by the arc a drone on it covers meanwhile (none from
+    // rest, the expert's original behaviour).
+    let th0 = if velocity.length() > 0.0 {
+        th_now + speed * approach / r
+    } else {
+        th_now
+    };
     let mut knots = vec![ReferenceKnot {
         t: t0,
         sample: ReferenceSample {
             position,
-            yaw: (c.y - position.y).atan2(c.x - position.x),
+            velocity: DVec3::new(velocity.x, velocity.y, 0.0),
+            yaw,
             ..Default::default()
         },
     }];

@@ -8,10 +8,11 @@
 //! until the fruit shows up gives labels a camera-only student can learn, and the search is
 //! the emergent exploration the thesis reports for trees without fruit.
 //!
-//! Measured over seeds 100-159 (occlusion rays as visibility): head-on 60/60 reached in
-//! about 4.5 s; hidden 40/60. The other 20 hidden fruits stay fully covered by leaves from
-//! every point of the orbit (at any clearance from 0.1 to 1.2 m), so a camera-only policy
-//! can only find them by chance; that bounds what a student of this teacher can reach.
+//! Measured over seeds 100-159 (occlusion rays as visibility, the first version of the
+//! search): head-on 60/60 reached in about 4.5 s; hidden 40/60. The other 20 hidden fruits
+//! stayed fully covered by leaves from every point of the orbit (at any clearance from 0.1
+//! to 1.2 m), so a camera-only policy can only find them by chance; that bounds what a
+//! student of this teacher can reach.
 
 use aviary_proto::{Pose, PoseIncrement};
 use serde::{Deserialize, Serialize};
@@ -92,10 +93,16 @@ impl SearchingTeacher {
         let mode = mode_for(ep, self.seen);
         let s = ep.quadrotor().state();
         let t = ep.time();
+        // The search is replanned from the current state at every step, so the teacher flies
+        // exactly what its labels say and DAgger's labels from any state (a fresh plan) are
+        // the same function; DDP approaches are kept while tracked (they are costlier and a
+        // fresh one agrees with the kept one to a few centimetres).
         let stale = match &self.plan {
             None => true,
             Some((m, r)) => {
-                *m != mode || (r.sample(t).position - s.position).length() > REPLAN_DISTANCE_M
+                *m != mode
+                    || mode == TeacherMode::Search
+                    || (r.sample(t).position - s.position).length() > REPLAN_DISTANCE_M
             }
         };
         if stale {
@@ -135,10 +142,12 @@ fn plan(ep: &Episode, mode: TeacherMode, params: &SearchingTeacherParams) -> Ref
         return Reference::hold(s.position, pose.yaw);
     };
     let orbit = || {
-        orchard_teacher::orbit_at(
+        orchard_teacher::orbit_from(
             &o.orchard,
             t,
             s.position,
+            s.velocity,
+            pose.yaw,
             params.search_speed_mps,
             params.search_clearance_m,
         )

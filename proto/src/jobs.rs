@@ -1,0 +1,242 @@
+//! Types of the jobs API (`/v1/jobs`): what a client submits, what the server answers, and
+//! the events a job streams. Times are Unix seconds (seconds since 1970-01-01 UTC, as f64).
+
+use serde::{Deserialize, Serialize};
+
+use crate::FieldError;
+
+/// Kinds of job the server runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum JobKind {
+    /// Orchard learner without DAgger: teacher data, segmenter, imitation, evaluation.
+    OrchardImitation,
+    /// Orchard learner with asynchronous DAgger after imitation.
+    OrchardDagger,
+    /// Fly N expert episodes and log them.
+    Rollout,
+}
+
+impl JobKind {
+    /// The JSON spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobKind::OrchardImitation => "orchard-imitation",
+            JobKind::OrchardDagger => "orchard-dagger",
+            JobKind::Rollout => "rollout",
+        }
+    }
+
+    /// Parses the JSON spelling.
+    pub fn parse(s: &str) -> Option<Self> {
+        [Self::OrchardImitation, Self::OrchardDagger, Self::Rollout]
+            .into_iter()
+            .find(|k| k.as_str() == s)
+    }
+}
+
+/// Job states. `queued -> running -> succeeded | failed | cancelled`; a queued job can be
+/// cancelled directly.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum JobState {
+    /// Waiting for a slot.
+    Queued,
+    /// Running.
+    Running,
+    /// Finished successfully.
+    Succeeded,
+    /// Finished with an error (see `error`).
+    Failed,
+    /// Stopped on request.
+    Cancelled,
+}
+
+impl JobState {
+    /// The JSON spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobState::Queued => "queued",
+            JobState::Running => "running",
+            JobState::Succeeded => "succeeded",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
+
+    /// Parses the JSON spelling.
+    pub fn parse(s: &str) -> Option<Self> {
+        [
+            Self::Queued,
+            Self::Running,
+            Self::Succeeded,
+            Self::Failed,
+            Self::Cancelled,
+        ]
+        .into_iter()
+        .find(|k| k.as_str() == s)
+    }
+
+    /// Whether the job has ended.
+    pub fn is_terminal(self) -> bool {
+        matches!(self, Self::Succeeded | Self::Failed | Self::Cancelled)
+    }
+}
+
+/// Settings of a `rollout` job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RolloutSpec {
+    /// World kind (`orchard`, `arena-cage`, `arena-large`).
+    pub world: String,
+    /// Orchard scenario (`head-on`, `hidden`, `no-fruit`).
+    pub scenario: Option<String>,
+    /// Episodes to fly (1 ..= 10,000).
+    pub episodes: usize,
+}
+
+impl Default for RolloutSpec {
+    fn default() -> Self {
+        Self {
+            world: "orchard".into(),
+            scenario: Some("head-on".into()),
+            episodes: 8,
+        }
+    }
+}
+
+/// What a client submits to `POST /v1/jobs`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JobSpec {
+    /// The job kind.
+    pub kind: JobKind,
+    /// Client-chosen id (1-64 of `[A-Za-z0-9_-]`) for idempotent retries: resubmitting the
+    /// same spec with the same id returns the existing job.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub job_id: Option<String>,
+    /// Seed of the whole job.
+    #[serde(default)]
+    pub seed: u64,
+    /// Learner configuration (orchard kinds: `OrchardTrainConfig` JSON, every field
+    /// optional; its `seed` is replaced by the job's).
+    #[serde(default)]
+    pub config: serde_json::Value,
+    /// Rollout settings (`rollout` kind).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rollout: Option<RolloutSpec>,
+}
+
+impl JobSpec {
+    /// Checks what does not need the learners (ids, rollout ranges).
+    pub fn validate_basic(&self) -> Result<(), FieldError> {
+        if let Some(id) = &self.job_id
+            && (id.is_empty()
+                || id.len() > 64
+                || !id
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+        {
+            return Err(FieldError::new(
+                "job_id",
+                "must be 1-64 characters of A-Z, a-z, 0-9, '-' and '_'",
+            ));
+        }
+        if !(self.config.is_null() || self.config.is_object()) {
+            return Err(FieldError::new("config", "must be a JSON object"));
+        }
+        match (self.kind, &self.rollout) {
+            (JobKind::Rollout, Some(r)) => {
+                if !(1..=10_000).contains(&r.episodes) {
+                    return Err(FieldError::new(
+                        "rollout.episodes",
+                        "must be between 1 and 10000",
+                    ));
+                }
+                Ok(())
+            }
+            (JobKind::Rollout, None) => Ok(()),
+            (_, Some(_)) => Err(FieldError::new(
+                "rollout",
+                "only allowed for kind \"rollout\"",
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A job as the server reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Job {
+    /// Id.
+    pub id: String,
+    /// Kind.
+    pub kind: JobKind,
+    /// State.
+    pub state: JobState,
+    /// The submitted spec.
+    pub spec: JobSpec,
+    /// Submission time, Unix seconds.
+    pub created_at: f64,
+    /// Start of the latest run, Unix seconds.
+    pub started_at: Option<f64>,
+    /// End time, Unix seconds.
+    pub finished_at: Option<f64>,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// Progress of the current stage, 0..=1.
+    pub progress: f64,
+    /// The current stage.
+    pub stage: Option<String>,
+}
+
+/// Error body of every 4xx/5xx answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ApiError {
+    /// Machine-readable code (`invalid_field`, `not_found`, `unauthorized`, ...).
+    pub error: String,
+    /// The offending field, where there is one (dotted path).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    /// Human-readable message.
+    pub message: String,
+}
+
+/// A page of jobs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobList {
+    /// The jobs, newest first.
+    pub jobs: Vec<Job>,
+    /// Total matching jobs.
+    pub total: usize,
+    /// Offset of the first job returned.
+    pub offset: usize,
+}
+
+/// A checkpoint of a job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointInfo {
+    /// Name (`segmenter`, `student-step-00012000`).
+    pub name: String,
+    /// Optimizer steps.
+    pub step: u64,
+    /// Bytes of all its files.
+    pub size: u64,
+    /// SHA-256 of its `model.safetensors`.
+    pub sha256: String,
+    /// Creation time, Unix seconds.
+    pub created: f64,
+    /// Its files (download with `?file=`).
+    pub files: Vec<String>,
+}
+
+/// One metric point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricPoint {
+    /// Step.
+    pub step: u64,
+    /// Value.
+    pub value: f64,
+    /// Unix seconds.
+    pub time: f64,
+}

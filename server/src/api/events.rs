@@ -1,0 +1,105 @@
+//! `GET /v1/jobs/{id}/events`: Server-Sent Events. Stored events after `Last-Event-ID` are
+//! replayed from the database, then live ones follow; each `data:` is a JSON object with a
+//! `"type"` (`state` events carry `"state"`), each `id:` its sequence number. The stream
+//! ends after the job's terminal state event.
+
+use std::collections::VecDeque;
+use std::convert::Infallible;
+use std::sync::Arc;
+
+use axum::extract::{Path, State};
+use axum::http::HeaderMap;
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures_util::Stream;
+use tokio::sync::broadcast::{Receiver, error::RecvError};
+
+use super::AppState;
+use super::error::Error;
+use crate::jobs::Hub;
+use crate::jobs::scheduler::LiveEvent;
+use crate::storage::StoredEvent;
+
+fn terminal(data: &serde_json::Value) -> bool {
+    data["type"] == "state"
+        && data["state"]
+            .as_str()
+            .and_then(aviary_proto::jobs::JobState::parse)
+            .is_some_and(|s| s.is_terminal())
+}
+
+struct Cursor {
+    hub: Arc<Hub>,
+    id: String,
+    rx: Receiver<LiveEvent>,
+    backlog: VecDeque<StoredEvent>,
+    last: u64,
+    done: bool,
+}
+
+/// The SSE route.
+pub async fn stream(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Error> {
+    let job = app
+        .hub
+        .store
+        .job(&id)
+        .map_err(Error::internal)?
+        .ok_or_else(|| Error::no_job(&id))?;
+    let after = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .unwrap_or(0);
+    // Subscribe before reading the backlog so nothing falls between the two.
+    let rx = app.hub.events.subscribe();
+    let backlog: VecDeque<StoredEvent> = app
+        .hub
+        .store
+        .events_after(&id, after)
+        .map_err(Error::internal)?
+        .into();
+    let done = backlog.is_empty() && job.state.is_terminal();
+    let cursor = Cursor {
+        hub: app.hub.clone(),
+        id,
+        rx,
+        backlog,
+        last: after,
+        done,
+    };
+    let s = futures_util::stream::unfold(cursor, |mut c| async move {
+        if c.done {
+            return None;
+        }
+        loop {
+            if let Some(ev) = c.backlog.pop_front() {
+                if ev.seq <= c.last {
+                    continue;
+                }
+                c.last = ev.seq;
+                c.done = terminal(&ev.data);
+                let e = Event::default()
+                    .id(ev.seq.to_string())
+                    .data(ev.data.to_string());
+                return Some((Ok(e), c));
+            }
+            match c.rx.recv().await {
+                Ok(le) if le.job == c.id && le.seq > c.last => c.backlog.push_back(StoredEvent {
+                    seq: le.seq,
+                    data: le.data,
+                }),
+                Ok(_) => {}
+                // Fell behind the channel: catch up from the database, which has everything.
+                Err(RecvError::Lagged(_)) => match c.hub.store.events_after(&c.id, c.last) {
+                    Ok(v) => c.backlog.extend(v),
+                    Err(_) => return None,
+                },
+                Err(RecvError::Closed) => return None,
+            }
+        }
+    });
+    Ok(Sse::new(s).keep_alive(KeepAlive::default()))
+}

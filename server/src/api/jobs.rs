@@ -1,0 +1,400 @@
+//! Job routes: submit, list, get, cancel, delete, metrics, logs, checkpoints, episodes.
+
+use std::path::{Path, PathBuf};
+
+use aviary_proto::jobs::{CheckpointInfo, Job, JobList, JobSpec, JobState};
+use axum::Json;
+use axum::body::{Body, Bytes};
+use axum::extract::{Path as UrlPath, Query, Request, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use tower::ServiceExt;
+use tower_http::services::ServeFile;
+
+use super::AppState;
+use super::error::{Error, from_json_error};
+use crate::jobs::kinds;
+
+type Answer<T> = Result<T, Error>;
+
+fn new_id() -> String {
+    let mut b = [0u8; 6];
+    crate::token::random_bytes(&mut b);
+    let t = crate::storage::now() as u64;
+    format!(
+        "job-{t:x}-{}",
+        b.iter().map(|x| format!("{x:02x}")).collect::<String>()
+    )
+}
+
+/// `POST /v1/jobs`: 201 with the new job; 200 with the existing one when `job_id` repeats
+/// the same spec; 409 when it names a job with another spec.
+pub async fn submit(
+    State(app): State<AppState>,
+    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
+) -> Answer<Response> {
+    let body = body.map_err(|e| {
+        Error::new(
+            e.status(),
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                "body_too_large"
+            } else {
+                "bad_body"
+            },
+            e.body_text(),
+        )
+    })?;
+    let spec: JobSpec = serde_json::from_slice(&body).map_err(|e| from_json_error(&e))?;
+    kinds::validate(&spec).map_err(Error::field)?;
+    let id = spec.job_id.clone().unwrap_or_else(new_id);
+    if let Some(existing) = app.hub.store.job(&id).map_err(Error::internal)? {
+        return if existing.spec == spec {
+            Ok((StatusCode::OK, Json(existing)).into_response())
+        } else {
+            Err(Error::new(
+                StatusCode::CONFLICT,
+                "conflict",
+                format!("job {id:?} exists with another spec"),
+            ))
+        };
+    }
+    let queued = app
+        .hub
+        .store
+        .count(JobState::Queued)
+        .map_err(Error::internal)?;
+    if queued >= app.max_queued {
+        return Err(Error::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "queue_full",
+            format!("{queued} jobs are queued (the limit); try again later"),
+        ));
+    }
+    match app
+        .hub
+        .store
+        .insert_job(&id, &spec)
+        .map_err(Error::internal)?
+    {
+        Ok(job) => {
+            app.hub.wake();
+            Ok((StatusCode::CREATED, Json(job)).into_response())
+        }
+        Err(_) => Err(Error::new(
+            StatusCode::CONFLICT,
+            "conflict",
+            format!("job {id:?} exists with another spec"),
+        )),
+    }
+}
+
+/// Query of `GET /v1/jobs`.
+#[derive(Debug, Deserialize)]
+pub struct ListQuery {
+    state: Option<String>,
+    offset: Option<usize>,
+    limit: Option<usize>,
+}
+
+/// `GET /v1/jobs?state=&offset=&limit=` (newest first, limit 1..=1000, default 100).
+pub async fn list(
+    State(app): State<AppState>,
+    q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+) -> Answer<Json<JobList>> {
+    let Query(q) =
+        q.map_err(|e| Error::new(StatusCode::BAD_REQUEST, "invalid_query", e.body_text()))?;
+    let state = match q.state.as_deref() {
+        None | Some("") => None,
+        Some(s) => Some(JobState::parse(s).ok_or_else(|| Error {
+            status: StatusCode::BAD_REQUEST,
+            body: aviary_proto::jobs::ApiError {
+                error: "invalid_field".into(),
+                field: Some("state".into()),
+                message: format!(
+                    "unknown state {s:?}; expected queued, running, succeeded, failed or cancelled"
+                ),
+            },
+        })?),
+    };
+    let limit = q.limit.unwrap_or(100);
+    if !(1..=1000).contains(&limit) {
+        return Err(Error {
+            status: StatusCode::BAD_REQUEST,
+            body: aviary_proto::jobs::ApiError {
+                error: "invalid_field".into(),
+                field: Some("limit".into()),
+                message: "must be between 1 and 1000".into(),
+            },
+        });
+    }
+    let offset = q.offset.unwrap_or(0);
+    let (jobs, total) = app
+        .hub
+        .store
+        .list(state, offset, limit)
+        .map_err(Error::internal)?;
+    Ok(Json(JobList {
+        jobs,
+        total,
+        offset,
+    }))
+}
+
+fn job(app: &AppState, id: &str) -> Answer<Job> {
+    app.hub
+        .store
+        .job(id)
+        .map_err(Error::internal)?
+        .ok_or_else(|| Error::no_job(id))
+}
+
+/// `GET /v1/jobs/{id}`.
+pub async fn get_job(
+    State(app): State<AppState>,
+    UrlPath(id): UrlPath<String>,
+) -> Answer<Json<Job>> {
+    Ok(Json(job(&app, &id)?))
+}
+
+/// `POST /v1/jobs/{id}/cancel`: a queued job is cancelled at once, a running one stops at
+/// its next step (well within 2 s) after checkpointing.
+pub async fn cancel(
+    State(app): State<AppState>,
+    UrlPath(id): UrlPath<String>,
+) -> Answer<Json<Job>> {
+    job(&app, &id)?;
+    app.hub
+        .cancel(&id)
+        .map(Json)
+        .ok_or_else(|| Error::no_job(&id))
+}
+
+/// `DELETE /v1/jobs/{id}`: finished jobs only (409 otherwise); removes its files too.
+pub async fn delete_job(
+    State(app): State<AppState>,
+    UrlPath(id): UrlPath<String>,
+) -> Answer<StatusCode> {
+    let j = job(&app, &id)?;
+    if !j.state.is_terminal() {
+        return Err(Error::new(
+            StatusCode::CONFLICT,
+            "not_finished",
+            format!("job {id:?} is {}; cancel it first", j.state.as_str()),
+        ));
+    }
+    app.hub.store.delete(&id).map_err(Error::internal)?;
+    let _ = std::fs::remove_dir_all(app.hub.job_dir(&id));
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// Query of the metrics route.
+#[derive(Debug, Deserialize)]
+pub struct MetricQuery {
+    name: Option<String>,
+}
+
+/// `GET /v1/jobs/{id}/metrics?name=...`: the history of one metric; without `name`, the
+/// names recorded so far.
+pub async fn metric(
+    State(app): State<AppState>,
+    UrlPath(id): UrlPath<String>,
+    Query(q): Query<MetricQuery>,
+) -> Answer<Response> {
+    job(&app, &id)?;
+    match q.name {
+        Some(name) => {
+            let points = app.hub.store.metric(&id, &name).map_err(Error::internal)?;
+            Ok(Json(serde_json::json!({"name": name, "points": points})).into_response())
+        }
+        None => {
+            let names: std::collections::BTreeSet<String> = app
+                .hub
+                .store
+                .events_after(&id, 0)
+                .map_err(Error::internal)?
+                .into_iter()
+                .filter(|e| e.data["type"] == "metric")
+                .filter_map(|e| e.data["name"].as_str().map(str::to_string))
+                .collect();
+            Ok(Json(serde_json::json!({"names": names})).into_response())
+        }
+    }
+}
+
+/// `GET /v1/jobs/{id}/logs`: the text log.
+pub async fn logs(State(app): State<AppState>, UrlPath(id): UrlPath<String>) -> Answer<Response> {
+    job(&app, &id)?;
+    let lines = app.hub.store.log_lines(&id).map_err(Error::internal)?;
+    Ok((
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "text/plain; charset=utf-8",
+        )],
+        lines.join("\n") + "\n",
+    )
+        .into_response())
+}
+
+fn checkpoint_dirs(app: &AppState, id: &str) -> Vec<(String, PathBuf)> {
+    let run = app.hub.job_dir(id).join("run");
+    let mut out = Vec::new();
+    if run.join("segmenter/config.json").exists() {
+        out.push(("segmenter".to_string(), run.join("segmenter")));
+    }
+    if let Ok(rd) = std::fs::read_dir(run.join("student")) {
+        let mut v: Vec<_> = rd
+            .flatten()
+            .filter(|e| {
+                e.file_name().to_string_lossy().starts_with("step-")
+                    && e.path().join("config.json").exists()
+            })
+            .map(|e| {
+                (
+                    format!("student-{}", e.file_name().to_string_lossy()),
+                    e.path(),
+                )
+            })
+            .collect();
+        v.sort();
+        out.extend(v);
+    }
+    out
+}
+
+fn info(name: &str, dir: &Path) -> Option<CheckpointInfo> {
+    let cfg: aviary_learners::checkpoint::CheckpointConfig =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).ok()?).ok()?;
+    let created = std::fs::metadata(dir.join("config.json"))
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0.0, |d| d.as_secs_f64());
+    let config_bytes = std::fs::metadata(dir.join("config.json")).map_or(0, |m| m.len());
+    Some(CheckpointInfo {
+        name: name.to_string(),
+        step: cfg.step,
+        size: cfg.files.iter().map(|f| f.bytes).sum::<u64>() + config_bytes,
+        sha256: cfg
+            .files
+            .iter()
+            .find(|f| f.name == "model.safetensors")
+            .map(|f| f.sha256.clone())
+            .unwrap_or_default(),
+        created,
+        files: std::iter::once("config.json".to_string())
+            .chain(cfg.files.iter().map(|f| f.name.clone()))
+            .collect(),
+    })
+}
+
+/// `GET /v1/jobs/{id}/checkpoints`.
+pub async fn checkpoints(
+    State(app): State<AppState>,
+    UrlPath(id): UrlPath<String>,
+) -> Answer<Json<Vec<CheckpointInfo>>> {
+    job(&app, &id)?;
+    Ok(Json(
+        checkpoint_dirs(&app, &id)
+            .iter()
+            .filter_map(|(n, d)| info(n, d))
+            .collect(),
+    ))
+}
+
+/// Query of a checkpoint download.
+#[derive(Debug, Deserialize)]
+pub struct FileQuery {
+    file: Option<String>,
+}
+
+async fn serve_file(path: PathBuf, req: Request) -> Answer<Response> {
+    let r = ServeFile::new(path)
+        .oneshot(req)
+        .await
+        .map_err(Error::internal)?;
+    Ok(r.map(Body::new))
+}
+
+/// `GET /v1/jobs/{id}/checkpoints/{name}?file=model.safetensors|config.json|...` (default
+/// `model.safetensors`; byte ranges supported).
+pub async fn checkpoint_file(
+    State(app): State<AppState>,
+    UrlPath((id, name)): UrlPath<(String, String)>,
+    Query(q): Query<FileQuery>,
+    req: Request,
+) -> Answer<Response> {
+    job(&app, &id)?;
+    let dirs = checkpoint_dirs(&app, &id);
+    let (_, dir) = dirs.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+        Error::new(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("job {id:?} has no checkpoint {name:?}"),
+        )
+    })?;
+    let file = q.file.unwrap_or_else(|| "model.safetensors".into());
+    let listed = info(&name, dir).is_some_and(|i| i.files.contains(&file));
+    if !listed {
+        return Err(Error {
+            status: StatusCode::NOT_FOUND,
+            body: aviary_proto::jobs::ApiError {
+                error: "not_found".into(),
+                field: Some("file".into()),
+                message: format!("checkpoint {name:?} has no file {file:?}"),
+            },
+        });
+    }
+    serve_file(dir.join(file), req).await
+}
+
+fn episode_files(app: &AppState, id: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(app.hub.job_dir(id).join("episodes"))
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "json" || x == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// `GET /v1/jobs/{id}/episodes`: the logged episodes.
+pub async fn episodes(
+    State(app): State<AppState>,
+    UrlPath(id): UrlPath<String>,
+) -> Answer<Json<serde_json::Value>> {
+    job(&app, &id)?;
+    let list: Vec<serde_json::Value> = episode_files(&app, &id)
+        .iter()
+        .enumerate()
+        .map(|(n, p)| {
+            serde_json::json!({
+                "n": n,
+                "file": p.file_name().map(|f| f.to_string_lossy().into_owned()),
+                "bytes": std::fs::metadata(p).map_or(0, |m| m.len()),
+            })
+        })
+        .collect();
+    Ok(Json(serde_json::json!({"episodes": list})))
+}
+
+/// `GET /v1/jobs/{id}/episodes/{n}`: one episode log.
+pub async fn episode_file(
+    State(app): State<AppState>,
+    UrlPath((id, n)): UrlPath<(String, usize)>,
+    req: Request,
+) -> Answer<Response> {
+    job(&app, &id)?;
+    let files = episode_files(&app, &id);
+    let p = files.get(n).ok_or_else(|| {
+        Error::new(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("job {id:?} has no episode {n}"),
+        )
+    })?;
+    serve_file(p.clone(), req).await
+}

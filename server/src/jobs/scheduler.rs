@@ -1,0 +1,242 @@
+//! The scheduler: queued jobs start in submission order while fewer than `max_running` run;
+//! each runs on a blocking thread, reports through [`JobContext`] (events are stored, then
+//! broadcast to SSE subscribers), and stops within a step of its cancel flag being set.
+//! On start, jobs the previous process left `running` are queued again and resume from
+//! their checkpoints.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use aviary_proto::jobs::{Job, JobState};
+use tokio::sync::{Notify, broadcast};
+
+use crate::storage::{Store, now};
+
+use super::kinds;
+
+/// An event as broadcast to subscribers: job, sequence number, JSON.
+#[derive(Debug, Clone)]
+pub struct LiveEvent {
+    /// Job id.
+    pub job: String,
+    /// Sequence number (the SSE id).
+    pub seq: u64,
+    /// The event.
+    pub data: serde_json::Value,
+}
+
+/// What jobs and handlers share: the store, the live event channel, cancel flags, counters.
+pub struct Hub {
+    /// The database.
+    pub store: Store,
+    /// Where job directories live (`<data>/jobs/<id>/`).
+    pub jobs_dir: PathBuf,
+    /// Live events of every job.
+    pub events: broadcast::Sender<LiveEvent>,
+    cancel: Mutex<HashMap<String, Arc<AtomicBool>>>,
+    wake: Notify,
+    /// Episodes flown by jobs since start.
+    pub episodes: AtomicU64,
+    /// Training samples processed since start (student steps x batch).
+    pub train_samples: AtomicU64,
+    /// Set when the server shuts down: running jobs stop at their next checkpoint and stay
+    /// `running` in the database, to resume on the next start.
+    pub shutting_down: AtomicBool,
+}
+
+impl Hub {
+    /// A hub over `store`.
+    pub fn new(store: Store, jobs_dir: PathBuf) -> Arc<Self> {
+        let (events, _) = broadcast::channel(65_536);
+        Arc::new(Self {
+            store,
+            jobs_dir,
+            events,
+            cancel: Mutex::new(HashMap::new()),
+            wake: Notify::new(),
+            episodes: AtomicU64::new(0),
+            train_samples: AtomicU64::new(0),
+            shutting_down: AtomicBool::new(false),
+        })
+    }
+
+    /// The directory of job `id`.
+    pub fn job_dir(&self, id: &str) -> PathBuf {
+        self.jobs_dir.join(id)
+    }
+
+    /// Stores an event of job `id` and broadcasts it.
+    pub fn emit(&self, id: &str, mut data: serde_json::Value) {
+        if data.get("time").is_none() {
+            data["time"] = serde_json::json!(now());
+        }
+        match self.store.append_event(id, &data) {
+            Ok(seq) => {
+                let _ = self.events.send(LiveEvent {
+                    job: id.to_string(),
+                    seq,
+                    data,
+                });
+            }
+            Err(e) => tracing::error!(job = id, "storing an event: {e}"),
+        }
+    }
+
+    /// Sets a job's state, storing and broadcasting the change.
+    pub fn set_state(&self, id: &str, state: JobState, error: Option<&str>) {
+        match self.store.set_state(id, state, error) {
+            Ok((seq, data)) => {
+                let _ = self.events.send(LiveEvent {
+                    job: id.to_string(),
+                    seq,
+                    data,
+                });
+            }
+            Err(e) => tracing::error!(job = id, "storing a state change: {e}"),
+        }
+    }
+
+    /// Asks job `id` to stop; a queued job is cancelled at once. Returns the job afterwards.
+    pub fn cancel(&self, id: &str) -> Option<Job> {
+        let job = self.store.job(id).ok().flatten()?;
+        match job.state {
+            JobState::Queued => self.set_state(id, JobState::Cancelled, None),
+            JobState::Running => {
+                if let Ok(m) = self.cancel.lock()
+                    && let Some(flag) = m.get(id)
+                {
+                    flag.store(true, Ordering::Relaxed);
+                }
+            }
+            _ => {}
+        }
+        self.store.job(id).ok().flatten()
+    }
+
+    /// Wakes the scheduler (a job was queued or ended).
+    pub fn wake(&self) {
+        self.wake.notify_one();
+    }
+}
+
+/// What a running job sees.
+pub struct JobContext {
+    /// The hub.
+    pub hub: Arc<Hub>,
+    /// The job.
+    pub job: Job,
+    /// Its directory.
+    pub dir: PathBuf,
+    cancel: Arc<AtomicBool>,
+}
+
+impl JobContext {
+    /// Whether the job should stop (cancelled or the server is shutting down).
+    pub fn stop_requested(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed) || self.hub.shutting_down.load(Ordering::Relaxed)
+    }
+
+    /// Stores and broadcasts an event.
+    pub fn emit(&self, data: serde_json::Value) {
+        self.hub.emit(&self.job.id, data);
+    }
+}
+
+/// The queue runner.
+pub struct Scheduler {
+    hub: Arc<Hub>,
+    max_running: usize,
+    running: Arc<AtomicU64>,
+}
+
+impl Scheduler {
+    /// A scheduler running at most `max_running` jobs at once.
+    pub fn new(hub: Arc<Hub>, max_running: usize) -> Self {
+        Self {
+            hub,
+            max_running: max_running.max(1),
+            running: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    /// Requeues jobs a previous process left running (they resume from checkpoints).
+    pub fn recover(&self) {
+        if let Ok((jobs, _)) = self.hub.store.list(Some(JobState::Running), 0, 1_000_000) {
+            for j in jobs {
+                tracing::info!(job = %j.id, "requeueing a job the last run left running");
+                self.hub.emit(&j.id, serde_json::json!({"type": "log", "line": "server restarted; resuming from the last checkpoint"}));
+                self.hub.set_state(&j.id, JobState::Queued, None);
+            }
+        }
+    }
+
+    /// Jobs running now.
+    pub fn running(&self) -> Arc<AtomicU64> {
+        self.running.clone()
+    }
+
+    /// Runs forever, starting queued jobs as slots free up.
+    pub async fn run(self) {
+        loop {
+            if !self.hub.shutting_down.load(Ordering::Relaxed) {
+                while (self.running.load(Ordering::Relaxed) as usize) < self.max_running {
+                    let Ok(queued) = self.hub.store.queued() else {
+                        break;
+                    };
+                    let Some(job) = queued.into_iter().next() else {
+                        break;
+                    };
+                    self.start(job);
+                }
+            }
+            tokio::select! {
+                _ = self.hub.wake.notified() => {}
+                _ = tokio::time::sleep(std::time::Duration::from_millis(500)) => {}
+            }
+        }
+    }
+
+    fn start(&self, job: Job) {
+        let hub = self.hub.clone();
+        let flag = Arc::new(AtomicBool::new(false));
+        if let Ok(mut m) = hub.cancel.lock() {
+            m.insert(job.id.clone(), flag.clone());
+        }
+        hub.set_state(&job.id, JobState::Running, None);
+        self.running.fetch_add(1, Ordering::Relaxed);
+        let running = self.running.clone();
+        let id = job.id.clone();
+        let dir = hub.job_dir(&id);
+        let ctx = JobContext {
+            hub: hub.clone(),
+            job,
+            dir,
+            cancel: flag.clone(),
+        };
+        tokio::task::spawn_blocking(move || {
+            let result =
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| kinds::run(&ctx)));
+            let hub = ctx.hub.clone();
+            let shutting_down = hub.shutting_down.load(Ordering::Relaxed);
+            match result {
+                Ok(Ok(())) => hub.set_state(&id, JobState::Succeeded, None),
+                Ok(Err(kinds::JobError::Cancelled)) if flag.load(Ordering::Relaxed) => {
+                    hub.set_state(&id, JobState::Cancelled, None)
+                }
+                // Interrupted by shutdown: stays running, resumes on the next start.
+                Ok(Err(kinds::JobError::Cancelled)) if shutting_down => {
+                    hub.emit(&id, serde_json::json!({"type": "log", "line": "server shutting down; checkpointed"}));
+                }
+                Ok(Err(e)) => hub.set_state(&id, JobState::Failed, Some(&e.to_string())),
+                Err(_) => hub.set_state(&id, JobState::Failed, Some("the job panicked")),
+            }
+            if let Ok(mut m) = hub.cancel.lock() {
+                m.remove(&id);
+            }
+            running.fetch_sub(1, Ordering::Relaxed);
+            hub.wake();
+        });
+    }
+}

@@ -1,0 +1,8 @@
+//! The aviary server: HTTP API (axum on tokio), job scheduling, storage (SQLite + files).
+//! The `aviary` binary (`main.rs`, `cli/`) is built on it.
+
+pub mod api;
+pub mod jobs;
+pub mod serve;
+pub mod storage;
+pub mod token;

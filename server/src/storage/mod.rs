@@ -1,0 +1,6 @@
+//! Persistence: the SQLite job database; checkpoints and logs are files in each job's
+//! directory beside it.
+
+pub mod db;
+
+pub use db::{Store, StoreError, StoredEvent, now};

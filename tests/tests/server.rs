@@ -1,0 +1,362 @@
+//! `aviary serve` end to end: a real job submitted over HTTP, its SSE stream followed to the
+//! end, a checkpoint and an episode downloaded and checked; bad input answered with the right
+//! 4xx and nothing stored; a server killed with SIGKILL mid-job resumes it on restart.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use aviary_learners::checkpoint::{self, Architecture};
+use aviary_tests::server::{Server, follow_sse, request};
+use sha2::{Digest, Sha256};
+
+const TOKEN: &str = "test-token-0123456789";
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("aviary-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn tiny_orchard(job_id: &str, student_steps: u64, checkpoint_every: u64) -> String {
+    serde_json::json!({
+        "kind": "orchard-imitation",
+        "job_id": job_id,
+        "seed": 3,
+        "config": {
+            "teacher": {"episodes": 8, "batch": 8},
+            "segmenter": {"steps": 20},
+            "student": {"steps": student_steps, "checkpoint_every": checkpoint_every},
+            "eval": {"head_on": 2, "hidden": 2, "no_fruit": 1, "per_occlusion_bin": 0, "batch": 4}
+        }
+    })
+    .to_string()
+}
+
+fn is_terminal(e: &aviary_tests::server::SseEvent) -> bool {
+    e.data["type"] == "state"
+        && matches!(
+            e.data["state"].as_str(),
+            Some("succeeded" | "failed" | "cancelled")
+        )
+}
+
+#[test]
+fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() {
+    let dir = tmp("job");
+    let server = Server::start(&dir, TOKEN, &[]);
+    let health = request(&server.addr, "GET", "/healthz", None, &[], None);
+    assert_eq!(health.status, 200);
+
+    let spec = tiny_orchard("e2e-job-1", 120, 60);
+    let r = server.request("POST", "/v1/jobs", Some(&spec));
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let job = r.json();
+    assert_eq!(job["id"], "e2e-job-1");
+    assert_eq!(job["state"], "queued");
+    // An idempotent retry returns the same job.
+    let again = server.request("POST", "/v1/jobs", Some(&spec));
+    assert_eq!(again.status, 200);
+    assert_eq!(again.json()["id"], "e2e-job-1");
+
+    let (status, events) = follow_sse(
+        &server.addr,
+        "/v1/jobs/e2e-job-1/events",
+        TOKEN,
+        None,
+        |_| false,
+    );
+    assert_eq!(status, 200);
+    let states: Vec<&str> = events
+        .iter()
+        .filter(|e| e.data["type"] == "state")
+        .filter_map(|e| e.data["state"].as_str())
+        .collect();
+    assert_eq!(
+        states,
+        ["queued", "running", "succeeded"],
+        "events: {events:?}"
+    );
+    let ids: Vec<u64> = events.iter().map(|e| e.id.unwrap()).collect();
+    assert!(ids.windows(2).all(|w| w[1] == w[0] + 1), "ids {ids:?}");
+    assert!(events.iter().any(|e| e.data["type"] == "metric"));
+    assert!(events.iter().any(|e| e.data["type"] == "episode"));
+
+    // Resuming with Last-Event-ID replays only what came after it.
+    let mid = ids[ids.len() / 2];
+    let (_, rest) = follow_sse(
+        &server.addr,
+        "/v1/jobs/e2e-job-1/events",
+        TOKEN,
+        Some(mid),
+        |_| false,
+    );
+    assert_eq!(rest.first().and_then(|e| e.id), Some(mid + 1));
+    assert!(rest.last().is_some_and(is_terminal));
+
+    let job = server.request("GET", "/v1/jobs/e2e-job-1", None).json();
+    assert_eq!(job["state"], "succeeded");
+    assert!(job["finished_at"].as_f64().unwrap() >= job["started_at"].as_f64().unwrap());
+
+    let m = server
+        .request(
+            "GET",
+            "/v1/jobs/e2e-job-1/metrics?name=train/cross_entropy",
+            None,
+        )
+        .json();
+    assert!(!m["points"].as_array().unwrap().is_empty(), "{m}");
+    let logs = server.request("GET", "/v1/jobs/e2e-job-1/logs", None);
+    assert!(String::from_utf8_lossy(&logs.body).contains("state succeeded"));
+
+    // A checkpoint downloads, matches its listed checksum and loads.
+    let cks = server
+        .request("GET", "/v1/jobs/e2e-job-1/checkpoints", None)
+        .json();
+    let student = cks
+        .as_array()
+        .unwrap()
+        .iter()
+        .rev()
+        .find(|c| c["name"].as_str().unwrap().starts_with("student-"))
+        .expect("a student checkpoint")
+        .clone();
+    let name = student["name"].as_str().unwrap();
+    let local = dir.join("download").join(name);
+    std::fs::create_dir_all(&local).unwrap();
+    for f in student["files"].as_array().unwrap() {
+        let f = f.as_str().unwrap();
+        let r = server.request(
+            "GET",
+            &format!("/v1/jobs/e2e-job-1/checkpoints/{name}?file={f}"),
+            None,
+        );
+        assert_eq!(r.status, 200, "{f}");
+        if f == "model.safetensors" {
+            let sha: String = Sha256::digest(&r.body)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            assert_eq!(sha, student["sha256"].as_str().unwrap());
+        }
+        std::fs::write(local.join(f), &r.body).unwrap();
+    }
+    let cfg = checkpoint::load_config(&local).unwrap();
+    let Architecture::Resnet8(rc) = cfg.model else {
+        panic!("not a ResNet8 checkpoint")
+    };
+    let device = burn::tensor::Device::flex();
+    checkpoint::load_weights(&local, rc.init(&device), false).unwrap();
+    // Byte ranges.
+    let part = request(
+        &server.addr,
+        "GET",
+        &format!("/v1/jobs/e2e-job-1/checkpoints/{name}?file=model.safetensors"),
+        Some(TOKEN),
+        &[("Range", "bytes=0-9")],
+        None,
+    );
+    assert_eq!(part.status, 206);
+    assert_eq!(part.body.len(), 10);
+
+    // An episode downloads and parses.
+    let eps = server
+        .request("GET", "/v1/jobs/e2e-job-1/episodes", None)
+        .json();
+    assert!(!eps["episodes"].as_array().unwrap().is_empty());
+    let ep = server
+        .request("GET", "/v1/jobs/e2e-job-1/episodes/0", None)
+        .json();
+    assert!(!ep["trajectory"].as_array().unwrap().is_empty());
+    assert_eq!(ep["summary"]["world"], "orchard");
+
+    let prom = request(&server.addr, "GET", "/metrics", None, &[], None);
+    let text = String::from_utf8_lossy(&prom.body);
+    assert!(
+        text.contains("aviary_jobs{state=\"succeeded\"} 1"),
+        "{text}"
+    );
+
+    assert_eq!(
+        server.request("DELETE", "/v1/jobs/e2e-job-1", None).status,
+        204
+    );
+    assert_eq!(
+        server.request("GET", "/v1/jobs/e2e-job-1", None).status,
+        404
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_requests_get_the_right_4xx_with_a_json_error_and_store_nothing() {
+    let dir = tmp("bad");
+    let server = Server::start(&dir, TOKEN, &["--body-limit", "4096"]);
+    let post = |body: &str| server.request("POST", "/v1/jobs", Some(body));
+    let check = |r: aviary_tests::server::Response, status: u16, field: Option<&str>| {
+        assert_eq!(r.status, status, "{}", String::from_utf8_lossy(&r.body));
+        let j = r.json();
+        assert!(j["error"].is_string() && j["message"].is_string(), "{j}");
+        if let Some(f) = field {
+            assert_eq!(j["field"], f, "{j}");
+        }
+    };
+    check(post("{\"kind\": "), 400, None);
+    check(post(r#"{"kind": "juggling"}"#), 422, Some("kind"));
+    check(
+        post(r#"{"kind": "rollout", "rollout": {"episodes": 0}}"#),
+        422,
+        Some("rollout.episodes"),
+    );
+    check(
+        post(r#"{"kind": "rollout", "rollout": {"world": "moon"}}"#),
+        422,
+        Some("rollout.world"),
+    );
+    check(
+        post(r#"{"kind": "orchard-dagger", "config": {"student": {"batch": 0}}}"#),
+        422,
+        Some("config.student.batch"),
+    );
+    check(
+        post(r#"{"kind": "rollout", "job_id": "no spaces allowed"}"#),
+        422,
+        Some("job_id"),
+    );
+    check(
+        post(r#"{"kind": "rollout", "colour": 3}"#),
+        422,
+        Some("colour"),
+    );
+    let big = format!(
+        r#"{{"kind": "rollout", "config": {{"x": "{}"}}}}"#,
+        "a".repeat(10_000)
+    );
+    check(post(&big), 413, None);
+
+    let no_token = request(&server.addr, "GET", "/v1/jobs", None, &[], None);
+    check(no_token, 401, None);
+    let wrong = request(&server.addr, "GET", "/v1/jobs", Some("nope"), &[], None);
+    check(wrong, 401, None);
+    let no_token_post = request(
+        &server.addr,
+        "POST",
+        "/v1/jobs",
+        None,
+        &[],
+        Some(br#"{"kind": "rollout"}"#),
+    );
+    check(no_token_post, 401, None);
+
+    check(server.request("GET", "/v1/jobs/missing", None), 404, None);
+    check(
+        server.request("POST", "/v1/jobs/missing/cancel", None),
+        404,
+        None,
+    );
+    check(
+        server.request("DELETE", "/v1/jobs/missing", None),
+        404,
+        None,
+    );
+    check(
+        server.request("GET", "/v1/jobs/missing/events", None),
+        404,
+        None,
+    );
+    check(
+        server.request("GET", "/v1/jobs/missing/checkpoints", None),
+        404,
+        None,
+    );
+    check(
+        server.request("GET", "/v1/jobs?state=sleeping", None),
+        400,
+        Some("state"),
+    );
+
+    let list = server.request("GET", "/v1/jobs", None).json();
+    assert_eq!(list["total"], 0, "something was stored: {list}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn wait_for(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < limit, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_job_interrupted_by_sigkill_resumes_from_its_checkpoint_after_restart() {
+    let dir = tmp("crash");
+    let mut server = Server::start(&dir, TOKEN, &[]);
+    // A finished job whose data must survive untouched.
+    let rollout = r#"{"kind": "rollout", "job_id": "other", "seed": 5, "rollout": {"world": "orchard", "scenario": "head-on", "episodes": 2}}"#;
+    assert_eq!(
+        server.request("POST", "/v1/jobs", Some(rollout)).status,
+        201
+    );
+    let (_, ev) = follow_sse(&server.addr, "/v1/jobs/other/events", TOKEN, None, |_| {
+        false
+    });
+    assert!(
+        ev.last().is_some_and(|e| e.data["state"] == "succeeded"),
+        "{ev:?}"
+    );
+    let other_before = (
+        server.request("GET", "/v1/jobs/other", None).body,
+        server.request("GET", "/v1/jobs/other/logs", None).body,
+        server
+            .request("GET", "/v1/jobs/other/episodes/1", None)
+            .body,
+    );
+
+    let spec = tiny_orchard("crash-job", 1500, 50);
+    assert_eq!(server.request("POST", "/v1/jobs", Some(&spec)).status, 201);
+    wait_for("a student checkpoint", Duration::from_secs(600), || {
+        let r = server
+            .request("GET", "/v1/jobs/crash-job/checkpoints", None)
+            .json();
+        r.as_array().is_some_and(|a| {
+            a.iter().any(|c| {
+                c["name"]
+                    .as_str()
+                    .is_some_and(|n| n.starts_with("student-"))
+            })
+        })
+    });
+    server.kill();
+
+    let server = Server::start(&dir, TOKEN, &[]);
+    let (_, events) = follow_sse(
+        &server.addr,
+        "/v1/jobs/crash-job/events",
+        TOKEN,
+        None,
+        |_| false,
+    );
+    assert!(
+        events
+            .last()
+            .is_some_and(|e| e.data["state"] == "succeeded"),
+        "{:?}",
+        events.last()
+    );
+    let logs =
+        String::from_utf8_lossy(&server.request("GET", "/v1/jobs/crash-job/logs", None).body)
+            .into_owned();
+    assert!(logs.contains("resuming the student at step"), "{logs}");
+    assert!(logs.contains("server restarted"), "{logs}");
+    let other_after = (
+        server.request("GET", "/v1/jobs/other", None).body,
+        server.request("GET", "/v1/jobs/other/logs", None).body,
+        server
+            .request("GET", "/v1/jobs/other/episodes/1", None)
+            .body,
+    );
+    assert!(other_before == other_after, "the other job's data changed");
+    let _ = std::fs::remove_dir_all(&dir);
+}
