@@ -93,7 +93,8 @@ fn err(path: &Path, problem: impl Into<String>) -> LearnError {
     }
 }
 
-fn sha256_file(path: &Path) -> Result<(u64, String), LearnError> {
+/// Size in bytes and lowercase hex SHA-256 of the file at `path`.
+pub fn sha256_file(path: &Path) -> Result<(u64, String), LearnError> {
     let bytes = std::fs::read(path).map_err(|e| err(path, e.to_string()))?;
     let digest = Sha256::digest(&bytes);
     Ok((

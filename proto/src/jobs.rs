@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::FieldError;
 
 /// Kinds of job the server runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum JobKind {
     /// Orchard learner without DAgger: teacher data, segmenter, imitation, evaluation.
@@ -37,7 +37,7 @@ impl JobKind {
 
 /// Job states. `queued -> running -> succeeded | failed | cancelled`; a queued job can be
 /// cancelled directly.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum JobState {
     /// Waiting for a slot.
@@ -84,7 +84,7 @@ impl JobState {
 }
 
 /// Settings of a `rollout` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RolloutSpec {
     /// World kind (`orchard`, `arena-cage`, `arena-large`).
@@ -106,7 +106,7 @@ impl Default for RolloutSpec {
 }
 
 /// What a client submits to `POST /v1/jobs`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JobSpec {
     /// The job kind.
@@ -121,6 +121,7 @@ pub struct JobSpec {
     /// Learner configuration (orchard kinds: `OrchardTrainConfig` JSON, every field
     /// optional; its `seed` is replaced by the job's).
     #[serde(default)]
+    #[schema(value_type = Object)]
     pub config: serde_json::Value,
     /// Rollout settings (`rollout` kind).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -166,7 +167,7 @@ impl JobSpec {
 }
 
 /// A job as the server reports it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Job {
     /// Id.
     pub id: String,
@@ -191,7 +192,7 @@ pub struct Job {
 }
 
 /// Error body of every 4xx/5xx answer.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ApiError {
     /// Machine-readable code (`invalid_field`, `not_found`, `unauthorized`, ...).
     pub error: String,
@@ -203,7 +204,7 @@ pub struct ApiError {
 }
 
 /// A page of jobs.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct JobList {
     /// The jobs, newest first.
     pub jobs: Vec<Job>,
@@ -214,7 +215,7 @@ pub struct JobList {
 }
 
 /// A checkpoint of a job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CheckpointInfo {
     /// Name (`segmenter`, `student-step-00012000`).
     pub name: String,
@@ -231,7 +232,7 @@ pub struct CheckpointInfo {
 }
 
 /// One metric point.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct MetricPoint {
     /// Step.
     pub step: u64,
@@ -239,4 +240,38 @@ pub struct MetricPoint {
     pub value: f64,
     /// Unix seconds.
     pub time: f64,
+}
+
+/// `GET /v1/jobs/{id}/metrics?name=...`: one metric's history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct MetricHistory {
+    /// The metric's name (`train/loss`, `dagger/success_rate`, ...).
+    pub name: String,
+    /// Its points in the order they were recorded.
+    pub points: Vec<MetricPoint>,
+}
+
+/// `GET /v1/jobs/{id}/metrics` without a name: the names recorded so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct MetricNames {
+    /// Metric names, sorted.
+    pub names: Vec<String>,
+}
+
+/// A logged episode of a job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EpisodeInfo {
+    /// Its number (`GET /v1/jobs/{id}/episodes/{n}`).
+    pub n: usize,
+    /// File name (`000000.mcap`).
+    pub file: String,
+    /// Size, bytes.
+    pub bytes: u64,
+}
+
+/// `GET /v1/jobs/{id}/episodes`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EpisodeList {
+    /// The episodes, by number.
+    pub episodes: Vec<EpisodeInfo>,
 }

@@ -2,6 +2,9 @@
 //! The `aviary` binary (`main.rs`, `cli/`) is built on it.
 
 pub mod api;
+pub mod bench;
+pub mod client;
+pub mod episode_log;
 pub mod jobs;
 pub mod serve;
 pub mod storage;

@@ -1,7 +1,10 @@
 //! Cross-crate end-to-end tests live in `tests/tests/`; this library holds their shared
 //! helpers.
 
+pub mod episode_log;
+pub mod openapi;
 pub mod server;
+pub mod webdriver;
 
 use aviary_proto::{EpisodeSpec, PolicySpec, WorldKind, WorldSpec};
 

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use aviary_learners::checkpoint::{self, Architecture};
+use aviary_tests::openapi::Spec;
 use aviary_tests::server::{Server, follow_sse, request};
 use sha2::{Digest, Sha256};
 
@@ -160,16 +161,124 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
     assert_eq!(part.status, 206);
     assert_eq!(part.body.len(), 10);
 
-    // An episode downloads and parses.
+    // An episode log downloads and reads back as MCAP with the expected channels.
     let eps = server
         .request("GET", "/v1/jobs/e2e-job-1/episodes", None)
         .json();
-    assert!(!eps["episodes"].as_array().unwrap().is_empty());
-    let ep = server
-        .request("GET", "/v1/jobs/e2e-job-1/episodes/0", None)
-        .json();
-    assert!(!ep["trajectory"].as_array().unwrap().is_empty());
-    assert_eq!(ep["summary"]["world"], "orchard");
+    let listed = eps["episodes"].as_array().unwrap();
+    assert_eq!(listed.len(), 2, "{eps}");
+    assert!(listed[0]["file"].as_str().unwrap().ends_with(".mcap"));
+    let ep = server.request("GET", "/v1/jobs/e2e-job-1/episodes/0", None);
+    assert_eq!(ep.status, 200);
+    assert_eq!(ep.body.len() as u64, listed[0]["bytes"].as_u64().unwrap());
+    let log = aviary_server::episode_log::mcap_reader::read_bytes(&ep.body).unwrap();
+    aviary_tests::episode_log::check_episode_log(&log, "orchard");
+    // The OpenAPI document lists every route, and every route's answers match it.
+    let api = Spec::fetch(&server);
+    let ops: Vec<(String, String)> = api.operations();
+    let expected = [
+        ("DELETE", "/v1/jobs/{id}"),
+        ("GET", "/healthz"),
+        ("GET", "/metrics"),
+        ("GET", "/openapi.json"),
+        ("GET", "/v1/jobs"),
+        ("GET", "/v1/jobs/{id}"),
+        ("GET", "/v1/jobs/{id}/checkpoints"),
+        ("GET", "/v1/jobs/{id}/checkpoints/{name}"),
+        ("GET", "/v1/jobs/{id}/episodes"),
+        ("GET", "/v1/jobs/{id}/episodes/{n}"),
+        ("GET", "/v1/jobs/{id}/events"),
+        ("GET", "/v1/jobs/{id}/logs"),
+        ("GET", "/v1/jobs/{id}/metrics"),
+        ("POST", "/v1/jobs"),
+        ("POST", "/v1/jobs/{id}/cancel"),
+        ("GET", "/"),
+        ("GET", "/ui/{file}"),
+    ];
+    let mut expected: Vec<(String, String)> = expected
+        .iter()
+        .map(|(m, p)| (m.to_string(), p.to_string()))
+        .collect();
+    expected.sort();
+    assert_eq!(ops, expected);
+    let open = |path: &str| request(&server.addr, "GET", path, None, &[], None);
+    api.check("GET", "/healthz", &open("/healthz"));
+    api.check("GET", "/metrics", &open("/metrics"));
+    api.check("GET", "/openapi.json", &open("/openapi.json"));
+    api.check("GET", "/", &open("/"));
+    api.check("GET", "/ui/{file}", &open("/ui/presets.json"));
+    api.check("GET", "/ui/{file}", &open("/ui/nope.js"));
+    let id = "/v1/jobs/e2e-job-1";
+    for (m, template, path, body) in [
+        (
+            "POST",
+            "/v1/jobs",
+            "/v1/jobs".to_string(),
+            Some(spec.as_str()),
+        ),
+        ("GET", "/v1/jobs", "/v1/jobs?limit=5".to_string(), None),
+        ("GET", "/v1/jobs", "/v1/jobs?state=bogus".to_string(), None),
+        ("GET", "/v1/jobs/{id}", id.to_string(), None),
+        ("POST", "/v1/jobs/{id}/cancel", format!("{id}/cancel"), None),
+        ("GET", "/v1/jobs/{id}/events", format!("{id}/events"), None),
+        (
+            "GET",
+            "/v1/jobs/{id}/metrics",
+            format!("{id}/metrics"),
+            None,
+        ),
+        (
+            "GET",
+            "/v1/jobs/{id}/metrics",
+            format!("{id}/metrics?name=train/cross_entropy"),
+            None,
+        ),
+        ("GET", "/v1/jobs/{id}/logs", format!("{id}/logs"), None),
+        (
+            "GET",
+            "/v1/jobs/{id}/checkpoints",
+            format!("{id}/checkpoints"),
+            None,
+        ),
+        (
+            "GET",
+            "/v1/jobs/{id}/checkpoints/{name}",
+            format!("{id}/checkpoints/{name}?file=config.json"),
+            None,
+        ),
+        (
+            "GET",
+            "/v1/jobs/{id}/checkpoints/{name}",
+            format!("{id}/checkpoints/nope"),
+            None,
+        ),
+        (
+            "GET",
+            "/v1/jobs/{id}/episodes",
+            format!("{id}/episodes"),
+            None,
+        ),
+        (
+            "GET",
+            "/v1/jobs/{id}/episodes/{n}",
+            format!("{id}/episodes/1"),
+            None,
+        ),
+        (
+            "GET",
+            "/v1/jobs/{id}/episodes/{n}",
+            format!("{id}/episodes/99"),
+            None,
+        ),
+        ("GET", "/v1/jobs/{id}", "/v1/jobs/unknown".to_string(), None),
+    ] {
+        api.check(m, template, &server.request(m, &path, body));
+    }
+    api.check(
+        "GET",
+        "/v1/jobs",
+        &request(&server.addr, "GET", "/v1/jobs", None, &[], None),
+    );
 
     let prom = request(&server.addr, "GET", "/metrics", None, &[], None);
     let text = String::from_utf8_lossy(&prom.body);
@@ -178,10 +287,9 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
         "{text}"
     );
 
-    assert_eq!(
-        server.request("DELETE", "/v1/jobs/e2e-job-1", None).status,
-        204
-    );
+    let deleted = server.request("DELETE", "/v1/jobs/e2e-job-1", None);
+    api.check("DELETE", "/v1/jobs/{id}", &deleted);
+    assert_eq!(deleted.status, 204);
     assert_eq!(
         server.request("GET", "/v1/jobs/e2e-job-1", None).status,
         404
@@ -193,7 +301,12 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
 fn bad_requests_get_the_right_4xx_with_a_json_error_and_store_nothing() {
     let dir = tmp("bad");
     let server = Server::start(&dir, TOKEN, &["--body-limit", "4096"]);
-    let post = |body: &str| server.request("POST", "/v1/jobs", Some(body));
+    let api = Spec::fetch(&server);
+    let post = |body: &str| {
+        let r = server.request("POST", "/v1/jobs", Some(body));
+        api.check("POST", "/v1/jobs", &r);
+        r
+    };
     let check = |r: aviary_tests::server::Response, status: u16, field: Option<&str>| {
         assert_eq!(r.status, status, "{}", String::from_utf8_lossy(&r.body));
         let j = r.json();

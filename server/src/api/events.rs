@@ -37,6 +37,16 @@ struct Cursor {
 }
 
 /// The SSE route.
+#[utoipa::path(get, path = "/jobs/{id}/events", tag = "jobs",
+    params(("id" = String, Path, description = "Job id"),
+        ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event id")),
+    responses(
+        (status = 200, description = "Server-Sent Events; each `data:` a JSON object with `type` (`state` events carry `state`); ends after the terminal state",
+            body = String, content_type = "text/event-stream"),
+        (status = 401, description = "Missing or wrong bearer token", body = aviary_proto::jobs::ApiError),
+        (status = 404, description = "No such job", body = aviary_proto::jobs::ApiError),
+    ),
+    security(("bearer" = [])))]
 pub async fn stream(
     State(app): State<AppState>,
     Path(id): Path<String>,

@@ -2,7 +2,10 @@
 
 use std::path::{Path, PathBuf};
 
-use aviary_proto::jobs::{CheckpointInfo, Job, JobList, JobSpec, JobState};
+use aviary_proto::jobs::{
+    ApiError, CheckpointInfo, EpisodeInfo, EpisodeList, Job, JobList, JobSpec, JobState,
+    MetricHistory, MetricNames,
+};
 use axum::Json;
 use axum::body::{Body, Bytes};
 use axum::extract::{Path as UrlPath, Query, Request, State};
@@ -30,6 +33,18 @@ fn new_id() -> String {
 
 /// `POST /v1/jobs`: 201 with the new job; 200 with the existing one when `job_id` repeats
 /// the same spec; 409 when it names a job with another spec.
+#[utoipa::path(post, path = "/jobs", tag = "jobs", request_body = JobSpec,
+    responses(
+        (status = 201, description = "Queued", body = Job),
+        (status = 200, description = "A job with this `job_id` and the same spec exists", body = Job),
+        (status = 400, description = "Malformed JSON", body = ApiError),
+        (status = 401, description = "Missing or wrong bearer token", body = ApiError),
+        (status = 409, description = "`job_id` names a job with another spec", body = ApiError),
+        (status = 413, description = "Body over the server's limit", body = ApiError),
+        (status = 422, description = "A field is missing, unknown or out of range (named in `field`)", body = ApiError),
+        (status = 429, description = "The queue is full", body = ApiError),
+    ),
+    security(("bearer" = [])))]
 pub async fn submit(
     State(app): State<AppState>,
     body: Result<Bytes, axum::extract::rejection::BytesRejection>,
@@ -98,6 +113,18 @@ pub struct ListQuery {
 }
 
 /// `GET /v1/jobs?state=&offset=&limit=` (newest first, limit 1..=1000, default 100).
+#[utoipa::path(get, path = "/jobs", tag = "jobs",
+    params(
+        ("state" = Option<String>, Query, description = "Only jobs in this state"),
+        ("offset" = Option<usize>, Query, description = "Skip this many (newest first)"),
+        ("limit" = Option<usize>, Query, description = "At most this many, 1..=1000 (default 100)"),
+    ),
+    responses(
+        (status = 200, description = "Jobs, newest first", body = JobList),
+        (status = 400, description = "Bad query parameter (named in `field`)", body = ApiError),
+        (status = 401, description = "Missing or wrong bearer token", body = ApiError),
+    ),
+    security(("bearer" = [])))]
 pub async fn list(
     State(app): State<AppState>,
     q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
@@ -150,6 +177,9 @@ fn job(app: &AppState, id: &str) -> Answer<Job> {
 }
 
 /// `GET /v1/jobs/{id}`.
+#[utoipa::path(get, path = "/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "The job", body = Job), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
+    security(("bearer" = [])))]
 pub async fn get_job(
     State(app): State<AppState>,
     UrlPath(id): UrlPath<String>,
@@ -159,6 +189,9 @@ pub async fn get_job(
 
 /// `POST /v1/jobs/{id}/cancel`: a queued job is cancelled at once, a running one stops at
 /// its next step (well within 2 s) after checkpointing.
+#[utoipa::path(post, path = "/jobs/{id}/cancel", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "The job (cancelled, or stopping)", body = Job), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
+    security(("bearer" = [])))]
 pub async fn cancel(
     State(app): State<AppState>,
     UrlPath(id): UrlPath<String>,
@@ -171,6 +204,13 @@ pub async fn cancel(
 }
 
 /// `DELETE /v1/jobs/{id}`: finished jobs only (409 otherwise); removes its files too.
+#[utoipa::path(delete, path = "/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 204, description = "Deleted with its files"),
+        (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError),
+        (status = 409, description = "The job has not finished", body = ApiError),
+    ),
+    security(("bearer" = [])))]
 pub async fn delete_job(
     State(app): State<AppState>,
     UrlPath(id): UrlPath<String>,
@@ -196,6 +236,14 @@ pub struct MetricQuery {
 
 /// `GET /v1/jobs/{id}/metrics?name=...`: the history of one metric; without `name`, the
 /// names recorded so far.
+#[utoipa::path(get, path = "/jobs/{id}/metrics", tag = "jobs",
+    params(("id" = String, Path, description = "Job id"), ("name" = Option<String>, Query, description = "Metric name; without it, the names")),
+    responses(
+        (status = 200, description = "With `name`: its history (`MetricHistory`); without: the names (`MetricNames`)",
+            body = MetricHistory),
+        (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError),
+    ),
+    security(("bearer" = [])))]
 pub async fn metric(
     State(app): State<AppState>,
     UrlPath(id): UrlPath<String>,
@@ -205,7 +253,7 @@ pub async fn metric(
     match q.name {
         Some(name) => {
             let points = app.hub.store.metric(&id, &name).map_err(Error::internal)?;
-            Ok(Json(serde_json::json!({"name": name, "points": points})).into_response())
+            Ok(Json(MetricHistory { name, points }).into_response())
         }
         None => {
             let names: std::collections::BTreeSet<String> = app
@@ -217,12 +265,18 @@ pub async fn metric(
                 .filter(|e| e.data["type"] == "metric")
                 .filter_map(|e| e.data["name"].as_str().map(str::to_string))
                 .collect();
-            Ok(Json(serde_json::json!({"names": names})).into_response())
+            Ok(Json(MetricNames {
+                names: names.into_iter().collect(),
+            })
+            .into_response())
         }
     }
 }
 
 /// `GET /v1/jobs/{id}/logs`: the text log.
+#[utoipa::path(get, path = "/jobs/{id}/logs", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "The text log", body = String, content_type = "text/plain"), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
+    security(("bearer" = [])))]
 pub async fn logs(State(app): State<AppState>, UrlPath(id): UrlPath<String>) -> Answer<Response> {
     job(&app, &id)?;
     let lines = app.hub.store.log_lines(&id).map_err(Error::internal)?;
@@ -289,6 +343,9 @@ fn info(name: &str, dir: &Path) -> Option<CheckpointInfo> {
 }
 
 /// `GET /v1/jobs/{id}/checkpoints`.
+#[utoipa::path(get, path = "/jobs/{id}/checkpoints", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "Checkpoints", body = Vec<CheckpointInfo>), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
+    security(("bearer" = [])))]
 pub async fn checkpoints(
     State(app): State<AppState>,
     UrlPath(id): UrlPath<String>,
@@ -318,6 +375,17 @@ async fn serve_file(path: PathBuf, req: Request) -> Answer<Response> {
 
 /// `GET /v1/jobs/{id}/checkpoints/{name}?file=model.safetensors|config.json|...` (default
 /// `model.safetensors`; byte ranges supported).
+#[utoipa::path(get, path = "/jobs/{id}/checkpoints/{name}", tag = "jobs",
+    params(("id" = String, Path, description = "Job id"), ("name" = String, Path, description = "Checkpoint name"),
+        ("file" = Option<String>, Query, description = "One of the checkpoint's files (default model.safetensors)")),
+    responses(
+        (status = 200, description = "The file", body = Vec<u8>, content_type = "application/octet-stream"),
+        (status = 206, description = "A byte range of it (`Range` header)", body = Vec<u8>, content_type = "application/octet-stream"),
+        (status = 401, description = "Missing or wrong bearer token", body = ApiError),
+        (status = 404, description = "No such job, checkpoint or file", body = ApiError),
+        (status = 416, description = "Unsatisfiable range"),
+    ),
+    security(("bearer" = [])))]
 pub async fn checkpoint_file(
     State(app): State<AppState>,
     UrlPath((id, name)): UrlPath<(String, String)>,
@@ -353,7 +421,7 @@ fn episode_files(app: &AppState, id: &str) -> Vec<PathBuf> {
         .map(|rd| {
             rd.flatten()
                 .map(|e| e.path())
-                .filter(|p| p.extension().is_some_and(|x| x == "json" || x == "mcap"))
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
                 .collect()
         })
         .unwrap_or_default();
@@ -362,26 +430,40 @@ fn episode_files(app: &AppState, id: &str) -> Vec<PathBuf> {
 }
 
 /// `GET /v1/jobs/{id}/episodes`: the logged episodes.
+#[utoipa::path(get, path = "/jobs/{id}/episodes", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "Logged episodes", body = EpisodeList), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
+    security(("bearer" = [])))]
 pub async fn episodes(
     State(app): State<AppState>,
     UrlPath(id): UrlPath<String>,
-) -> Answer<Json<serde_json::Value>> {
+) -> Answer<Json<EpisodeList>> {
     job(&app, &id)?;
-    let list: Vec<serde_json::Value> = episode_files(&app, &id)
+    let episodes = episode_files(&app, &id)
         .iter()
         .enumerate()
-        .map(|(n, p)| {
-            serde_json::json!({
-                "n": n,
-                "file": p.file_name().map(|f| f.to_string_lossy().into_owned()),
-                "bytes": std::fs::metadata(p).map_or(0, |m| m.len()),
-            })
+        .map(|(n, p)| EpisodeInfo {
+            n,
+            file: p
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            bytes: std::fs::metadata(p).map_or(0, |m| m.len()),
         })
         .collect();
-    Ok(Json(serde_json::json!({"episodes": list})))
+    Ok(Json(EpisodeList { episodes }))
 }
 
 /// `GET /v1/jobs/{id}/episodes/{n}`: one episode log.
+#[utoipa::path(get, path = "/jobs/{id}/episodes/{n}", tag = "jobs",
+    params(("id" = String, Path, description = "Job id"), ("n" = usize, Path, description = "Episode number")),
+    responses(
+        (status = 200, description = "The episode log (MCAP)", body = Vec<u8>, content_type = "application/octet-stream"),
+        (status = 206, description = "A byte range of it", body = Vec<u8>, content_type = "application/octet-stream"),
+        (status = 401, description = "Missing or wrong bearer token", body = ApiError),
+        (status = 404, description = "No such job or episode", body = ApiError),
+        (status = 416, description = "Unsatisfiable range"),
+    ),
+    security(("bearer" = [])))]
 pub async fn episode_file(
     State(app): State<AppState>,
     UrlPath((id, n)): UrlPath<(String, usize)>,

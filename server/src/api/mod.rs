@@ -4,6 +4,7 @@
 pub mod error;
 pub mod events;
 pub mod jobs;
+pub mod web;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -14,7 +15,6 @@ use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
 
 use crate::jobs::Hub;
 
@@ -34,6 +34,8 @@ pub struct App {
     pub latency_us: AtomicU64,
     /// Latency histogram: counts at or below 1, 5, 20, 100, 1000 ms and above.
     pub latency_buckets: [AtomicU64; 6],
+    /// The OpenAPI document, serialised once.
+    pub openapi: String,
 }
 
 /// Upper edges of the latency buckets, seconds.
@@ -91,10 +93,17 @@ async fn timing(State(app): State<AppState>, req: Request, next: Next) -> Respon
     r
 }
 
+/// `GET /healthz`: liveness, no token needed.
+#[utoipa::path(get, path = "/healthz", tag = "server",
+    responses((status = 200, description = "The server is up", body = String, content_type = "text/plain")))]
 async fn healthz() -> &'static str {
     "ok\n"
 }
 
+/// `GET /metrics`: Prometheus text exposition, no token needed.
+#[utoipa::path(get, path = "/metrics", tag = "server",
+    responses((status = 200, description = "Prometheus metrics (jobs by state, episodes, frames, train samples, HTTP latency)",
+        body = String, content_type = "text/plain")))]
 async fn metrics(State(app): State<AppState>) -> Response {
     use aviary_proto::jobs::JobState;
     let mut s = String::from("# HELP aviary_jobs Jobs by state.\n# TYPE aviary_jobs gauge\n");
@@ -133,24 +142,81 @@ async fn metrics(State(app): State<AppState>) -> Response {
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s).into_response()
 }
 
+/// The OpenAPI document's fixed parts; the paths come from the handlers' annotations.
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(
+        title = "aviary",
+        description = "Training jobs, live events, episode logs and checkpoints of an aviary server. Every `/v1` route needs `Authorization: Bearer <token>`."
+    ),
+    modifiers(&BearerAuth),
+    tags((name = "jobs", description = "Training and rollout jobs"), (name = "server", description = "Health, metrics, this document"), (name = "web", description = "The browser UI"))
+)]
+struct ApiDoc;
+
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+        );
+    }
+}
+
+/// `GET /openapi.json`: this server's OpenAPI document.
+#[utoipa::path(get, path = "/openapi.json", tag = "server",
+    responses((status = 200, description = "The OpenAPI document", body = Object)))]
+async fn openapi_json(State(app): State<AppState>) -> Response {
+    (
+        [(header::CONTENT_TYPE, "application/json")],
+        app.openapi.clone(),
+    )
+        .into_response()
+}
+
+/// The routes and their OpenAPI document, from the same handler annotations (so the document
+/// cannot miss a route).
+pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi, Router<AppState>) {
+    use utoipa::OpenApi;
+    use utoipa_axum::router::OpenApiRouter;
+    use utoipa_axum::routes;
+    let (v1, v1_doc) = OpenApiRouter::<AppState>::new()
+        .routes(routes!(jobs::submit, jobs::list))
+        .routes(routes!(jobs::get_job, jobs::delete_job))
+        .routes(routes!(jobs::cancel))
+        .routes(routes!(events::stream))
+        .routes(routes!(jobs::metric))
+        .routes(routes!(jobs::logs))
+        .routes(routes!(jobs::checkpoints))
+        .routes(routes!(jobs::checkpoint_file))
+        .routes(routes!(jobs::episodes))
+        .routes(routes!(jobs::episode_file))
+        .split_for_parts();
+    let (open, mut doc) = OpenApiRouter::<AppState>::with_openapi(ApiDoc::openapi())
+        .routes(routes!(healthz))
+        .routes(routes!(metrics))
+        .routes(routes!(openapi_json))
+        .routes(routes!(web::index))
+        .routes(routes!(web::asset))
+        .split_for_parts();
+    let mut nested = utoipa::openapi::OpenApi::default();
+    nested.paths = v1_doc.paths;
+    nested.components = v1_doc.components;
+    doc = doc.nest("/v1", nested);
+    (v1, doc, open)
+}
+
 /// The router: `/v1` behind the token, a body size limit of `body_limit` bytes.
 pub fn router(app: AppState, body_limit: usize) -> Router {
-    let v1 = Router::new()
-        .route("/jobs", post(jobs::submit).get(jobs::list))
-        .route("/jobs/{id}", get(jobs::get_job).delete(jobs::delete_job))
-        .route("/jobs/{id}/cancel", post(jobs::cancel))
-        .route("/jobs/{id}/events", get(events::stream))
-        .route("/jobs/{id}/metrics", get(jobs::metric))
-        .route("/jobs/{id}/logs", get(jobs::logs))
-        .route("/jobs/{id}/checkpoints", get(jobs::checkpoints))
-        .route("/jobs/{id}/checkpoints/{name}", get(jobs::checkpoint_file))
-        .route("/jobs/{id}/episodes", get(jobs::episodes))
-        .route("/jobs/{id}/episodes/{n}", get(jobs::episode_file))
-        .route_layer(middleware::from_fn_with_state(app.clone(), auth));
+    let (v1, _, open) = routes();
+    let v1 = v1.route_layer(middleware::from_fn_with_state(app.clone(), auth));
     Router::new()
         .nest("/v1", v1)
-        .route("/healthz", get(healthz))
-        .route("/metrics", get(metrics))
+        .merge(open)
         .layer(DefaultBodyLimit::max(body_limit))
         .layer(middleware::from_fn_with_state(app.clone(), timing))
         .fallback(|| async {

@@ -40,6 +40,28 @@ enum BenchWhat {
         #[arg(long)]
         device: Option<String>,
     },
+    /// The HTTP API under load while a training job runs: p50/p99 latency of `GET /v1/jobs`
+    /// at a fixed request rate, and SSE subscribers on the job's events (none may miss one).
+    Server {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Requests per second.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Seconds of the request phase.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Keep-alive connections carrying the requests.
+        #[arg(long, default_value_t = 32)]
+        connections: usize,
+        /// SSE subscribers on the training job's event stream.
+        #[arg(long, default_value_t = 500)]
+        subscribers: usize,
+        /// Seconds the subscribers follow the job before it is cancelled.
+        #[arg(long, default_value_t = 10.0)]
+        sse_seconds: f64,
+    },
     /// Frames per second of 128x96 RGB + mask + depth, one view and 64 views per submission.
     Render {
         /// Print one JSON object.
@@ -124,6 +146,64 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                     r.resnet8_64x64_latency_batch1_ms,
                     r.resnet8_128x96_latency_batch1_ms,
                     r.unet_64x64_latency_batch1_ms
+                );
+            }
+            Ok(())
+        }
+        BenchWhat::Server {
+            json,
+            rate,
+            seconds,
+            connections,
+            subscribers,
+            sse_seconds,
+        } => {
+            if !(rate > 0.0 && rate <= 100_000.0) {
+                return Err(super::UsageError("--rate: must be in (0, 100000]".into()).into());
+            }
+            if !(seconds > 0.0 && sse_seconds >= 0.0) {
+                return Err(
+                    super::UsageError("--seconds/--sse-seconds: must be positive".into()).into(),
+                );
+            }
+            if connections == 0 || connections > 1000 {
+                return Err(super::UsageError("--connections: must be 1..=1000".into()).into());
+            }
+            if subscribers > 5000 {
+                return Err(super::UsageError("--subscribers: at most 5000".into()).into());
+            }
+            let r =
+                aviary_server::bench::bench_server(&aviary_server::bench::ServerBenchOptions {
+                    rate,
+                    seconds,
+                    connections,
+                    subscribers,
+                    sse_seconds,
+                })?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "GET /v1/jobs at {:.0}/s (achieved {:.0}/s, job {}): p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {} failed",
+                    r.target_rate,
+                    r.achieved_rate,
+                    r.job_state_during_load,
+                    r.list_jobs_p50_ms,
+                    r.list_jobs_p90_ms,
+                    r.list_jobs_p99_ms,
+                    r.list_jobs_max_ms,
+                    r.requests_failed
+                );
+                println!(
+                    "SSE: {} subscribers, {} events each expected, {} dropped, {} streams completed",
+                    r.sse_subscribers,
+                    r.sse_events_expected,
+                    r.sse_events_dropped,
+                    r.sse_streams_completed
+                );
+                println!(
+                    "training during load: {:.1} samples/s",
+                    r.train_samples_per_s
                 );
             }
             Ok(())

@@ -36,7 +36,9 @@ pub struct EpisodeArgs {
     /// Physics step, seconds.
     #[arg(long, default_value_t = 0.002)]
     physics_dt: f64,
-    /// Write the whole episode (spec, summary, objects, trajectory, actions) as JSON here.
+    /// Write the episode here: `*.mcap` as an MCAP episode log (camera and mask images,
+    /// transforms, scene, actions, summary; opens in Foxglove), anything else as the JSON
+    /// record (spec, summary, objects, trajectory, actions).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -60,7 +62,16 @@ pub fn run(a: EpisodeArgs) -> anyhow::Result<()> {
     spec.physics_dt_s = a.physics_dt;
     let record = run_episode(&spec).map_err(sim_error)?;
     if let Some(out) = &a.out {
-        write_atomic(out, &serde_json::to_string(&record)?)?;
+        if out.extension().is_some_and(|e| e == "mcap") {
+            use aviary_server::episode_log::{render_frames, write_mcap};
+            let vision = aviary_sim::episode::vision::VisionConfig::default();
+            let mut renderer = aviary_sim::render::Renderer::new()?;
+            let frames = render_frames(&record, &vision, &mut renderer, 1, 0)?;
+            write_mcap(&record, &frames, &vision, out)
+                .map_err(|e| super::UsageError(format!("--out: {e}")))?;
+        } else {
+            write_atomic(out, &serde_json::to_string(&record)?)?;
+        }
     }
     println!("{}", serde_json::to_string(&record.summary)?);
     Ok(())

@@ -6,6 +6,7 @@ mod episode;
 mod eval;
 mod instructions;
 mod metrics;
+mod remote;
 mod render;
 mod serve;
 mod train;
@@ -44,6 +45,14 @@ enum Command {
     Train(train::TrainArgs),
     /// Evaluate a trained policy (`aviary eval orchard --checkpoint DIR`).
     Eval(eval::EvalArgs),
+    /// Submit a job spec (JSON) to a running server; prints the job.
+    Submit(remote::SubmitArgs),
+    /// List a server's jobs.
+    Jobs(remote::JobsArgs),
+    /// Print a job's log; `--follow` streams it until the job ends.
+    Logs(remote::LogsArgs),
+    /// Download a job's checkpoint (weights + config) or one of its episode logs.
+    Download(remote::DownloadArgs),
 }
 
 /// An error the user can fix: printed as `error: <field>: <problem>`, exit code 2.
@@ -102,6 +111,10 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Submit(a) => remote::submit(a),
+        Command::Jobs(a) => remote::jobs(a),
+        Command::Logs(a) => remote::logs(a),
+        Command::Download(a) => remote::download(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -9,7 +9,11 @@ use aviary_learners::orchard::{OrchardTrainConfig, Progress, train_orchard};
 use aviary_proto::jobs::{JobKind, JobSpec, RolloutSpec};
 use aviary_proto::{EpisodeSpec, FieldError, OrchardScenario, PolicySpec, WorldKind, WorldSpec};
 
+use aviary_sim::episode::vision::VisionConfig;
+use aviary_sim::render::Renderer;
+
 use super::scheduler::JobContext;
+use crate::episode_log::{render_frames, write_mcap};
 use crate::storage::now;
 
 /// Why a job did not succeed.
@@ -190,12 +194,34 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
     let dir = ctx.dir.join("episodes");
     std::fs::create_dir_all(&dir)
         .map_err(|e| JobError::Failed(format!("{}: {e}", dir.display())))?;
+    let mut renderer = Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?;
     for (i, rec) in records.iter().enumerate() {
-        write_record(&dir.join(format!("{i:06}.json")), rec)?;
+        log_episode(
+            &mut renderer,
+            rec,
+            &cfg.vision,
+            &dir.join(format!("{i:06}.mcap")),
+        )?;
         ctx.emit(serde_json::json!({"type": "episode", "index": i, "summary": rec.summary}));
     }
     let report_json = serde_json::to_value(&report).map_err(|e| JobError::Failed(e.to_string()))?;
     ctx.emit(serde_json::json!({"type": "result", "report": report_json}));
+    Ok(())
+}
+
+/// Most frames one episode log holds (longer episodes are thinned evenly).
+const MAX_LOGGED_FRAMES: usize = 600;
+
+/// Writes `rec` as an MCAP episode log at `path`, its frames re-rendered with `vision`.
+fn log_episode(
+    renderer: &mut Renderer,
+    rec: &aviary_proto::EpisodeRecord,
+    vision: &VisionConfig,
+    path: &std::path::Path,
+) -> Result<(), JobError> {
+    let failed = |e: crate::episode_log::EpisodeLogError| JobError::Failed(e.to_string());
+    let frames = render_frames(rec, vision, renderer, 1, MAX_LOGGED_FRAMES).map_err(failed)?;
+    write_mcap(rec, &frames, vision, path).map_err(failed)?;
     Ok(())
 }
 
@@ -210,17 +236,24 @@ fn write_record(path: &std::path::Path, rec: &aviary_proto::EpisodeRecord) -> Re
 fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
     let (r, world) = rollout_config(&ctx.job.spec)?;
     let dir = ctx.dir.join("episodes");
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| JobError::Failed(format!("{}: {e}", dir.display())))?;
+    let records = ctx.dir.join("records");
+    for d in [&dir, &records] {
+        std::fs::create_dir_all(d)
+            .map_err(|e| JobError::Failed(format!("{}: {e}", d.display())))?;
+    }
+    let vision = VisionConfig::default();
+    let mut renderer = None;
     let mut successes = 0usize;
     for i in 0..r.episodes {
         if ctx.stop_requested() {
             return Err(JobError::Cancelled);
         }
-        let path = dir.join(format!("{i:06}.json"));
+        let path = records.join(format!("{i:06}.json"));
+        let log = dir.join(format!("{i:06}.mcap"));
         // Episodes already logged before a restart are not flown again.
         let summary = if let Ok(text) = std::fs::read_to_string(&path)
             && let Ok(rec) = serde_json::from_str::<aviary_proto::EpisodeRecord>(&text)
+            && log.exists()
         {
             rec.summary
         } else {
@@ -231,6 +264,12 @@ fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
             );
             let rec = aviary_sim::episode::runner::run_episode(&spec)
                 .map_err(|e| JobError::Failed(e.to_string()))?;
+            if renderer.is_none() {
+                renderer = Some(Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?);
+            }
+            if let Some(r) = renderer.as_mut() {
+                log_episode(r, &rec, &vision, &log)?;
+            }
             write_record(&path, &rec)?;
             ctx.hub.episodes.fetch_add(1, Ordering::Relaxed);
             rec.summary

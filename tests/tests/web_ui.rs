@@ -1,0 +1,189 @@
+//! The web UI in headless Chromium (WebDriver): sign in with the startup URL's token, submit a
+//! job from the form (a bad one first, whose error must appear beside its field), watch it
+//! reach `succeeded` with points on a metric chart, download a checkpoint, open an episode
+//! and scrub it. Screenshots of each page go to `target/web-screenshots/`, and to
+//! `docs/images/` when `AVIARY_UPDATE_SCREENSHOTS=1`.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use aviary_tests::server::Server;
+use aviary_tests::webdriver::Browser;
+use serde_json::json;
+
+const TOKEN: &str = "web-ui-test-token-42";
+
+fn shot(b: &Browser, name: &str) {
+    let png = b.screenshot();
+    assert_eq!(&png[1..4], b"PNG", "screenshot is not a PNG");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = root.join("target/web-screenshots");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join(format!("{name}.png")), &png).unwrap();
+    if std::env::var("AVIARY_UPDATE_SCREENSHOTS").as_deref() == Ok("1") {
+        let docs = root.join("docs/images");
+        std::fs::create_dir_all(&docs).unwrap();
+        std::fs::write(docs.join(format!("{name}.png")), &png).unwrap();
+    }
+}
+
+/// Replaces the submit form's JSON and clicks Submit.
+fn submit(b: &Browser, spec: &serde_json::Value) {
+    b.eval(
+        "document.getElementById('spec').value = arguments[0];",
+        json!([serde_json::to_string_pretty(spec).unwrap()]),
+    );
+    b.click("#submit");
+}
+
+#[test]
+fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
+    let dir = std::env::temp_dir().join(format!("aviary-web-ui-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let server = Server::start(&dir.join("data"), TOKEN, &[]);
+    let b = Browser::start(&dir.join("downloads"));
+    let base = format!("http://{}", server.addr);
+
+    // Sign in through the startup URL; the token leaves the address bar.
+    b.goto(&format!("{base}/#token={TOKEN}"));
+    b.wait_for(
+        "the jobs page",
+        Duration::from_secs(20),
+        "return document.getElementById('jobs') !== null",
+    );
+    let url = b.eval("return location.href", json!([]));
+    assert!(
+        !url.as_str().unwrap().contains(TOKEN),
+        "token left in {url}"
+    );
+
+    // The submit page: presets load; a bad spec shows the server's error beside its field.
+    b.goto(&format!("{base}/#/submit"));
+    b.wait_for(
+        "the preset",
+        Duration::from_secs(20),
+        "const s = document.getElementById('spec'); return s && s.value.includes('\"kind\"')",
+    );
+    let presets = b.eval(
+        "return [...document.querySelectorAll('#preset option')].map(o => o.value)",
+        json!([]),
+    );
+    for k in ["smoke", "orchard-imitation", "orchard-dagger", "rollout"] {
+        assert!(
+            presets.as_array().unwrap().iter().any(|p| p == k),
+            "{presets}"
+        );
+    }
+    submit(
+        &b,
+        &json!({"kind": "rollout", "rollout": {"world": "orchard", "episodes": 0}}),
+    );
+    let field = b.wait_for(
+        "the field error",
+        Duration::from_secs(20),
+        "const e = document.querySelector('#field-error .field-error'); return e && e.dataset.field",
+    );
+    assert_eq!(field, "rollout.episodes");
+    shot(&b, "web-submit");
+
+    // A small real job submitted from the form.
+    submit(
+        &b,
+        &json!({
+            "kind": "orchard-imitation",
+            "job_id": "web-ui-job",
+            "seed": 2,
+            "config": {
+                "teacher": {"episodes": 8, "batch": 8},
+                "segmenter": {"steps": 20},
+                "student": {"steps": 200, "checkpoint_every": 100},
+                "eval": {"head_on": 2, "hidden": 2, "no_fruit": 1, "per_occlusion_bin": 0, "batch": 4}
+            }
+        }),
+    );
+    b.wait_for(
+        "the job page",
+        Duration::from_secs(20),
+        "return location.hash === '#/job/web-ui-job'",
+    );
+    b.wait_for(
+        "succeeded",
+        Duration::from_secs(900),
+        "const s = document.querySelector('#job-state [data-state]'); return s && s.dataset.state === 'succeeded'",
+    );
+    let points = b.wait_for(
+        "a metric point",
+        Duration::from_secs(20),
+        "return Math.max(0, ...[...document.querySelectorAll('canvas.chart')].map(c => Number(c.dataset.points || 0)))",
+    );
+    assert!(points.as_f64().unwrap() >= 1.0);
+    b.wait_for(
+        "the episode list",
+        Duration::from_secs(20),
+        "return document.querySelectorAll('#episodes .episode-link').length",
+    );
+    shot(&b, "web-job");
+
+    // Download a checkpoint's weights from its button.
+    b.click("#checkpoints button.download[data-file='model.safetensors']");
+    let downloads = b.downloads.clone();
+    let t0 = std::time::Instant::now();
+    let file = loop {
+        let done: Vec<_> = std::fs::read_dir(&downloads)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+            .collect();
+        if let Some(f) = done.first() {
+            break f.clone();
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "no download");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let bytes = std::fs::read(&file).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
+    assert!(
+        header.as_object().unwrap().len() > 5,
+        "not a model: {header}"
+    );
+
+    // Open an episode and scrub it.
+    b.click("#episodes .episode-link");
+    let frames = b.wait_for(
+        "the episode's frames",
+        Duration::from_secs(60),
+        "const s = document.getElementById('scrub'); const i = document.getElementById('frame-img'); return s && i && i.src.startsWith('blob:') && Number(s.max)",
+    );
+    let mid = (frames.as_f64().unwrap() / 2.0).round() as u64;
+    b.eval(
+        "const s = document.getElementById('scrub'); s.value = arguments[0]; s.dispatchEvent(new Event('input'));",
+        json!([mid]),
+    );
+    let shown = b.wait_for(
+        "the scrubbed frame",
+        Duration::from_secs(10),
+        "const l = document.getElementById('frame-label'); return l && l.dataset.frame",
+    );
+    assert_eq!(shown, mid.to_string());
+    let drawn = b.wait_for(
+        "the frame image",
+        Duration::from_secs(10),
+        "const i = document.getElementById('frame-img'); return i.complete && i.naturalWidth",
+    );
+    assert_eq!(drawn, 128, "the frame image did not decode");
+    shot(&b, "web-episode");
+
+    b.goto(&format!("{base}/#/jobs"));
+    b.wait_for(
+        "the job row",
+        Duration::from_secs(20),
+        "return document.querySelector(\".job-row[data-id='web-ui-job']\") !== null",
+    );
+    shot(&b, "web-jobs");
+    drop(b);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,346 @@
+// aviary's web UI: jobs, submission, live job pages and the episode viewer. Plain ES modules
+// served from the aviary binary; it talks only to the server that serves it.
+"use strict";
+
+import { drawChart } from "/ui/chart.js";
+import { decodeEpisode } from "/ui/mcap.js";
+
+const TOKEN_KEY = "aviary-token";
+const main = document.getElementById("main");
+let pageTimer = null;
+let pageAbort = null;
+
+// ---- sign-in: the startup URL carries the token in the fragment (never sent to the server,
+// so it never reaches a log); it moves to session storage and leaves the address bar.
+function takeTokenFromUrl() {
+  const m = location.hash.match(/^#token=([^&]+)/);
+  if (m) {
+    sessionStorage.setItem(TOKEN_KEY, decodeURIComponent(m[1]));
+    history.replaceState(null, "", location.pathname + "#/jobs");
+  }
+}
+const token = () => sessionStorage.getItem(TOKEN_KEY);
+
+async function api(method, path, body) {
+  const r = await fetch(path, {
+    method,
+    headers: { Authorization: `Bearer ${token()}`, ...(body ? { "Content-Type": "application/json" } : {}) },
+    body,
+  });
+  if (r.status === 401) {
+    sessionStorage.removeItem(TOKEN_KEY);
+    route();
+    throw new Error("the token was refused; sign in again");
+  }
+  return r;
+}
+
+const el = (tag, attrs = {}, ...kids) => {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else if (v !== undefined && v !== null) e.setAttribute(k, v);
+  }
+  for (const k of kids.flat()) e.append(k instanceof Node ? k : document.createTextNode(String(k)));
+  return e;
+};
+
+function age(t) {
+  const s = Math.max(0, Date.now() / 1000 - t);
+  if (s < 120) return `${s.toFixed(0)} s`;
+  if (s < 7200) return `${(s / 60).toFixed(0)} min`;
+  if (s < 172800) return `${(s / 3600).toFixed(0)} h`;
+  return `${(s / 86400).toFixed(0)} d`;
+}
+const stateSpan = (s) => el("span", { class: `state state-${s}`, "data-state": s }, s);
+const terminal = (s) => ["succeeded", "failed", "cancelled"].includes(s);
+
+function leavePage() {
+  if (pageTimer) clearInterval(pageTimer);
+  pageTimer = null;
+  if (pageAbort) pageAbort.abort();
+  pageAbort = null;
+}
+
+// ---- pages
+
+function signIn() {
+  const input = el("input", { id: "token-input", type: "password", size: 50, placeholder: "token" });
+  const err = el("div", { class: "error", id: "signin-error" });
+  const go = async () => {
+    sessionStorage.setItem(TOKEN_KEY, input.value.trim());
+    const r = await fetch("/v1/jobs?limit=1", { headers: { Authorization: `Bearer ${input.value.trim()}` } });
+    if (r.ok) { location.hash = "#/jobs"; route(); }
+    else { sessionStorage.removeItem(TOKEN_KEY); err.textContent = "That token was refused."; }
+  };
+  main.replaceChildren(el("h2", {}, "Sign in"),
+    el("p", {}, "Open the URL ", el("code", {}, "aviary serve"), " printed at startup, or paste its token (also in ",
+      el("code", {}, "<data-dir>/token"), ")."),
+    input, " ", el("button", { id: "signin", onclick: go }, "Sign in"), err);
+}
+
+async function jobsPage() {
+  const filter = el("select", { id: "state-filter" },
+    ["", "queued", "running", "succeeded", "failed", "cancelled"].map((s) => el("option", { value: s }, s || "all states")));
+  const body = el("tbody");
+  const err = el("div", { class: "error" });
+  const refresh = async () => {
+    try {
+      const q = filter.value ? `&state=${filter.value}` : "";
+      const list = await (await api("GET", `/v1/jobs?limit=200${q}`)).json();
+      body.replaceChildren(...list.jobs.map((j) => el("tr", { class: "job-row", "data-id": j.id },
+        el("td", {}, el("a", { href: `#/job/${j.id}` }, j.id)),
+        el("td", {}, j.kind),
+        el("td", {}, stateSpan(j.state)),
+        el("td", {}, `${(100 * j.progress).toFixed(0)}%`, el("span", { class: "muted" }, j.stage ? ` ${j.stage}` : "")),
+        el("td", {}, age(j.created_at)),
+        el("td", {},
+          terminal(j.state) ? el("button", { class: "delete", onclick: async () => { await api("DELETE", `/v1/jobs/${j.id}`); refresh(); } }, "Delete")
+            : el("button", { class: "cancel", onclick: async () => { await api("POST", `/v1/jobs/${j.id}/cancel`); refresh(); } }, "Cancel")))));
+      err.textContent = "";
+    } catch (e) { err.textContent = String(e); }
+  };
+  filter.addEventListener("change", refresh);
+  main.replaceChildren(el("h2", {}, "Jobs"), el("p", {}, filter), err,
+    el("table", { id: "jobs" }, el("thead", {}, el("tr", {}, ["id", "kind", "state", "progress", "age", ""].map((h) => el("th", {}, h)))), body));
+  await refresh();
+  pageTimer = setInterval(refresh, 2000);
+}
+
+async function submitPage() {
+  const presets = await (await fetch("/ui/presets.json")).json();
+  const select = el("select", { id: "preset" }, Object.keys(presets).map((k) => el("option", { value: k }, k)));
+  const text = el("textarea", { id: "spec", spellcheck: "false" });
+  const err = el("div", { id: "field-error" });
+  const load = () => { text.value = JSON.stringify(presets[select.value], null, 2); err.replaceChildren(); };
+  select.addEventListener("change", load);
+  load();
+  const submit = async () => {
+    err.replaceChildren();
+    const r = await api("POST", "/v1/jobs", text.value);
+    const body = await r.json().catch(() => ({}));
+    if (r.ok) { location.hash = `#/job/${body.id}`; return; }
+    // Show the server's message beside the field it names, and select that field's key.
+    const field = body.field || "";
+    err.replaceChildren(el("div", { class: "field-error", "data-field": field },
+      el("b", {}, field ? `${field}: ` : `HTTP ${r.status}: `), body.message || r.statusText));
+    const key = field.split(".").pop();
+    const at = key ? text.value.indexOf(`"${key}"`) : -1;
+    if (at >= 0) { text.focus(); text.setSelectionRange(at, at + key.length + 2); }
+  };
+  main.replaceChildren(el("h2", {}, "Submit a job"),
+    el("p", {}, "Preset ", select, " (from ", el("code", {}, "examples/jobs/"), "); edit the JSON, then submit."),
+    text, err, el("p", {}, el("button", { id: "submit", onclick: submit }, "Submit")));
+}
+
+// Server-Sent Events over fetch (EventSource cannot send the Authorization header),
+// reconnecting with Last-Event-ID until the stream ends at the job's terminal state.
+async function followEvents(id, onEvent, signal) {
+  let last = 0, ended = false;
+  while (!ended && !signal.aborted) {
+    try {
+      const r = await fetch(`/v1/jobs/${id}/events`, {
+        headers: { Authorization: `Bearer ${token()}`, Accept: "text/event-stream", ...(last ? { "Last-Event-ID": String(last) } : {}) },
+        signal,
+      });
+      if (!r.ok) return;
+      const reader = r.body.getReader();
+      const dec = new TextDecoder();
+      let buf = "", evId = null, data = "";
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) { ended = true; break; }
+        buf += dec.decode(value, { stream: true });
+        let nl;
+        while ((nl = buf.indexOf("\n")) >= 0) {
+          const line = buf.slice(0, nl).replace(/\r$/, "");
+          buf = buf.slice(nl + 1);
+          if (line === "") {
+            if (data) { if (evId) last = evId; onEvent(JSON.parse(data)); }
+            evId = null; data = "";
+          } else if (line.startsWith("id:")) evId = Number(line.slice(3).trim());
+          else if (line.startsWith("data:")) data += line.slice(5).trim();
+        }
+      }
+    } catch (e) {
+      if (signal.aborted) return;
+      await new Promise((res) => setTimeout(res, 1000));
+    }
+  }
+}
+
+async function download(path, name) {
+  const r = await api("GET", path);
+  const url = URL.createObjectURL(await r.blob());
+  const a = el("a", { href: url, download: name });
+  document.body.append(a); a.click(); a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10000);
+}
+
+async function jobPage(id) {
+  const head = el("div");
+  const history = el("ul", { id: "state-history" });
+  const charts = el("div", { class: "grid", id: "charts" });
+  const log = el("pre", { class: "log", id: "log" });
+  const cks = el("tbody", { id: "checkpoints" });
+  const eps = el("ul", { id: "episodes" });
+  const series = new Map();
+  main.replaceChildren(head,
+    el("section", {}, el("h3", {}, "Metrics"), charts),
+    el("section", {}, el("h3", {}, "State history"), history),
+    el("section", {}, el("h3", {}, "Log"), log),
+    el("section", {}, el("h3", {}, "Checkpoints"), el("table", {}, el("thead", {}, el("tr", {}, ["name", "step", "size", "sha256", ""].map((h) => el("th", {}, h)))), cks)),
+    el("section", {}, el("h3", {}, "Episodes"), eps));
+
+  const showJob = async () => {
+    const r = await api("GET", `/v1/jobs/${id}`);
+    if (!r.ok) { head.replaceChildren(el("h2", {}, `No job ${id}`)); return null; }
+    const j = await r.json();
+    head.replaceChildren(el("h2", {}, `${j.kind} `, el("code", {}, j.id)),
+      el("p", {}, "State ", el("span", { id: "job-state" }, stateSpan(j.state)), ` · progress ${(100 * j.progress).toFixed(0)}% ${j.stage || ""} · created ${age(j.created_at)} ago`,
+        j.error ? el("div", { class: "error" }, j.error) : ""));
+    return j;
+  };
+  const showFiles = async () => {
+    const list = await (await api("GET", `/v1/jobs/${id}/checkpoints`)).json();
+    cks.replaceChildren(...list.map((c) => el("tr", {},
+      el("td", {}, c.name), el("td", {}, c.step), el("td", {}, `${(c.size / 1024).toFixed(0)} KiB`),
+      el("td", { class: "muted" }, c.sha256.slice(0, 12)),
+      el("td", {}, ...c.files.map((f) => el("button", { class: "download", "data-file": f, onclick: () => download(`/v1/jobs/${id}/checkpoints/${c.name}?file=${f}`, `${c.name}-${f}`) }, f))))));
+    const e = await (await api("GET", `/v1/jobs/${id}/episodes`)).json();
+    eps.replaceChildren(...e.episodes.map((x) => el("li", {},
+      el("a", { href: `#/job/${id}/episode/${x.n}`, class: "episode-link" }, `episode ${x.n}`),
+      ` (${x.file}, ${(x.bytes / 1024).toFixed(0)} KiB) `,
+      el("button", { onclick: () => download(`/v1/jobs/${id}/episodes/${x.n}`, `${id}-${x.file}`) }, "download .mcap"))));
+  };
+  const redraw = (name) => {
+    const s = series.get(name);
+    s.canvas.setAttribute("data-points", String(s.points.length));
+    drawChart(s.canvas, name, s.points);
+  };
+  const logLine = (t, text) => {
+    log.textContent += `[${new Date(t * 1000).toISOString().slice(11, 19)}] ${text}\n`;
+    const lines = log.textContent.split("\n");
+    if (lines.length > 500) log.textContent = lines.slice(-500).join("\n");
+    log.scrollTop = log.scrollHeight;
+  };
+  let dirty = new Set();
+  const onEvent = (d) => {
+    if (d.type === "metric") {
+      if (!series.has(d.name)) {
+        const canvas = el("canvas", { class: "chart", "data-metric": d.name });
+        charts.append(canvas);
+        series.set(d.name, { canvas, points: [] });
+      }
+      series.get(d.name).points.push({ step: d.step, value: d.value });
+      dirty.add(d.name);
+    } else if (d.type === "state") {
+      history.append(el("li", {}, stateSpan(d.state), ` at ${new Date(d.time * 1000).toLocaleTimeString()}`, d.error ? ` — ${d.error}` : ""));
+      logLine(d.time, `state ${d.state}${d.error ? ": " + d.error : ""}`);
+      showJob(); showFiles();
+    } else if (d.type === "log") logLine(d.time, d.line);
+    else if (d.type === "episode") { logLine(d.time || Date.now() / 1000, `episode ${d.index}: ${d.summary?.outcome}`); showFiles(); }
+    else if (d.type === "stage") logLine(d.time || Date.now() / 1000, `stage ${d.stage}`);
+  };
+  await showJob();
+  await showFiles();
+  pageAbort = new AbortController();
+  // Charts redraw at most a few times a second however fast metrics arrive.
+  pageTimer = setInterval(() => { for (const n of dirty) redraw(n); dirty = new Set(); }, 300);
+  followEvents(id, onEvent, pageAbort.signal);
+}
+
+async function episodePage(id, n) {
+  main.replaceChildren(el("p", {}, "Loading episode log…"));
+  const r = await api("GET", `/v1/jobs/${id}/episodes/${n}`);
+  if (!r.ok) { main.replaceChildren(el("p", { class: "error" }, `No episode ${n} for ${id}`)); return; }
+  const ep = decodeEpisode(await r.arrayBuffer());
+  const img = el("img", { id: "frame-img", alt: "first-person view" });
+  const mask = el("img", { id: "mask-img", alt: "mask" });
+  const map = el("canvas", { id: "top-down", width: 384, height: 384 });
+  const scrub = el("input", { id: "scrub", type: "range", min: 0, max: Math.max(0, ep.images.length - 1), value: 0, style: "width: 520px" });
+  const label = el("span", { id: "frame-label" });
+  const play = el("button", { id: "play" }, "Play");
+  const urls = ep.images.map((f) => URL.createObjectURL(f.blob));
+  const murls = ep.masks.map((f) => URL.createObjectURL(f.blob));
+  const s = ep.summary || {};
+  const objs = ep.objects;
+  const pts = [...ep.path.map((p) => [p.x, p.y]), ...objs.map((o) => [o.centre[0], o.centre[1]])];
+  const xs = pts.map((p) => p[0]), ys = pts.map((p) => p[1]);
+  const [x0, x1, y0, y1] = [Math.min(...xs) - 1, Math.max(...xs) + 1, Math.min(...ys) - 1, Math.max(...ys) + 1];
+  const scale = Math.min(map.width / (x1 - x0), map.height / (y1 - y0));
+  const X = (x) => (x - x0) * scale, Y = (y) => map.height - (y - y0) * scale;
+  const drawMap = (t) => {
+    const g = map.getContext("2d");
+    g.clearRect(0, 0, map.width, map.height);
+    for (const o of objs) {
+      g.fillStyle = o.colour;
+      g.beginPath(); g.arc(X(o.centre[0]), Y(o.centre[1]), Math.max(2, (o.size[0] / 2) * scale), 0, 7); g.fill();
+    }
+    for (const l of ep.lines) {
+      g.strokeStyle = l.id === "ground-truth-path" ? "#1a7f37" : "rgba(207,34,46,0.35)"; g.lineWidth = 2;
+      g.beginPath(); l.points.forEach((p, i) => (i ? g.lineTo(X(p[0]), Y(p[1])) : g.moveTo(X(p[0]), Y(p[1])))); g.stroke();
+    }
+    const flown = ep.path.filter((p) => p.t <= t + 1e-9);
+    g.strokeStyle = "#cf222e"; g.lineWidth = 2.5;
+    g.beginPath(); flown.forEach((p, i) => (i ? g.lineTo(X(p.x), Y(p.y)) : g.moveTo(X(p.x), Y(p.y)))); g.stroke();
+    const cur = flown[flown.length - 1];
+    if (cur) { g.fillStyle = "#000"; g.beginPath(); g.arc(X(cur.x), Y(cur.y), 4, 0, 7); g.fill(); }
+  };
+  const show = (i) => {
+    if (!urls.length) { drawMap(Infinity); label.textContent = "no frames in this log"; return; }
+    img.src = urls[i]; if (murls[i]) mask.src = murls[i];
+    const t = ep.images[i].t;
+    label.textContent = ` frame ${i + 1}/${urls.length}, t = ${t.toFixed(2)} s`;
+    label.setAttribute("data-frame", String(i));
+    drawMap(t);
+  };
+  scrub.addEventListener("input", () => show(Number(scrub.value)));
+  let timer = null;
+  play.addEventListener("click", () => {
+    if (timer) { clearInterval(timer); timer = null; play.textContent = "Play"; return; }
+    play.textContent = "Pause";
+    timer = setInterval(() => {
+      const i = (Number(scrub.value) + 1) % Math.max(1, urls.length);
+      scrub.value = i; show(i);
+    }, 100);
+  });
+  const stopPlaying = () => { if (timer) clearInterval(timer); urls.concat(murls).forEach((u) => URL.revokeObjectURL(u)); };
+  window.addEventListener("hashchange", stopPlaying, { once: true });
+  main.replaceChildren(
+    el("p", {}, el("a", { href: `#/job/${id}` }, `← job ${id}`)),
+    el("h2", {}, `Episode ${n}`),
+    ep.instruction ? el("p", { id: "instruction" }, el("b", {}, "Instruction: "), ep.instruction) : "",
+    el("p", { id: "episode-summary" }, `${s.world || ""} ${s.scenario || ""} · seed ${s.seed ?? "?"} · outcome `, el("b", {}, s.outcome || "?"),
+      s.goal_distance_m !== undefined ? ` · goal distance ${Number(s.goal_distance_m).toFixed(2)} m` : "",
+      s.sim_time_s !== undefined ? ` · ${Number(s.sim_time_s).toFixed(1)} s` : ""),
+    el("div", { class: "viewer" },
+      el("div", {}, el("div", { class: "muted" }, "first person"), img),
+      el("div", {}, el("div", { class: "muted" }, "mask"), mask),
+      el("div", {}, el("div", { class: "muted" }, "top down: objects, flown path (red)", ep.lines.some((l) => l.id === "ground-truth-path") ? ", ground truth (green)" : ""), map)),
+    el("p", {}, play, " ", scrub, label),
+    el("p", { class: "muted" }, `channels: ${ep.channels.map((c) => c.topic).join(", ")}`));
+  show(0);
+}
+
+// ---- routing
+
+async function route() {
+  leavePage();
+  takeTokenFromUrl();
+  const h = location.hash || "#/jobs";
+  if (h === "#/signout") { sessionStorage.removeItem(TOKEN_KEY); location.hash = "#/jobs"; return; }
+  if (!token()) return signIn();
+  let m;
+  try {
+    if ((m = h.match(/^#\/job\/([\w-]+)\/episode\/(\d+)$/))) return await episodePage(m[1], Number(m[2]));
+    if ((m = h.match(/^#\/job\/([\w-]+)$/))) return await jobPage(m[1]);
+    if (h === "#/submit") return await submitPage();
+    return await jobsPage();
+  } catch (e) {
+    main.append(el("p", { class: "error" }, String(e)));
+  }
+}
+
+window.addEventListener("hashchange", route);
+route();
