@@ -275,3 +275,13 @@ pub struct EpisodeList {
     /// The episodes, by number.
     pub episodes: Vec<EpisodeInfo>,
 }
+
+/// The answer of `GET /v1/jobs/{id}/metrics`: a history with `?name=`, the names without.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum MetricAnswer {
+    /// `?name=` given.
+    History(MetricHistory),
+    /// No name: what can be asked for.
+    Names(MetricNames),
+}

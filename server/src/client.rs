@@ -137,6 +137,14 @@ pub fn request(
             body.extend_from_slice(c);
             true
         });
+    } else if let Some(n) = headers
+        .iter()
+        .find(|(k, _)| k == "content-length")
+        .and_then(|(_, v)| v.parse::<usize>().ok())
+    {
+        // Some servers keep the connection open despite `Connection: close`.
+        body.resize(n, 0);
+        r.read_exact(&mut body)?;
     } else {
         let _ = r.read_to_end(&mut body);
     }

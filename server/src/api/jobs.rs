@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use aviary_proto::jobs::{
     ApiError, CheckpointInfo, EpisodeInfo, EpisodeList, Job, JobList, JobSpec, JobState,
-    MetricHistory, MetricNames,
+    MetricAnswer, MetricHistory, MetricNames,
 };
 use axum::Json;
 use axum::body::{Body, Bytes};
@@ -239,8 +239,7 @@ pub struct MetricQuery {
 #[utoipa::path(get, path = "/jobs/{id}/metrics", tag = "jobs",
     params(("id" = String, Path, description = "Job id"), ("name" = Option<String>, Query, description = "Metric name; without it, the names")),
     responses(
-        (status = 200, description = "With `name`: its history (`MetricHistory`); without: the names (`MetricNames`)",
-            body = MetricHistory),
+        (status = 200, description = "With `name`: its history; without: the names", body = MetricAnswer),
         (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError),
     ),
     security(("bearer" = [])))]
@@ -253,7 +252,7 @@ pub async fn metric(
     match q.name {
         Some(name) => {
             let points = app.hub.store.metric(&id, &name).map_err(Error::internal)?;
-            Ok(Json(MetricHistory { name, points }).into_response())
+            Ok(Json(MetricAnswer::History(MetricHistory { name, points })).into_response())
         }
         None => {
             let names: std::collections::BTreeSet<String> = app
@@ -265,9 +264,9 @@ pub async fn metric(
                 .filter(|e| e.data["type"] == "metric")
                 .filter_map(|e| e.data["name"].as_str().map(str::to_string))
                 .collect();
-            Ok(Json(MetricNames {
+            Ok(Json(MetricAnswer::Names(MetricNames {
                 names: names.into_iter().collect(),
-            })
+            }))
             .into_response())
         }
     }
@@ -379,8 +378,10 @@ async fn serve_file(path: PathBuf, req: Request) -> Answer<Response> {
     params(("id" = String, Path, description = "Job id"), ("name" = String, Path, description = "Checkpoint name"),
         ("file" = Option<String>, Query, description = "One of the checkpoint's files (default model.safetensors)")),
     responses(
-        (status = 200, description = "The file", body = Vec<u8>, content_type = "application/octet-stream"),
-        (status = 206, description = "A byte range of it (`Range` header)", body = Vec<u8>, content_type = "application/octet-stream"),
+        (status = 200, description = "The file: weights, optimizer state (binary) or the JSON config",
+            content((Vec<u8> = "application/octet-stream"), (Object = "application/json"))),
+        (status = 206, description = "A byte range of it (`Range` header)",
+            content((Vec<u8> = "application/octet-stream"), (String = "application/json"))),
         (status = 401, description = "Missing or wrong bearer token", body = ApiError),
         (status = 404, description = "No such job, checkpoint or file", body = ApiError),
         (status = 416, description = "Unsatisfiable range"),
