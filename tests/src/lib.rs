@@ -1,5 +1,7 @@
 //! Cross-crate end-to-end tests live in `tests/tests/`; this library holds their shared
 //! helpers.
+// Test helpers: failing loudly (panicking) is their job.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod episode_log;
 pub mod openapi;
