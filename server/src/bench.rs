@@ -142,7 +142,8 @@ fn blocking(
     path: &str,
     body: Option<&[u8]>,
 ) -> Result<crate::client::Response, BenchError> {
-    crate::client::request(addr, method, path, Some(TOKEN), &[], body).map_err(err)
+    crate::client::request(addr, method, path, Some(TOKEN), &[], body)
+        .map_err(|e| err(format!("{method} {path}: {e}")))
 }
 
 /// A keep-alive HTTP/1.1 connection answering `GET` requests with Content-Length bodies.
