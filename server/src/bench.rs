@@ -76,6 +76,8 @@ pub struct ServerBenchReport {
     pub sse_streams_completed: usize,
     /// Training samples/s of the job while under load (from `/metrics`).
     pub train_samples_per_s: f64,
+    /// Seconds from `POST .../cancel` to the job's `cancelled` state (polled every 10 ms).
+    pub cancel_to_cancelled_s: f64,
 }
 
 /// Errors of the benchmark.
@@ -362,10 +364,23 @@ pub fn bench_server(o: &ServerBenchOptions) -> Result<ServerBenchReport, BenchEr
         .map(|_| rt.spawn(subscriber(addr.clone(), path.clone())))
         .collect();
     std::thread::sleep(Duration::from_secs_f64(o.sse_seconds));
+    let t_cancel = Instant::now();
     let c = blocking(&addr, "POST", "/v1/jobs/bench-train/cancel", None)?;
     if c.status != 200 {
         return Err(err(format!("cancelling: HTTP {}", c.status)));
     }
+    let cancel_to_cancelled_s = loop {
+        let j = blocking(&addr, "GET", "/v1/jobs/bench-train", None)?.json();
+        if j["state"] == "cancelled" {
+            break t_cancel.elapsed().as_secs_f64();
+        }
+        if t_cancel.elapsed() > Duration::from_secs(60) {
+            return Err(err(format!(
+                "the job did not stop within 60 s of cancel: {j}"
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
     let results: Vec<(Vec<u64>, bool)> = rt.block_on(async {
         let mut v = Vec::new();
         for s in subs {
@@ -406,5 +421,6 @@ pub fn bench_server(o: &ServerBenchOptions) -> Result<ServerBenchReport, BenchEr
         sse_events_dropped: dropped,
         sse_streams_completed: completed,
         train_samples_per_s: (samples1 - samples0) / elapsed.max(1e-9),
+        cancel_to_cancelled_s,
     })
 }

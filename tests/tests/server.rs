@@ -473,3 +473,86 @@ fn a_job_interrupted_by_sigkill_resumes_from_its_checkpoint_after_restart() {
     assert!(other_before == other_after, "the other job's data changed");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_cli_client_submits_follows_lists_and_downloads() {
+    use std::process::Command;
+    let dir = tmp("cli");
+    let server = Server::start(&dir.join("data"), TOKEN, &[]);
+    let url = format!("http://{}", server.addr);
+    let aviary = |args: &[&str]| {
+        let out = Command::new(aviary_tests::server::aviary_bin())
+            .args(args)
+            .args(["--server", &url, "--token", TOKEN])
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let spec = dir.join("rollout.json");
+    std::fs::write(
+        &spec,
+        r#"{"kind": "rollout", "job_id": "cli-job", "seed": 4, "rollout": {"world": "arena-cage", "episodes": 2}}"#,
+    )
+    .unwrap();
+    let (code, out, err) = aviary(&["submit", spec.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    let job: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(job["id"], "cli-job");
+
+    // Follows the job to its end: state changes and metrics, live.
+    let (code, out, err) = aviary(&["logs", "cli-job", "--follow"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains("state running"), "{out}");
+    assert!(out.contains("metric rollout/success_rate"), "{out}");
+    assert!(out.trim_end().ends_with("state succeeded"), "{out}");
+
+    let (code, out, _) = aviary(&["jobs"]);
+    assert_eq!(code, Some(0));
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("cli-job") && l.contains("succeeded")),
+        "{out}"
+    );
+
+    let (code, out, err) = aviary(&["download", "cli-job", "--episode", "1"]);
+    assert_eq!(code, Some(0), "{err}");
+    let got: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let file = dir.join(got["file"].as_str().unwrap());
+    let log = aviary_server::episode_log::read_mcap(&file).unwrap();
+    aviary_tests::episode_log::check_episode_log(&log, "arena-cage");
+    assert_eq!(log.channels["/instruction"].messages, 1);
+
+    // Mistakes are the user's to fix: exit code 2 and a message naming what is wrong.
+    let (code, _, err) = aviary(&["download", "cli-job"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("no checkpoints"), "{err}");
+    let (code, _, err) = aviary(&["download", "nope", "--episode", "0"]);
+    assert_eq!(code, Some(2), "{err}");
+    let (code, _, err) = aviary(&["jobs", "--state", "sleeping"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--state"), "{err}");
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, r#"{"kind": "rollout", "rollout": {"episodes": 0}}"#).unwrap();
+    let (code, _, err) = aviary(&["submit", bad.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("rollout.episodes"), "{err}");
+    let (code, _, err) = Command::new(aviary_tests::server::aviary_bin())
+        .args(["jobs", "--server", &url, "--token", "wrong"])
+        .output()
+        .map(|o| {
+            (
+                o.status.code(),
+                (),
+                String::from_utf8_lossy(&o.stderr).into_owned(),
+            )
+        })
+        .unwrap();
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("401"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

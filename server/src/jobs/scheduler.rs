@@ -144,7 +144,14 @@ impl JobContext {
     }
 }
 
-/// The queue runner.
+/// Threads each job's rayon pool gets: the machine's cores split between the jobs that may
+/// run at once (at least one each).
+pub fn job_threads(max_running: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    (cores / max_running.max(1)).max(1)
+}
+
+/// The queue runner: starts queued jobs, at most `max_running` at once.
 pub struct Scheduler {
     hub: Arc<Hub>,
     max_running: usize,
@@ -215,9 +222,20 @@ impl Scheduler {
             dir,
             cancel: flag.clone(),
         };
+        let threads = job_threads(self.max_running);
         tokio::task::spawn_blocking(move || {
-            let result =
-                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| kinds::run(&ctx)));
+            // Each job's parallel work (episodes, rendering batches, the CPU learner) runs in
+            // its own rayon pool, so concurrent jobs share the cores instead of all claiming
+            // them through the global pool.
+            let run = || kinds::run(&ctx);
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(|i| format!("aviary-job-{i}"))
+                .build();
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match &pool {
+                Ok(p) => p.install(run),
+                Err(_) => run(),
+            }));
             let hub = ctx.hub.clone();
             let shutting_down = hub.shutting_down.load(Ordering::Relaxed);
             match result {
