@@ -145,21 +145,9 @@ pub fn parse_scenario(s: &str) -> Result<aviary_proto::OrchardScenario, String> 
         .ok_or_else(|| format!("unknown scenario {s:?}; expected head-on, hidden or no-fruit"))
 }
 
-/// Writes `text` to `path` atomically (temporary file, then rename).
+/// Writes `text` to `path` atomically (see [`aviary_server::storage::write_atomic`]); a
+/// failure is the user's to fix (a path they chose).
 pub fn write_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
-    use anyhow::Context;
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(std::path::Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, text)
-        .with_context(|| format!("writing {}", tmp.display()))
-        .map_err(|e| UsageError(format!("{e:#}")))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
+    aviary_server::storage::write_atomic(path, text.as_bytes())
+        .map_err(|e| UsageError(e.to_string()).into())
 }

@@ -307,19 +307,6 @@ pub struct DownloadArgs {
     conn: Connection,
 }
 
-/// Writes `bytes` to `path` through a temporary file, so a failed download never leaves a
-/// half-written file under the final name.
-fn write_file(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "download".into());
-    let tmp = path.with_file_name(format!(".{name}.part-{}", std::process::id()));
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
-}
-
 /// Runs `aviary download`: a checkpoint's files (weights and config) into a directory, or
 /// one episode log into a file; prints what it wrote as JSON.
 pub fn download(a: DownloadArgs) -> anyhow::Result<()> {
@@ -348,7 +335,7 @@ pub fn download(a: DownloadArgs) -> anyhow::Result<()> {
                 .request("GET", &format!("/v1/jobs/{id}/episodes/{n}"), None)?,
             "episode",
         )?;
-        write_file(&out, &r.body)?;
+        aviary_server::storage::write_atomic(&out, &r.body)?;
         println!(
             "{}",
             serde_json::json!({"job": id, "episode": n, "file": out, "bytes": r.body.len()})
@@ -397,7 +384,7 @@ pub fn download(a: DownloadArgs) -> anyhow::Result<()> {
             )?,
             "checkpoint",
         )?;
-        write_file(&dir.join(f), &r.body)?;
+        aviary_server::storage::write_atomic(&dir.join(f), &r.body)?;
         files.push(serde_json::json!({"file": f, "bytes": r.body.len()}));
     }
     if let Some(f) = info.files.iter().find(|f| *f == "model.safetensors") {

@@ -228,9 +228,7 @@ fn log_episode(
 /// Writes an episode record as JSON, atomically.
 fn write_record(path: &std::path::Path, rec: &aviary_proto::EpisodeRecord) -> Result<(), JobError> {
     let text = serde_json::to_string(rec).map_err(|e| JobError::Failed(e.to_string()))?;
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text).map_err(|e| JobError::Failed(format!("{}: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path).map_err(|e| JobError::Failed(format!("{}: {e}", path.display())))
+    crate::storage::write_atomic(path, text.as_bytes()).map_err(|e| JobError::Failed(e.to_string()))
 }
 
 fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
