@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use aviary_learners::orchard::config::{EvalConfig, ScenarioMix};
-use aviary_learners::orchard::pipeline::{evaluate_policy, load_networks};
+use aviary_learners::orchard::pipeline::{EvalPolicy, evaluate_policy, load_networks};
 use aviary_learners::orchard::policy::Networks;
 use aviary_learners::orchard::{OrchardTrainConfig, Silent, train_orchard};
 use aviary_sim::render::Renderer;
@@ -58,10 +58,16 @@ fn a_minute_of_training_beats_the_untrained_network_and_the_naive_baseline() {
 
     let mut renderer = Renderer::new().unwrap();
     let student = report.eval.head_on.success_rate;
-    let baseline = evaluate_policy(&cfg, &mut renderer, None, "baseline", &device)
-        .unwrap()
-        .head_on
-        .success_rate;
+    let baseline = evaluate_policy(
+        &cfg,
+        &mut renderer,
+        EvalPolicy::Baseline,
+        "baseline",
+        &device,
+    )
+    .unwrap()
+    .head_on
+    .success_rate;
     let (_, trained, _) = load_networks(&out, &device).unwrap();
     let untrained_nets = Networks {
         segmenter: cfg.segmenter.model.init(&device),
@@ -71,7 +77,7 @@ fn a_minute_of_training_beats_the_untrained_network_and_the_naive_baseline() {
     let untrained = evaluate_policy(
         &cfg,
         &mut renderer,
-        Some(&untrained_nets),
+        EvalPolicy::Student(&untrained_nets),
         "untrained",
         &device,
     )

@@ -34,7 +34,7 @@ use super::policy::{Networks, StudentPolicy, network_acts};
 use super::sample::Sample;
 use super::segmenter::{iou, predict_masks, train_segmenter};
 use super::student::{HeldOut, StudentTrainer, held_out};
-use super::teacher_data::{orchard_spec, record_teacher, sim_err};
+use super::teacher_data::{TeacherBatch, orchard_spec, record_teacher, sim_err};
 use super::tensors::weights_to_bytes;
 
 /// Progress reporting of a run (the CLI draws bars; tests ignore it).
@@ -188,28 +188,41 @@ pub fn record_student_episodes(
     )
 }
 
-/// Evaluates networks in closed loop (or the naive baseline when `nets` is `None`).
+/// Which policy an evaluation flies.
+#[derive(Debug, Clone, Copy)]
+pub enum EvalPolicy<'a> {
+    /// The trained student (U-Net + ResNet8 with the failsafes).
+    Student(&'a Networks),
+    /// The naive baseline: fly at the last mask centroid.
+    Baseline,
+    /// The privileged searching DDP teacher the student imitates: its upper bound.
+    Teacher,
+}
+
+/// Evaluates a policy in closed loop.
 pub fn evaluate_policy(
     cfg: &OrchardTrainConfig,
     renderer: &mut Renderer,
-    nets: Option<&Networks>,
+    policy: EvalPolicy<'_>,
     label: &str,
     device: &Device,
 ) -> Result<EvalReport, LearnError> {
-    let mut make: Box<PolicyFactory<'_>> = match nets {
-        Some(n) => Box::new(move |k| {
+    type Boxed = Box<dyn aviary_sim::episode::vision::BatchImagePolicy>;
+    let mut make: Box<PolicyFactory<'_>> = match policy {
+        EvalPolicy::Student(n) => Box::new(move |k| {
             Ok(Box::new(StudentPolicy::new(
                 n.clone(),
                 cfg.policy.clone(),
                 device.clone(),
                 k,
-            ))
-                as Box<dyn aviary_sim::episode::vision::BatchImagePolicy>)
+            )) as Boxed)
         }),
-        None => Box::new(|k| {
-            Ok(Box::new(NaiveBaseline::new(cfg.vision.intrinsics, k))
-                as Box<dyn aviary_sim::episode::vision::BatchImagePolicy>)
-        }),
+        EvalPolicy::Baseline => {
+            Box::new(|k| Ok(Box::new(NaiveBaseline::new(cfg.vision.intrinsics, k)) as Boxed))
+        }
+        EvalPolicy::Teacher => {
+            Box::new(|k| Ok(Box::new(TeacherBatch::new(k, &cfg.teacher.teacher, 0)) as Boxed))
+        }
     };
     evaluate(renderer, &cfg.eval, &cfg.vision, label, make.as_mut())
 }
@@ -539,7 +552,13 @@ pub fn train_orchard(
         factor,
     };
     progress.stage("evaluation", 1);
-    let mut eval = evaluate_policy(cfg, &mut renderer, Some(&nets), "student", &plain)?;
+    let mut eval = evaluate_policy(
+        cfg,
+        &mut renderer,
+        EvalPolicy::Student(&nets),
+        "student",
+        &plain,
+    )?;
     eval.waypoint_error_cm = Some(ho.waypoint_error_m.map(|m| 100.0 * m));
     progress.update(1, "done");
     let report = TrainReport {

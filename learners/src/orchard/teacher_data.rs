@@ -32,12 +32,28 @@ pub fn orchard_spec(scenario: OrchardScenario, seed: u64) -> EpisodeSpec {
     EpisodeSpec::new(WorldSpec::orchard(scenario), seed, PolicySpec::Hover)
 }
 
-struct TeacherBatch {
+/// The searching teacher flying a batch of rendered episodes, recording samples when asked.
+/// Evaluation flies it without recording: the privileged upper bound a student is measured
+/// against.
+pub struct TeacherBatch {
     teachers: Vec<SearchingTeacher>,
-    fruit: Vec<Option<u32>>,
-    seeds: Vec<u64>,
+    /// Record every this many steps; 0 records nothing.
     record_every: u32,
     samples: Vec<Sample>,
+}
+
+impl TeacherBatch {
+    /// A teacher for each of `episodes` episodes that records a sample every `record_every`
+    /// steps (0: none).
+    pub fn new(episodes: usize, params: &SearchingTeacherParams, record_every: u32) -> Self {
+        Self {
+            teachers: (0..episodes)
+                .map(|_| SearchingTeacher::new(params.clone()))
+                .collect(),
+            record_every,
+            samples: Vec::new(),
+        }
+    }
 }
 
 impl BatchImagePolicy for TeacherBatch {
@@ -49,18 +65,20 @@ impl BatchImagePolicy for TeacherBatch {
     ) -> Vec<Command> {
         let mut out = Vec::with_capacity(ids.len());
         for ((&i, ep), frame) in ids.iter().zip(episodes).zip(frames) {
-            let visible = fruit_visible(frame, self.fruit[i]);
+            let fruit = fruit_id(ep);
+            let visible = fruit_visible(frame, fruit);
             let (reference, increments) = self.teachers[i].act(ep, visible);
-            if ep.steps().is_multiple_of(self.record_every)
+            if self.record_every > 0
+                && ep.steps().is_multiple_of(self.record_every)
                 && let Some(waypoints) = waypoints_of(&increments)
             {
-                let (rgb, mask) = frame_sample(frame, self.fruit[i]);
+                let (rgb, mask) = frame_sample(frame, fruit);
                 self.samples.push(Sample {
                     rgb,
                     mask,
                     waypoints,
                     seen: self.teachers[i].seen(),
-                    seed: self.seeds[i],
+                    seed: ep.spec().seed,
                 });
             }
             out.push(Command::Reference {
@@ -95,16 +113,8 @@ pub fn record_teacher(
     record_every: usize,
 ) -> Result<TeacherBatchResult, LearnError> {
     let mut eps = ImageEpisodes::new(specs, vision.clone()).map_err(sim_err)?;
-    let mut policy = TeacherBatch {
-        teachers: specs
-            .iter()
-            .map(|_| SearchingTeacher::new(params.clone()))
-            .collect(),
-        fruit: eps.episodes().iter().map(fruit_id).collect(),
-        seeds: specs.iter().map(|s| s.seed).collect(),
-        record_every: record_every.max(1) as u32,
-        samples: Vec::new(),
-    };
+    let every = u32::try_from(record_every.max(1)).unwrap_or(u32::MAX);
+    let mut policy = TeacherBatch::new(specs.len(), params, every);
     eps.run_batched(renderer, &mut policy).map_err(sim_err)?;
     let successes = eps
         .episodes()

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use aviary_learners::orchard::pipeline::{evaluate_policy, load_networks, read_config};
+use aviary_learners::orchard::pipeline::{EvalPolicy, evaluate_policy, load_networks, read_config};
 use clap::{Args, Subcommand, ValueEnum};
 
 use super::UsageError;
@@ -28,6 +28,8 @@ enum Which {
     Student,
     /// The naive baseline (fly at the last mask centroid); DIR gives the config.
     Baseline,
+    /// The privileged searching DDP teacher (the students' upper bound); DIR gives the config.
+    Teacher,
 }
 
 #[derive(Debug, Args)]
@@ -68,7 +70,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             tracing::info!(step, "evaluating the student");
             (cfg, Some(nets))
         }
-        Which::Baseline => (
+        Which::Baseline | Which::Teacher => (
             read_config(&a.checkpoint).map_err(|e| UsageError(format!("--checkpoint: {e}")))?,
             None,
         ),
@@ -94,9 +96,15 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let label = match a.policy {
         Which::Student => "student",
         Which::Baseline => "naive-baseline",
+        Which::Teacher => "teacher",
     };
-    let report = evaluate_policy(&cfg, &mut renderer, nets.as_ref(), label, &device)
-        .map_err(super::learn_error)?;
+    let policy = match (&nets, a.policy) {
+        (Some(n), _) => EvalPolicy::Student(n),
+        (None, Which::Teacher) => EvalPolicy::Teacher,
+        (None, _) => EvalPolicy::Baseline,
+    };
+    let report =
+        evaluate_policy(&cfg, &mut renderer, policy, label, &device).map_err(super::learn_error)?;
     if a.json {
         println!(
             "{}",

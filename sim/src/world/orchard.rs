@@ -151,6 +151,15 @@ pub fn validate_config(c: &OrchardConfig) -> Result<(), FieldError> {
 const DRONE_RADIUS: f64 = 0.2;
 /// Largest occlusion of a `head-on` fruit.
 pub const HEAD_ON_MAX_OCCLUSION: f64 = 0.6;
+/// Largest occlusion of any fruit seen from its own pre-grasp pose. A fruit buried in the
+/// leaves from every side cannot be found or picked by a camera-guided drone (the thesis's
+/// simulated oranges are all reachable), so the generator does not place one.
+pub const PRE_GRASP_MAX_OCCLUSION: f64 = 0.6;
+/// Distance outside the canopy of the ring from which a fruit must be findable, metres: a
+/// `hidden` fruit is hidden from the start but visible (as little occluded as a head-on one)
+/// from the point of this ring, at the canopy's centre height, that faces it, so that
+/// circling the tree reveals it (the thesis's "search arc, then commit").
+pub const SEARCH_RING_CLEARANCE_M: f64 = 0.35;
 
 impl Orchard {
     /// Generates an orchard and a task for `scenario` from `layout_rng` (trees) and `task_rng`
@@ -245,6 +254,35 @@ impl Orchard {
             if world.clearance(pre, 2.0).0 < DRONE_RADIUS + 0.15 {
                 continue;
             }
+            let yaw = (-outward.y).atan2(-outward.x);
+            let at_pre_grasp = fruit_occlusion(
+                &world,
+                camera_of(pre, yaw),
+                fruit_pos,
+                config.fruit_radius_m,
+                fruit_id,
+            );
+            if at_pre_grasp.fraction > PRE_GRASP_MAX_OCCLUSION {
+                continue;
+            }
+            if scenario == OrchardScenario::Hidden {
+                let ring = config.canopy_radius_m + SEARCH_RING_CLEARANCE_M;
+                let eye = DVec3::new(
+                    tree.base.x + ring * fruit_az.cos(),
+                    tree.base.y + ring * fruit_az.sin(),
+                    tree.canopy_centre.z,
+                );
+                let from_ring = fruit_occlusion(
+                    &world,
+                    camera_of(eye, wrap_angle(fruit_az + std::f64::consts::PI)),
+                    fruit_pos,
+                    config.fruit_radius_m,
+                    fruit_id,
+                );
+                if !from_ring.in_view || from_ring.fraction >= HEAD_ON_MAX_OCCLUSION {
+                    continue;
+                }
+            }
             let occ = fruit_occlusion(
                 &world,
                 camera_of(start, start_yaw),
@@ -265,7 +303,6 @@ impl Orchard {
                 radius: config.fruit_radius_m,
                 outward,
             };
-            let yaw = (-outward.y).atan2(-outward.x);
             return Ok(Self {
                 config: config.clone(),
                 scenario,
@@ -407,6 +444,18 @@ mod tests {
             let h = make(OrchardScenario::Hidden, seed);
             let occ = h.occlusion.expect("occlusion");
             assert!(!occ.in_view || occ.fraction >= HEAD_ON_MAX_OCCLUSION);
+            // Hidden from the start, but visible from where it is picked.
+            for o in [&o, &h] {
+                let (fruit, pg) = (o.fruit.expect("fruit"), o.pre_grasp.expect("pre-grasp"));
+                let at_pg = fruit_occlusion(
+                    &o.world,
+                    camera_of(pg.position, pg.yaw),
+                    fruit.position,
+                    fruit.radius,
+                    fruit.object_id,
+                );
+                assert!(at_pg.in_view && at_pg.fraction <= PRE_GRASP_MAX_OCCLUSION);
+            }
             let n = make(OrchardScenario::NoFruit, seed);
             assert!(n.fruit.is_none() && n.pre_grasp.is_none());
             assert!(
