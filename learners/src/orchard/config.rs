@@ -265,14 +265,15 @@ pub enum EmptyMaskMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ClosedLoopConfig {
-    /// Hover when the mask covers more than this fraction of the image (the fruit is closer
-    /// than the pre-grasp pose: about 4x its area there).
+    /// Hover when the mask covers more than this fraction of the image (the camera is within
+    /// about 0.2 m of the fruit, two thirds of the pre-grasp distance).
     pub max_mask_fraction: f64,
     /// A mask with fewer pixels counts as empty.
     pub min_mask_pixels: usize,
     /// When the empty-mask failsafe acts.
     pub empty_mask: EmptyMaskMode,
-    /// Yaw of the empty-mask failsafe per action, degrees (positive = left).
+    /// Yaw of the empty-mask failsafe per action, degrees, towards the side of the image where
+    /// the fruit was last seen (left if it never was).
     pub search_yaw_deg: f64,
     /// Waypoints are decoded as the probability-weighted mean of the bins within this many
     /// bins of the most likely one (0: the thesis's plain argmax).

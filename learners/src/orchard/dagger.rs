@@ -12,9 +12,10 @@ use std::sync::{Arc, Mutex};
 
 use aviary_proto::EpisodeSpec;
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes};
-use aviary_sim::episode::{Command, Episode};
+use aviary_sim::episode::{Command, Episode, Task};
 use aviary_sim::experts::{SearchingTeacher, SearchingTeacherParams};
 use aviary_sim::render::{Frame, Renderer};
+use aviary_sim::world::occlusion::HALF_FOV_RAD;
 use burn::tensor::Device;
 use rayon::prelude::*;
 
@@ -153,7 +154,8 @@ impl BatchImagePolicy for LabellingPolicy {
             };
             self.visited += 1;
             let relevant = self.student.decisions.get(k) == Some(&Decision::Network)
-                && network_acts(&self.policy, &p.true_mask, self.seen[i]);
+                && network_acts(&self.policy, &p.true_mask, self.seen[i])
+                && target_in_view(ep);
             if relevant && waypoint_distance(&p.waypoints, &label) > self.epsilon {
                 self.kept.push(Sample {
                     rgb: p.rgb.clone(),
@@ -166,6 +168,21 @@ impl BatchImagePolicy for LabellingPolicy {
         }
         commands
     }
+}
+
+/// Whether the target tree's canopy centre lies inside the camera's horizontal field of view.
+/// Where it does not (a student that turned away from it), the teacher's label (turn back
+/// to the target) is not a function of the image, which shows another tree or open ground
+/// just like states where the label says something else; such samples taught earlier runs to
+/// spin, so DAgger leaves them out.
+fn target_in_view(ep: &Episode) -> bool {
+    let Task::Orchard(o) = ep.task() else {
+        return true;
+    };
+    let c = o.orchard.target().canopy_centre;
+    let p = ep.pose();
+    let bearing = (c.y - p.position[1]).atan2(c.x - p.position[0]) - p.yaw;
+    aviary_sim::math::wrap_angle(bearing).abs() < HALF_FOV_RAD
 }
 
 /// The specs of DAgger round `round`.

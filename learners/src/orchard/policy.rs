@@ -140,8 +140,15 @@ pub fn network_acts(cfg: &ClosedLoopConfig, mask: &[u8], seen: bool) -> bool {
     decide(cfg, n, mask.len(), seen && n == 0) == Decision::Network
 }
 
-/// The command of a decision.
-pub fn command(decision: Decision, waypoints: &Waypoints, cfg: &ClosedLoopConfig) -> Command {
+/// The command of a decision. The empty-mask search yaws towards `side` (+1: left, -1:
+/// right): the side of the image where the fruit was last seen, so that turning in place
+/// brings it back instead of sweeping the long way round.
+pub fn command(
+    decision: Decision,
+    waypoints: &Waypoints,
+    cfg: &ClosedLoopConfig,
+    side: f64,
+) -> Command {
     match decision {
         Decision::Network => Command::Action(Action::Waypoints {
             increments: super::sample::increments_of(waypoints).to_vec(),
@@ -150,12 +157,28 @@ pub fn command(decision: Decision, waypoints: &Waypoints, cfg: &ClosedLoopConfig
         Decision::Hover => Command::Action(Action::Hover),
         Decision::Search => Command::Action(Action::Waypoints {
             increments: vec![PoseIncrement {
-                dyaw: cfg.search_yaw_deg.to_radians(),
+                dyaw: side.signum() * cfg.search_yaw_deg.to_radians(),
                 ..PoseIncrement::default()
             }],
             period_s: WAYPOINT_PERIOD_S,
         }),
     }
+}
+
+/// Which half of the image a mask's centroid lies in: +1 left, -1 right; `None` when empty.
+pub fn mask_side(mask: &[u8], width: usize) -> Option<f64> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (k, _) in mask.iter().enumerate().filter(|(_, m)| **m != 0) {
+        sum += (k % width.max(1)) as f64 + 0.5;
+        n += 1;
+    }
+    (n > 0).then(|| {
+        if sum / n as f64 <= 0.5 * width as f64 {
+            1.0
+        } else {
+            -1.0
+        }
+    })
 }
 
 /// The student flying a batch of episodes.
@@ -165,6 +188,8 @@ pub struct StudentPolicy {
     cfg: ClosedLoopConfig,
     device: Device,
     seen: Vec<bool>,
+    /// Side of the image (+1 left, -1 right) where each episode's fruit was last seen.
+    last_side: Vec<f64>,
     /// Perceptions of the latest batch, in the order of its episodes.
     pub last: Vec<Perception>,
     /// Decisions of the latest batch.
@@ -181,6 +206,7 @@ impl StudentPolicy {
             cfg,
             device,
             seen: vec![false; episodes],
+            last_side: vec![1.0; episodes],
             last: Vec::new(),
             decisions: Vec::new(),
             error: None,
@@ -216,9 +242,12 @@ impl BatchImagePolicy for StudentPolicy {
             let d = decide(&self.cfg, n, px, self.seen[i]);
             if n >= self.cfg.min_mask_pixels.max(1) {
                 self.seen[i] = true;
+                if let Some(side) = mask_side(&p.mask, self.nets.size.width) {
+                    self.last_side[i] = side;
+                }
             }
             self.decisions.push(d);
-            out.push(command(d, &p.waypoints, &self.cfg));
+            out.push(command(d, &p.waypoints, &self.cfg, self.last_side[i]));
         }
         out
     }
@@ -253,13 +282,28 @@ mod tests {
     fn the_search_command_yaws_without_translating() {
         let cfg = ClosedLoopConfig::default();
         let Command::Action(Action::Waypoints { increments, .. }) =
-            command(Decision::Search, &[[0.0; 6]; 3], &cfg)
+            command(Decision::Search, &[[0.0; 6]; 3], &cfg, -1.0)
         else {
             panic!("not waypoints")
         };
         assert_eq!(increments.len(), 1);
         let i = increments[0];
         assert_eq!((i.dx, i.dy, i.dz), (0.0, 0.0, 0.0));
-        assert!((i.dyaw - 10f64.to_radians()).abs() < 1e-12);
+        // Towards the right, where the fruit was last seen.
+        assert!((i.dyaw + 10f64.to_radians()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_mask_side_is_the_half_holding_its_centroid() {
+        let (w, h) = (8, 2);
+        let mut mask = vec![0u8; w * h];
+        assert_eq!(mask_side(&mask, w), None);
+        mask[1] = 1;
+        mask[w + 2] = 1;
+        assert_eq!(mask_side(&mask, w), Some(1.0));
+        mask[7] = 1;
+        mask[w + 6] = 1;
+        mask[w + 7] = 1;
+        assert_eq!(mask_side(&mask, w), Some(-1.0));
     }
 }

@@ -56,14 +56,14 @@ pub fn plan(
 /// Distance of the no-fruit expert's orbit outside the canopy, metres.
 pub const ORBIT_CLEARANCE_M: f64 = 0.7;
 
-/// One slow orbit around the target tree, facing it, at the canopy's centre height: the
-/// no-fruit expert.
+/// One slow orbit around the target tree, facing it, at the current height: the no-fruit
+/// expert.
 pub fn orbit(orchard: &Orchard, t0: f64, position: DVec3, speed: f64) -> Reference {
     orbit_at(orchard, t0, position, speed, ORBIT_CLEARANCE_M)
 }
 
 /// A counter-clockwise orbit (seen from above) around the target tree, facing it, at the
-/// canopy's centre height, `clearance` metres outside the leafy canopy, at `speed` m/s.
+/// current height, `clearance` metres outside the leafy canopy, at `speed` m/s.
 pub fn orbit_at(
     orchard: &Orchard,
     t0: f64,
@@ -118,12 +118,7 @@ fn orbit_knots(
     let start_r = (position.truncate() - c).length();
     let knots_n = 64;
     let period = std::f64::consts::TAU * r / speed;
-    // The orbit flies at the canopy's centre height, not the current one: a search replanned
-    // from the current height at every step drifts down (each fresh plan forgets the
-    // tracker's small sag in turns) and loses fruit that hangs above or below it.
-    let z = orchard.target().canopy_centre.z;
-    let join_m = (start_r - r).abs().max((z - position.z).abs());
-    let approach = (join_m / speed).max(min_join_s);
+    let approach = ((start_r - r).abs() / speed).max(min_join_s);
     // Where the orbit is joined: ahead by the arc a drone on it covers meanwhile (none from
     // rest, the expert's original behaviour).
     let th0 = if velocity.length() > 0.0 {
@@ -143,7 +138,7 @@ fn orbit_knots(
     let w = speed / r;
     for k in 0..=knots_n {
         let th = th0 + std::f64::consts::TAU * k as f64 / knots_n as f64;
-        let p = DVec3::new(c.x + r * th.cos(), c.y + r * th.sin(), z);
+        let p = DVec3::new(c.x + r * th.cos(), c.y + r * th.sin(), position.z);
         let v = DVec3::new(-th.sin(), th.cos(), 0.0) * speed;
         let a = -DVec3::new(th.cos(), th.sin(), 0.0) * (speed * w);
         let yaw = wrap_angle(th + std::f64::consts::PI);

@@ -8,11 +8,14 @@
 //! until the fruit shows up gives labels a camera-only student can learn, and the search is
 //! the emergent exploration the thesis reports for trees without fruit.
 //!
-//! Measured over seeds 100-159 (occlusion rays as visibility, the first version of the
-//! search): head-on 60/60 reached in about 4.5 s; hidden 40/60. The other 20 hidden fruits
-//! stayed fully covered by leaves from every point of the orbit (at any clearance from 0.1
-//! to 1.2 m), so a camera-only policy can only find them by chance; that bounds what a
-//! student of this teacher can reach.
+//! Measured with rendered visibility (`aviary eval orchard --policy teacher`, 100 hidden
+//! evaluation episodes): 51% reached while the generator still placed fruit buried in leaves
+//! from every side; 92% once hidden fruit is guaranteed visible from the search ring at the
+//! start height. The misses hang above the orbit, which sinks about 5 cm/s: each fresh plan
+//! starts from the current height and so forgets the tracker's sag in the turn. An orbit
+//! pinned to the canopy's height reached 100%, but the two default runs trained on it gave
+//! students that hardly searched (44 and 50 degrees of no-fruit coverage, against 231 with
+//! this orbit), so the search keeps the current height.
 
 use aviary_proto::{Pose, PoseIncrement};
 use serde::{Deserialize, Serialize};

@@ -157,8 +157,8 @@ pub const HEAD_ON_MAX_OCCLUSION: f64 = 0.6;
 pub const PRE_GRASP_MAX_OCCLUSION: f64 = 0.6;
 /// Distance outside the canopy of the ring from which a fruit must be findable, metres: a
 /// `hidden` fruit is hidden from the start but visible (as little occluded as a head-on one)
-/// from the point of this ring, at the canopy's centre height, that faces it, so that
-/// circling the tree reveals it (the thesis's "search arc, then commit").
+/// from the point of this ring, at the start height, that faces it, so that circling the
+/// tree reveals it (the thesis's "search arc, then commit").
 pub const SEARCH_RING_CLEARANCE_M: f64 = 0.35;
 
 impl Orchard {
@@ -270,7 +270,7 @@ impl Orchard {
                 let eye = DVec3::new(
                     tree.base.x + ring * fruit_az.cos(),
                     tree.base.y + ring * fruit_az.sin(),
-                    tree.canopy_centre.z,
+                    height,
                 );
                 let from_ring = fruit_occlusion(
                     &world,
