@@ -1,6 +1,7 @@
 //! The orchard learner learns: a CI-sized run (about a minute of training on a small teacher
 //! dataset, head-on fruit) must beat an untrained network and the naive baseline in closed
-//! loop, with held-out cross-entropy well below uniform guessing.
+//! loop, with held-out cross-entropy well below uniform guessing and a U-Net IoU of at
+//! least 0.8 on held-out frames.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use aviary_learners::orchard::config::{EvalConfig, ScenarioMix};
@@ -55,6 +56,8 @@ fn a_minute_of_training_beats_the_untrained_network_and_the_naive_baseline() {
         report.held_out.cross_entropy
     );
     assert!(report.dagger_rounds >= 1, "no DAgger round came back");
+    let iou = report.segmenter_iou.unwrap_or(0.0);
+    assert!(iou >= 0.8, "U-Net IoU on held-out frames {iou}");
 
     let mut renderer = Renderer::new().unwrap();
     let student = report.eval.head_on.success_rate;

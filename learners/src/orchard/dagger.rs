@@ -10,7 +10,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-use aviary_proto::EpisodeSpec;
+use aviary_proto::{EpisodeSpec, Pose};
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes};
 use aviary_sim::episode::{Command, Episode, Task};
 use aviary_sim::experts::{SearchingTeacher, SearchingTeacherParams};
@@ -180,8 +180,13 @@ fn target_in_view(ep: &Episode) -> bool {
         return true;
     };
     let c = o.orchard.target().canopy_centre;
-    let p = ep.pose();
-    let bearing = (c.y - p.position[1]).atan2(c.x - p.position[0]) - p.yaw;
+    point_in_horizontal_view(&ep.pose(), [c.x, c.y])
+}
+
+/// Whether the ground-plane point `xy` (world, metres) lies within the camera's horizontal
+/// field of view from `pose`.
+fn point_in_horizontal_view(pose: &Pose, xy: [f64; 2]) -> bool {
+    let bearing = (xy[1] - pose.position[1]).atan2(xy[0] - pose.position[0]) - pose.yaw;
     aviary_sim::math::wrap_angle(bearing).abs() < HALF_FOV_RAD
 }
 
@@ -287,4 +292,35 @@ pub fn run_worker(
         round += 1;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aviary_proto::OrchardScenario;
+
+    #[test]
+    fn horizontal_view_is_the_cameras_field_of_view() {
+        let east = Pose::level([0.0, 0.0, 1.5], 0.0);
+        assert!(point_in_horizontal_view(&east, [5.0, 0.0]));
+        // 40 degrees off the axis is inside the 42-degree half field of view, 45 is not.
+        let at = |deg: f64| [5.0 * deg.to_radians().cos(), 5.0 * deg.to_radians().sin()];
+        assert!(point_in_horizontal_view(&east, at(40.0)));
+        assert!(point_in_horizontal_view(&east, at(-40.0)));
+        assert!(!point_in_horizontal_view(&east, at(45.0)));
+        assert!(!point_in_horizontal_view(&east, [-5.0, 0.0]));
+        // Headings wrap: facing almost due west sees a point due west.
+        let west = Pose::level([0.0, 0.0, 1.5], 3.1);
+        assert!(point_in_horizontal_view(&west, [-5.0, 0.0]));
+        assert!(!point_in_horizontal_view(&west, [5.0, 0.0]));
+    }
+
+    #[test]
+    fn head_on_starts_face_the_target_tree() -> Result<(), aviary_sim::SimError> {
+        for seed in 0..5 {
+            let ep = Episode::new(&orchard_spec(OrchardScenario::HeadOn, seed))?;
+            assert!(target_in_view(&ep), "seed {seed}");
+        }
+        Ok(())
+    }
 }
