@@ -72,46 +72,41 @@ pub fn orbit_at(
     clearance: f64,
 ) -> Reference {
     let c = orchard.target().base;
-    let facing = (c.y - position.y).atan2(c.x - position.x);
-    orbit_knots(
-        orchard,
-        t0,
+    let start = ReferenceSample {
         position,
-        DVec3::ZERO,
-        facing,
-        speed,
-        clearance,
-        1.0,
-    )
+        yaw: (c.y - position.y).atan2(c.x - position.x),
+        ..Default::default()
+    };
+    orbit_knots(orchard, t0, &start, speed, clearance, 1.0)
 }
 
 /// The counter-clockwise orbit of [`orbit_at`] joined from a moving state: the reference
-/// starts at the current position, velocity and yaw and meets the orbit where a drone
-/// flying it would be after the join time, so a plan made afresh from any state along the
-/// orbit continues the orbit already flown (what DAgger's labels from visited states need).
+/// starts at `start`'s position, horizontal velocity, heading and heading rate (the drone's
+/// measured state) and meets the orbit where a drone flying it would be after the join
+/// time, so a plan made afresh from any state along the orbit continues the orbit already
+/// flown (what DAgger's labels from visited states need). Starting from the measured
+/// heading rate matters: a plan that restarts the turn from rest at every step makes the
+/// yaw loop kick the rotors every step, which cost about 3% of lift and let the drone sink
+/// about 5 cm/s (measured; the lagging motors are the likely path).
 pub fn orbit_from(
     orchard: &Orchard,
     t0: f64,
-    position: DVec3,
-    velocity: DVec3,
-    yaw: f64,
+    start: &ReferenceSample,
     speed: f64,
     clearance: f64,
 ) -> Reference {
-    orbit_knots(orchard, t0, position, velocity, yaw, speed, clearance, 0.4)
+    orbit_knots(orchard, t0, start, speed, clearance, 0.4)
 }
 
-#[allow(clippy::too_many_arguments)]
 fn orbit_knots(
     orchard: &Orchard,
     t0: f64,
-    position: DVec3,
-    velocity: DVec3,
-    yaw: f64,
+    start: &ReferenceSample,
     speed: f64,
     clearance: f64,
     min_join_s: f64,
 ) -> Reference {
+    let (position, velocity) = (start.position, start.velocity);
     let c = orchard.target().base;
     let r = orchard.config.canopy_radius_m + clearance;
     let th_now = (position.y - c.y).atan2(position.x - c.x);
@@ -131,7 +126,8 @@ fn orbit_knots(
         sample: ReferenceSample {
             position,
             velocity: DVec3::new(velocity.x, velocity.y, 0.0),
-            yaw,
+            yaw: start.yaw,
+            yaw_rate: start.yaw_rate,
             ..Default::default()
         },
     }];

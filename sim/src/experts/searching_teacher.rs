@@ -20,7 +20,7 @@
 use aviary_proto::{Pose, PoseIncrement};
 use serde::{Deserialize, Serialize};
 
-use crate::control::Reference;
+use crate::control::{Reference, ReferenceSample};
 use crate::episode::{Episode, Task};
 
 use super::ddp::DdpParams;
@@ -145,12 +145,17 @@ fn plan(ep: &Episode, mode: TeacherMode, params: &SearchingTeacherParams) -> Ref
         return Reference::hold(s.position, pose.yaw);
     };
     let orbit = || {
+        let start = ReferenceSample {
+            position: s.position,
+            velocity: s.velocity,
+            yaw: pose.yaw,
+            yaw_rate: (s.attitude * s.angular_velocity).z,
+            ..Default::default()
+        };
         orchard_teacher::orbit_from(
             &o.orchard,
             t,
-            s.position,
-            s.velocity,
-            pose.yaw,
+            &start,
             params.search_speed_mps,
             params.search_clearance_m,
         )
@@ -250,6 +255,28 @@ mod tests {
             crate::math::wrap_angle(a1 - a0) > 0.0,
             "azimuth {a0} -> {a1}"
         );
+    }
+
+    #[test]
+    fn the_search_orbit_holds_its_height() {
+        // Replanned every step, the orbit once restarted the turn from rest each time and the
+        // drone sank about 1.1 m over a 20 s search; now only joining the orbit costs height.
+        for seed in 0..3 {
+            let mut ep = orchard(OrchardScenario::NoFruit, seed);
+            let z0 = ep.quadrotor().state().position.z;
+            let mut teacher = SearchingTeacher::new(SearchingTeacherParams::default());
+            fly(&mut ep, &mut teacher);
+            let lowest = ep
+                .record()
+                .trajectory
+                .iter()
+                .map(|p| p.pose.position[2])
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                z0 - lowest < 0.25,
+                "seed {seed}: sank from {z0} to {lowest}"
+            );
+        }
     }
 
     #[test]
