@@ -120,8 +120,6 @@ struct LabellingPolicy {
     student: StudentPolicy,
     policy: ClosedLoopConfig,
     params: SearchingTeacherParams,
-    fruit: Vec<Option<u32>>,
-    seeds: Vec<u64>,
     seen: Vec<bool>,
     epsilon: f64,
     record_every: u32,
@@ -137,8 +135,8 @@ impl BatchImagePolicy for LabellingPolicy {
         frames: &[Frame],
     ) -> Vec<Command> {
         let commands = self.student.act_batch(ids, episodes, frames);
-        for (&i, f) in ids.iter().zip(frames) {
-            self.seen[i] |= fruit_visible(f, self.fruit[i]);
+        for ((&i, ep), f) in ids.iter().zip(episodes).zip(frames) {
+            self.seen[i] |= fruit_visible(f, fruit_id(ep));
         }
         let labels: Vec<_> = ids
             .par_iter()
@@ -162,7 +160,7 @@ impl BatchImagePolicy for LabellingPolicy {
                     mask: p.true_mask.clone(),
                     waypoints: label,
                     seen: self.seen[i],
-                    seed: self.seeds[i],
+                    seed: ep.spec().seed,
                 });
             }
         }
@@ -233,8 +231,6 @@ pub fn rollout_round(
         student: StudentPolicy::new(nets, cfg.policy.clone(), device.clone(), specs.len()),
         policy: cfg.policy.clone(),
         params: cfg.teacher.teacher.clone(),
-        fruit: eps.episodes().iter().map(fruit_id).collect(),
-        seeds: specs.iter().map(|s| s.seed).collect(),
         seen: vec![false; specs.len()],
         epsilon: eps_m,
         record_every: cfg.dagger.record_every.max(1) as u32,
