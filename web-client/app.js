@@ -54,6 +54,14 @@ function age(t) {
 }
 const stateSpan = (s) => el("span", { class: `state state-${s}`, "data-state": s }, s);
 const terminal = (s) => ["succeeded", "failed", "cancelled"].includes(s);
+// Rates as percentages, other values with a sensible number of digits; null is "not a number".
+function formatValue(name, v) {
+  if (v === null || v === undefined || !Number.isFinite(v)) return "n/a";
+  if (/success|rate|iou/.test(name) && v >= 0 && v <= 1) return `${(100 * v).toFixed(1)}%`;
+  const a = Math.abs(v);
+  if (a !== 0 && (a >= 1e5 || a < 1e-3)) return v.toExponential(3);
+  return Number.isInteger(v) ? String(v) : v.toFixed(a < 1 ? 4 : 3);
+}
 
 function leavePage() {
   if (pageTimer) clearInterval(pageTimer);
@@ -88,6 +96,13 @@ async function jobsPage() {
     try {
       const q = filter.value ? `&state=${filter.value}` : "";
       const list = await (await api("GET", `/v1/jobs?limit=200${q}`)).json();
+      if (!list.jobs.length) {
+        const none = filter.value ? `No ${filter.value} jobs.` : "No jobs yet.";
+        body.replaceChildren(el("tr", { id: "jobs-empty" }, el("td", { colspan: 6 }, `${none} `,
+          el("a", { href: "#/submit" }, "Submit one"), " — the smoke preset trains a tiny orchard policy in about two minutes.")));
+        err.textContent = "";
+        return;
+      }
       body.replaceChildren(...list.jobs.map((j) => el("tr", { class: "job-row", "data-id": j.id },
         el("td", {}, el("a", { href: `#/job/${j.id}` }, j.id)),
         el("td", {}, j.kind),
@@ -107,13 +122,75 @@ async function jobsPage() {
   pageTimer = setInterval(refresh, 2000);
 }
 
+// The fields of one kind's job spec, from the OpenAPI document's schema (the same one the
+// server validates against): dotted path, type, default, range and documentation.
+function specFields(doc, kind) {
+  const schemas = doc.components.schemas;
+  const deref = (s) => {
+    while (s && s.$ref) s = schemas[s.$ref.split("/").pop()];
+    // Option<T> is `oneOf: [{type: null}, T]` (or a type list with "null").
+    if (s && s.oneOf) {
+      const some = s.oneOf.filter((x) => x.type !== "null");
+      if (some.length === 1) return { ...deref(some[0]), description: s.description || deref(some[0]).description };
+    }
+    return s || {};
+  };
+  const typeOf = (s) => {
+    if (s.enum) return s.enum.map((v) => JSON.stringify(v)).join(" | ");
+    const t = [].concat(s.type || "any").filter((x) => x !== "null").join(" | ");
+    if (t === "array" && s.items) return `array of ${typeOf(deref(s.items))}${s.minItems === s.maxItems && s.minItems !== undefined ? ` (${s.minItems})` : ""}`;
+    return t;
+  };
+  const range = (s) => [s.minimum !== undefined ? `≥ ${s.minimum}` : "", s.exclusiveMinimum !== undefined ? `> ${s.exclusiveMinimum}` : "",
+    s.maximum !== undefined ? `≤ ${s.maximum}` : "", s.exclusiveMaximum !== undefined ? `< ${s.exclusiveMaximum}` : "", s.pattern ? `matches ${s.pattern}` : ""].filter(Boolean).join(", ");
+  const rows = [];
+  const walk = (schema, prefix, description) => {
+    const s = deref(schema);
+    const props = s.properties || {};
+    if (s.type === "object" && Object.keys(props).length) {
+      for (const [k, v] of Object.entries(props)) {
+        if (!prefix && k === "kind") continue;
+        walk(v, prefix ? `${prefix}.${k}` : k, v.description);
+      }
+    } else if (prefix) {
+      rows.push({ path: prefix, type: typeOf(s), default: s.default, range: range(s), doc: description || s.description || "" });
+    }
+  };
+  const ref = doc.components.schemas.JobSpec?.discriminator?.mapping?.[kind];
+  if (ref) walk({ $ref: ref }, "", "");
+  return rows;
+}
+
 async function submitPage() {
-  const presets = await (await fetch("/ui/presets.json")).json();
-  const select = el("select", { id: "preset" }, Object.keys(presets).map((k) => el("option", { value: k }, k)));
+  const [presets, doc] = await Promise.all([(await fetch("/ui/presets.json")).json(), (await fetch("/openapi.json")).json()]);
+  const select = el("select", { id: "preset" }, presets.map((p) => el("option", { value: p.name }, p.name)));
+  const about = el("p", { id: "preset-about" });
   const text = el("textarea", { id: "spec", spellcheck: "false" });
   const err = el("div", { id: "field-error" });
-  const load = () => { text.value = JSON.stringify(presets[select.value], null, 2); err.replaceChildren(); };
+  const fields = el("details", { id: "config-docs" });
+  let shownKind = null;
+  const showFields = () => {
+    let kind = null;
+    try { kind = JSON.parse(text.value).kind; } catch (_) { return; }
+    if (kind === shownKind) return;
+    shownKind = kind;
+    const rows = specFields(doc, kind);
+    fields.replaceChildren(el("summary", {}, rows.length ? `The fields of a ${kind} job (${rows.length}, all optional)` : `Unknown kind ${JSON.stringify(kind)}`),
+      el("table", { class: "fields" }, el("thead", {}, el("tr", {}, ["field", "type", "default", "range", ""].map((h) => el("th", {}, h)))),
+        el("tbody", {}, rows.map((r) => el("tr", { "data-field": r.path },
+          el("td", {}, el("code", {}, r.path)), el("td", {}, r.type),
+          el("td", {}, r.default === undefined ? "" : el("code", {}, JSON.stringify(r.default))),
+          el("td", { class: "muted" }, r.range), el("td", {}, r.doc))))));
+  };
+  const load = () => {
+    const p = presets.find((x) => x.name === select.value) || presets[0];
+    text.value = JSON.stringify(p.spec, null, 2);
+    about.replaceChildren(el("b", {}, `${p.name}: `), p.runs, " ", el("span", { class: "muted" }, `(${p.duration})`));
+    err.replaceChildren();
+    showFields();
+  };
   select.addEventListener("change", load);
+  text.addEventListener("input", showFields);
   load();
   const submit = async () => {
     err.replaceChildren();
@@ -130,7 +207,7 @@ async function submitPage() {
   };
   main.replaceChildren(el("h2", {}, "Submit a job"),
     el("p", {}, "Preset ", select, " (from ", el("code", {}, "examples/jobs/"), "); edit the JSON, then submit."),
-    text, err, el("p", {}, el("button", { id: "submit", onclick: submit }, "Submit")));
+    about, text, err, el("p", {}, el("button", { id: "submit", onclick: submit }, "Submit")), fields);
 }
 
 // Server-Sent Events over fetch (EventSource cannot send the Authorization header),
@@ -181,12 +258,16 @@ async function jobPage(id) {
   const head = el("div");
   const history = el("ul", { id: "state-history" });
   const charts = el("div", { class: "grid", id: "charts" });
+  const results = el("tbody", { id: "results" });
+  const chartNote = el("p", { class: "muted", id: "charts-empty" }, "No metric has several points yet.");
   const log = el("pre", { class: "log", id: "log" });
   const cks = el("tbody", { id: "checkpoints" });
   const eps = el("ul", { id: "episodes" });
   const series = new Map();
   main.replaceChildren(head,
-    el("section", {}, el("h3", {}, "Metrics"), charts),
+    el("section", {}, el("h3", {}, "Results"), el("table", { id: "results-table" },
+      el("thead", {}, el("tr", {}, ["metric", "value", "at step", "points"].map((h) => el("th", {}, h)))), results)),
+    el("section", {}, el("h3", {}, "Metrics"), chartNote, charts),
     el("section", {}, el("h3", {}, "State history"), history),
     el("section", {}, el("h3", {}, "Log"), log),
     el("section", {}, el("h3", {}, "Checkpoints"), el("table", {}, el("thead", {}, el("tr", {}, ["name", "step", "size", "sha256", ""].map((h) => el("th", {}, h)))), cks)),
@@ -213,8 +294,21 @@ async function jobPage(id) {
       ` (${x.file}, ${(x.bytes / 1024).toFixed(0)} KiB) `,
       el("button", { onclick: () => download(`/v1/jobs/${id}/episodes/${x.n}`, `${id}-${x.file}`) }, "download .mcap"))));
   };
+  // Every metric's latest value is a row of the results table (evaluation results are single
+  // points); a chart is drawn only for series with several points.
   const redraw = (name) => {
     const s = series.get(name);
+    const last = s.points[s.points.length - 1];
+    const row = el("tr", { "data-metric": name }, el("td", {}, name), el("td", { class: "value" }, formatValue(name, last.value)),
+      el("td", {}, last.step), el("td", {}, s.points.length));
+    if (s.row) s.row.replaceWith(row); else results.append(row);
+    s.row = row;
+    if (s.points.length < 2) return;
+    if (!s.canvas) {
+      s.canvas = el("canvas", { class: "chart", "data-metric": name });
+      charts.append(s.canvas);
+      chartNote.remove();
+    }
     s.canvas.setAttribute("data-points", String(s.points.length));
     drawChart(s.canvas, name, s.points);
   };
@@ -227,11 +321,7 @@ async function jobPage(id) {
   let dirty = new Set();
   const onEvent = (d) => {
     if (d.type === "metric") {
-      if (!series.has(d.name)) {
-        const canvas = el("canvas", { class: "chart", "data-metric": d.name });
-        charts.append(canvas);
-        series.set(d.name, { canvas, points: [] });
-      }
+      if (!series.has(d.name)) series.set(d.name, { canvas: null, row: null, points: [] });
       series.get(d.name).points.push({ step: d.step, value: d.value });
       dirty.add(d.name);
     } else if (d.type === "state") {

@@ -23,7 +23,10 @@ export function drawChart(canvas, title, points) {
   let [x0, x1] = [Math.min(...xs), Math.max(...xs)];
   let [y0, y1] = [Math.min(...ys), Math.max(...ys)];
   if (x1 === x0) { x0 -= 1; x1 += 1; }
-  if (y1 === y0) { y0 -= Math.abs(y0) * 0.1 + 1e-3; y1 += Math.abs(y1) * 0.1 + 1e-3; }
+  // A constant series gets an axis around its value (10% either side, or +-1 around zero) and
+  // its value written on the line.
+  const constant = y1 === y0;
+  if (constant) { const pad = Math.abs(y0) * 0.1 || 1; y0 -= pad; y1 += pad; }
   const X = (x) => pad.l + ((x - x0) / (x1 - x0)) * pw;
   const Y = (y) => pad.t + ph - ((y - y0) / (y1 - y0)) * ph;
   g.fillStyle = "#555";
@@ -37,10 +40,12 @@ export function drawChart(canvas, title, points) {
   points.forEach((p, i) => (i ? g.lineTo(X(p.step), Y(p.value)) : g.moveTo(X(p.step), Y(p.value))));
   g.stroke();
   g.fillStyle = "#1f6feb";
+  if (constant) g.fillText(`constant ${fmt(points[0].value)}`, pad.l + 6, Y(points[0].value) - 6);
   for (const p of points.slice(-1)) { g.beginPath(); g.arc(X(p.step), Y(p.value), 3, 0, 7); g.fill(); }
 }
 
 function fmt(v) {
   const a = Math.abs(v);
+  if (a === 0) return "0";
   return a >= 1000 || (a > 0 && a < 0.01) ? v.toExponential(2) : v.toFixed(3);
 }

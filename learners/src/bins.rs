@@ -16,12 +16,30 @@ pub const WAYPOINTS: usize = 3;
 pub const LOGITS: usize = WAYPOINTS * AXES * BINS;
 
 /// Value range of each (waypoint, axis): metres for x, y, z and radians for the angles.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BinRanges {
     /// `min[w][a]`, the lower edge of the first bin.
+    #[schema(schema_with = ranges_schema)]
     pub min: [[f64; AXES]; WAYPOINTS],
     /// `max[w][a]`, the upper edge of the last bin.
+    #[schema(schema_with = ranges_schema)]
     pub max: [[f64; AXES]; WAYPOINTS],
+}
+
+/// The schema of a `[[f64; AXES]; WAYPOINTS]` table: exactly 3 rows of exactly 6 numbers.
+fn ranges_schema() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, Type};
+    let row = ArrayBuilder::new()
+        .items(ObjectBuilder::new().schema_type(Type::Number))
+        .min_items(Some(AXES))
+        .max_items(Some(AXES))
+        .build();
+    ArrayBuilder::new()
+        .items(utoipa::openapi::RefOr::T(utoipa::openapi::schema::Schema::Array(row)))
+        .min_items(Some(WAYPOINTS))
+        .max_items(Some(WAYPOINTS))
+        .description(Some("One row per waypoint (+0.5, +1.0, +1.5 s): x, y, z (metres), yaw, pitch, roll (radians)."))
+        .build()
 }
 
 impl Default for BinRanges {

@@ -24,8 +24,9 @@ use crate::bins::LOGITS;
 use crate::layers::{conv2d, max_pool2d};
 
 /// Architecture parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct ResNet8Config {
     /// Input channels (RGB + mask = 4).
     pub input_channels: usize,
@@ -34,6 +35,7 @@ pub struct ResNet8Config {
     /// Input width, pixels (a multiple of 16).
     pub width: usize,
     /// Channels of the stem and of the two residual blocks.
+    #[schema(value_type = Vec<usize>, min_items = 3, max_items = 3)]
     pub channels: [usize; 3],
     /// Units of the hidden fully connected layer.
     pub hidden: usize,

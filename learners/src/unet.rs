@@ -23,12 +23,14 @@ use aviary_proto::FieldError;
 use crate::layers::{conv_transpose2d, conv2d, max_pool2d};
 
 /// Architecture parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct UNetConfig {
     /// Input channels (RGB = 3).
     pub input_channels: usize,
     /// Channels of the three levels.
+    #[schema(value_type = Vec<usize>, min_items = 3, max_items = 3)]
     pub channels: [usize; 3],
     /// Input height, pixels (a multiple of 4).
     pub height: usize,

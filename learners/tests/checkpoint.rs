@@ -179,19 +179,22 @@ fn corrupt_truncated_and_foreign_checkpoints_are_refused_clearly() {
 /// The weights load in Python's `safetensors` with the names and shapes the docs list.
 #[test]
 fn checkpoints_load_in_python_safetensors() {
-    let probe = std::process::Command::new("python3")
+    // The Python environment `./test` creates (never skipped: a missing one fails with the
+    // command that makes it).
+    let python = std::env::var_os("AVIARY_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/python/bin/python")
+        });
+    let probe = std::process::Command::new(&python)
         .args(["-c", "import safetensors.numpy, numpy"])
         .status();
-    if !probe.is_ok_and(|s| s.success()) {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must install python3 safetensors and numpy (.ci/run does)"
-        );
-        eprintln!(
-            "skipped: python3 with safetensors and numpy is not installed (`pip install safetensors numpy`)"
-        );
-        return;
-    }
+    assert!(
+        probe.is_ok_and(|s| s.success()),
+        "{} with safetensors and numpy is missing: run ./test, which creates it from \
+         tests/python/requirements.txt",
+        python.display()
+    );
     let device = Device::flex();
     for arch in [
         Architecture::Resnet8(ResNet8Config::default()),
@@ -215,7 +218,7 @@ fn checkpoints_load_in_python_safetensors() {
             }
         };
         let script = "import json, sys, safetensors.numpy as s\nt = s.load_file(sys.argv[1])\nprint(json.dumps({k: list(v.shape) for k, v in t.items()}))";
-        let out = std::process::Command::new("python3")
+        let out = std::process::Command::new(&python)
             .args([
                 "-c",
                 script,

@@ -59,7 +59,7 @@ impl EpisodeSpec {
 }
 
 /// Why an episode ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Outcome {
     /// The task was completed (stopped at the goal / reached the pre-grasp pose).
@@ -88,7 +88,7 @@ impl Outcome {
 }
 
 /// The result of one episode.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct EpisodeSummary {
     /// Why it ended.
     pub outcome: Outcome,

@@ -86,20 +86,22 @@ impl JobState {
 /// Settings of a `rollout` job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct RolloutSpec {
-    /// World kind (`orchard`, `arena-cage`, `arena-large`).
-    pub world: String,
-    /// Orchard scenario (`head-on`, `hidden`, `no-fruit`).
-    pub scenario: Option<String>,
-    /// Episodes to fly (1 ..= 10,000).
+    /// World kind.
+    pub world: crate::WorldKind,
+    /// Orchard scenario (orchard worlds only; ignored elsewhere).
+    pub scenario: Option<crate::OrchardScenario>,
+    /// Episodes to fly.
+    #[schema(minimum = 1, maximum = 10_000)]
     pub episodes: usize,
 }
 
 impl Default for RolloutSpec {
     fn default() -> Self {
         Self {
-            world: "orchard".into(),
-            scenario: Some("head-on".into()),
+            world: crate::WorldKind::Orchard,
+            scenario: Some(crate::OrchardScenario::HeadOn),
             episodes: 8,
         }
     }
@@ -114,15 +116,17 @@ pub struct JobSpec {
     /// Client-chosen id (1-64 of `[A-Za-z0-9_-]`) for idempotent retries: resubmitting the
     /// same spec with the same id returns the existing job.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(pattern = "^[A-Za-z0-9_-]{1,64}$")]
     pub job_id: Option<String>,
     /// Seed of the whole job.
     #[serde(default)]
     pub seed: u64,
-    /// Learner configuration (orchard kinds: `OrchardTrainConfig` JSON, every field
-    /// optional; its `seed` is replaced by the job's).
+    /// The kind's configuration, always a JSON object (`{}` when not given). Orchard kinds: an
+    /// `aviary train orchard` config, every field optional (its `seed` is replaced by the
+    /// job's); rollouts take none. The OpenAPI document gives each kind's schema.
     #[serde(default)]
     #[schema(value_type = Object)]
-    pub config: serde_json::Value,
+    pub config: serde_json::Map<String, serde_json::Value>,
     /// Rollout settings (`rollout` kind).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rollout: Option<RolloutSpec>,
@@ -143,20 +147,11 @@ impl JobSpec {
                 "must be 1-64 characters of A-Z, a-z, 0-9, '-' and '_'",
             ));
         }
-        if !(self.config.is_null() || self.config.is_object()) {
-            return Err(FieldError::new("config", "must be a JSON object"));
-        }
         match (self.kind, &self.rollout) {
-            (JobKind::Rollout, Some(r)) => {
-                if !(1..=10_000).contains(&r.episodes) {
-                    return Err(FieldError::new(
-                        "rollout.episodes",
-                        "must be between 1 and 10000",
-                    ));
-                }
-                Ok(())
-            }
-            (JobKind::Rollout, None) => Ok(()),
+            (JobKind::Rollout, Some(r)) if !(1..=10_000).contains(&r.episodes) => Err(
+                FieldError::new("rollout.episodes", "must be between 1 and 10000"),
+            ),
+            (JobKind::Rollout, _) => Ok(()),
             (_, Some(_)) => Err(FieldError::new(
                 "rollout",
                 "only allowed for kind \"rollout\"",

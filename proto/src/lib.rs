@@ -22,6 +22,7 @@
 pub mod action;
 pub mod episode;
 pub mod error;
+pub mod events;
 pub mod jobs;
 pub mod metrics;
 pub mod pose;

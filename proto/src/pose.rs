@@ -9,9 +9,10 @@ pub type Point3 = [f64; 3];
 pub type Point2 = [f64; 2];
 
 /// A 6-DoF pose: world position plus yaw-pitch-roll attitude (radians, Z-Y'-X'').
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 pub struct Pose {
     /// Position of the body origin (the centre of mass) in the world frame, metres.
+    #[schema(value_type = Vec<f64>, min_items = 3, max_items = 3)]
     pub position: Point3,
     /// Heading: rotation about world `z`, radians, 0 = facing east, positive = left turn.
     pub yaw: f64,

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::pose::Point3;
 
 /// The built-in world families, spelled as on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum WorldKind {
     /// drif's physical drone cage: 4.7 m square, 5-8 landmarks from 15.
@@ -43,7 +43,9 @@ impl WorldKind {
 }
 
 /// Orchard episode scenarios (the thesis's evaluation split).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default, utoipa::ToSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum OrchardScenario {
     /// The fruit faces the drone's start and is visible from it.

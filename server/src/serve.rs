@@ -68,13 +68,7 @@ pub async fn serve(opts: ServeOptions) -> Result<(), ServeError> {
         requests: AtomicU64::new(0),
         latency_us: AtomicU64::new(0),
         latency_buckets: Default::default(),
-        openapi: crate::api::routes()
-            .1
-            .to_json()
-            .map_err(|e| ServeError::Io {
-                what: "serialising the OpenAPI document".into(),
-                source: std::io::Error::other(e),
-            })?,
+        openapi: crate::api::document().to_string(),
     });
     let listener = tokio::net::TcpListener::bind(opts.addr)
         .await

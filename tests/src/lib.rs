@@ -5,6 +5,7 @@
 
 pub mod episode_log;
 pub mod openapi;
+pub mod python;
 pub mod server;
 pub mod webdriver;
 

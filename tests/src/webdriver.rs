@@ -34,16 +34,18 @@ fn find_program(names: &[&str]) -> Option<PathBuf> {
 
 impl Browser {
     /// Starts chromedriver and a headless Chromium session downloading into `downloads`.
-    /// Panics with installation advice when either is missing (`.ci/run` installs both).
+    /// Panics with installation advice when either is missing (`./test` installs both).
     pub fn start(downloads: &Path) -> Browser {
         let driver_bin = find_program(&["chromedriver"]).unwrap_or_else(|| {
             panic!(
-                "chromedriver not found: `apt-get install chromium chromium-driver` (.ci/run does)"
+                "chromedriver not found: run ./test, which installs chromium and chromium-driver"
             )
         });
         let chrome = find_program(&["chromium", "chromium-browser", "google-chrome"])
             .unwrap_or_else(|| {
-                panic!("chromium not found: `apt-get install chromium chromium-driver`")
+                panic!(
+                    "chromium not found: run ./test, which installs chromium and chromium-driver"
+                )
             });
         // A free port for chromedriver (it cannot report one chosen by the OS).
         let port = std::net::TcpListener::bind("127.0.0.1:0")

@@ -13,14 +13,17 @@ use crate::unet::UNetConfig;
 use super::sample::ImageSize;
 
 /// Everything a training run needs.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct OrchardTrainConfig {
     /// Seed of the whole run (episode seeds, shuffling, initial weights).
     pub seed: u64,
     /// Camera and scene randomisation of every episode (rendered at 128x96 by default).
     pub vision: VisionConfig,
-    /// Rendered frames are box-downsampled by this factor for the networks (2: 64x48).
+    /// Rendered frames are box-downsampled by this factor for the networks (2: 64x48); it
+    /// must divide the image size.
+    #[schema(minimum = 1)]
     pub downsample: usize,
     /// Teacher demonstrations.
     pub teacher: TeacherDataConfig,
@@ -53,14 +56,18 @@ impl Default for OrchardTrainConfig {
 }
 
 /// Mix of orchard scenarios, as relative weights.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct ScenarioMix {
     /// Weight of `head-on` episodes (fruit visible from the start).
+    #[schema(minimum = 0)]
     pub head_on: f64,
     /// Weight of `hidden` episodes (fruit occluded or behind the tree at the start).
+    #[schema(minimum = 0)]
     pub hidden: f64,
     /// Weight of `no-fruit` episodes (the search behaviour).
+    #[schema(minimum = 0)]
     pub no_fruit: f64,
 }
 
@@ -102,16 +109,20 @@ impl ScenarioMix {
 }
 
 /// Teacher demonstrations (the thesis: 300 trajectories x 500 steps).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct TeacherDataConfig {
     /// Episodes flown by the teacher.
+    #[schema(minimum = 1)]
     pub episodes: usize,
     /// Scenario mix of those episodes.
     pub scenarios: ScenarioMix,
     /// Record every n-th action step (one step is 0.1 s).
+    #[schema(minimum = 1)]
     pub record_every: usize,
     /// Episodes rendered per batch.
+    #[schema(minimum = 1)]
     pub batch: usize,
     /// The searching teacher.
     pub teacher: SearchingTeacherParams,
@@ -130,18 +141,22 @@ impl Default for TeacherDataConfig {
 }
 
 /// Segmenter training.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct SegmenterConfig {
     /// The U-Net (its input size must be the rendered frame size).
     pub model: UNetConfig,
     /// Optimizer steps.
     pub steps: usize,
     /// Samples per step.
+    #[schema(minimum = 1)]
     pub batch: usize,
     /// Adam learning rate.
+    #[schema(exclusive_minimum = 0)]
     pub learning_rate: f64,
     /// Weight of the Dice term added to the BCE loss.
+    #[schema(minimum = 0)]
     pub dice_weight: f64,
 }
 
@@ -163,8 +178,9 @@ impl Default for SegmenterConfig {
 }
 
 /// Imitation of the teacher.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct StudentConfig {
     /// The ResNet8 (its input size must be the downsampled frame size).
     pub model: ResNet8Config,
@@ -173,15 +189,19 @@ pub struct StudentConfig {
     /// Optimizer steps of imitation before DAgger.
     pub steps: usize,
     /// Samples per step.
+    #[schema(minimum = 1)]
     pub batch: usize,
     /// Adam learning rate.
+    #[schema(exclusive_minimum = 0)]
     pub learning_rate: f64,
     /// Apply mirror augmentation (to samples where the teacher had seen the fruit: mirroring
     /// the search would teach both orbit directions for the same view).
     pub mirror: bool,
     /// Save a resumable checkpoint every n steps.
+    #[schema(minimum = 1)]
     pub checkpoint_every: usize,
     /// Fraction of teacher episodes held out for validation (cross-entropy, IoU, errors).
+    #[schema(minimum = 0, exclusive_maximum = 0.9)]
     pub held_out_fraction: f64,
 }
 
@@ -205,29 +225,38 @@ impl Default for StudentConfig {
 }
 
 /// Asynchronous DAgger.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct DaggerConfig {
     /// Learner steps while the rollout worker flies (0 turns DAgger off).
     pub learner_steps: usize,
     /// The learner publishes its weights every n steps.
+    #[schema(minimum = 1)]
     pub publish_every: usize,
     /// Episodes per rollout round.
+    #[schema(minimum = 1)]
     pub episodes_per_round: usize,
     /// Scenario mix of the rollouts.
     pub scenarios: ScenarioMix,
     /// Initial epsilon, metres (sum over waypoints, REFERENCE.md B).
+    #[schema(exclusive_minimum = 0)]
     pub epsilon_start_m: f64,
     /// Final epsilon, metres.
+    #[schema(exclusive_minimum = 0)]
     pub epsilon_min_m: f64,
     /// Epsilon is multiplied by this after every round.
+    #[schema(exclusive_minimum = 0, maximum = 1)]
     pub epsilon_decay: f64,
     /// Record every n-th visited state.
+    #[schema(minimum = 1)]
     pub record_every: usize,
     /// Share of each learner batch drawn from the DAgger aggregate (the rest from the
     /// teacher's demonstrations).
+    #[schema(minimum = 0, maximum = 1)]
     pub aggregate_fraction: f64,
     /// Adam learning rate while DAgger runs.
+    #[schema(exclusive_minimum = 0)]
     pub learning_rate: f64,
 }
 
@@ -249,7 +278,7 @@ impl Default for DaggerConfig {
 }
 
 /// What the policy does when the fruit mask is empty.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum EmptyMaskMode {
     /// Never override the network.
@@ -262,11 +291,13 @@ pub enum EmptyMaskMode {
 }
 
 /// Failsafes of the closed loop (REFERENCE.md B).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct ClosedLoopConfig {
     /// Hover when the mask covers more than this fraction of the image (the camera is within
     /// about 0.2 m of the fruit, two thirds of the pre-grasp distance).
+    #[schema(exclusive_minimum = 0, maximum = 1)]
     pub max_mask_fraction: f64,
     /// A mask with fewer pixels counts as empty.
     pub min_mask_pixels: usize,
@@ -293,8 +324,9 @@ impl Default for ClosedLoopConfig {
 }
 
 /// The evaluation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct EvalConfig {
     /// Head-on episodes.
     pub head_on: usize,
@@ -305,6 +337,7 @@ pub struct EvalConfig {
     /// Head-on runs per 10% occlusion bin, 0-60% (0 skips the table).
     pub per_occlusion_bin: usize,
     /// Episodes rendered per batch.
+    #[schema(minimum = 1)]
     pub batch: usize,
 }
 

@@ -348,10 +348,10 @@ pub fn train_orchard(
         );
         ck.metadata = serde_json::json!({"held_out_iou": v, "final_loss": loss, "held_out_frames": val.len()});
         checkpoint::save(&seg_dir, &ck, &model, None)?;
-        progress.log(&format!(
-            "segmenter: held-out IoU {v:?} on {} frames",
-            val.len()
-        ));
+        progress.log(&match v {
+            Some(iou) => format!("segmenter: held-out IoU {iou:.3} on {} frames", val.len()),
+            None => "segmenter: held-out IoU not measured (no held-out frames)".to_string(),
+        });
         (model, v)
     };
     let val_masks = predict_masks(&segmenter, &val, size, &plain)?;

@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use std::convert::Infallible;
 use std::sync::Arc;
 
-use axum::extract::{Path, State};
+use axum::extract::State;
 use axum::http::HeaderMap;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::Stream;
@@ -38,18 +38,21 @@ struct Cursor {
 
 /// The SSE route.
 #[utoipa::path(get, path = "/jobs/{id}/events", tag = "jobs",
-    params(("id" = String, Path, description = "Job id"),
+    params(super::jobs::JobPath,
         ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event id")),
     responses(
-        (status = 200, description = "Server-Sent Events; each `data:` a JSON object with `type` (`state` events carry `state`); ends after the terminal state",
+        (status = 200, description = "Server-Sent Events, each a `ServerSentEvent` whose `data` is a `JobEvent` as JSON; the stream ends after the job's terminal state",
             body = String, content_type = "text/event-stream"),
+        (status = 400, description = "`Last-Event-ID` is not an event id", body = aviary_proto::jobs::ApiError),
         (status = 401, description = "Missing or wrong bearer token", body = aviary_proto::jobs::ApiError),
         (status = 404, description = "No such job", body = aviary_proto::jobs::ApiError),
     ),
     security(("bearer" = [])))]
 pub async fn stream(
     State(app): State<AppState>,
-    Path(id): Path<String>,
+    super::extract::ApiPath(super::jobs::JobPath { id }): super::extract::ApiPath<
+        super::jobs::JobPath,
+    >,
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Error> {
     let job = app
@@ -58,11 +61,19 @@ pub async fn stream(
         .job(&id)
         .map_err(Error::internal)?
         .ok_or_else(|| Error::no_job(&id))?;
-    let after = headers
-        .get("last-event-id")
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<u64>().ok())
-        .unwrap_or(0);
+    let after = match headers.get("last-event-id") {
+        None => 0,
+        Some(v) => v
+            .to_str()
+            .ok()
+            .and_then(|v| v.trim().parse::<u64>().ok())
+            .ok_or_else(|| {
+                super::extract::bad_parameter(
+                    "Last-Event-ID",
+                    "must be an event id (a non-negative integer) from an earlier stream",
+                )
+            })?,
+    };
     // Subscribe before reading the backlog so nothing falls between the two.
     let rx = app.hub.events.subscribe();
     let backlog: VecDeque<StoredEvent> = app

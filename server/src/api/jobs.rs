@@ -8,15 +8,17 @@ use aviary_proto::jobs::{
 };
 use axum::Json;
 use axum::body::{Body, Bytes};
-use axum::extract::{Path as UrlPath, Query, Request, State};
+use axum::extract::{Request, State};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use tower::ServiceExt;
 use tower_http::services::ServeFile;
+use utoipa::IntoParams;
 
 use super::AppState;
 use super::error::{Error, from_json_error};
+use super::extract::{ApiPath, ApiQuery};
 use crate::jobs::kinds;
 
 type Answer<T> = Result<T, Error>;
@@ -60,8 +62,10 @@ pub async fn submit(
             e.body_text(),
         )
     })?;
-    let spec: JobSpec = serde_json::from_slice(&body).map_err(|e| from_json_error(&e))?;
-    kinds::validate(&spec).map_err(Error::field)?;
+    let mut value: serde_json::Value =
+        serde_json::from_slice(&body).map_err(|e| from_json_error(&e))?;
+    super::openapi::integral_floats_as_integers(&mut value);
+    let spec = kinds::parse_spec(&value).map_err(Error::field)?;
     let id = spec.job_id.clone().unwrap_or_else(new_id);
     if let Some(existing) = app.hub.store.job(&id).map_err(Error::internal)? {
         return if existing.spec == spec {
@@ -105,20 +109,21 @@ pub async fn submit(
 }
 
 /// Query of `GET /v1/jobs`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct ListQuery {
-    state: Option<String>,
+    /// Only jobs in this state.
+    state: Option<JobState>,
+    /// Skip this many (newest first).
     offset: Option<usize>,
+    /// At most this many (default 100).
+    #[param(minimum = 1, maximum = 1000)]
     limit: Option<usize>,
 }
 
 /// `GET /v1/jobs?state=&offset=&limit=` (newest first, limit 1..=1000, default 100).
 #[utoipa::path(get, path = "/jobs", tag = "jobs",
-    params(
-        ("state" = Option<String>, Query, description = "Only jobs in this state"),
-        ("offset" = Option<usize>, Query, description = "Skip this many (newest first)"),
-        ("limit" = Option<usize>, Query, description = "At most this many, 1..=1000 (default 100)"),
-    ),
+    params(ListQuery),
     responses(
         (status = 200, description = "Jobs, newest first", body = JobList),
         (status = 400, description = "Bad query parameter (named in `field`)", body = ApiError),
@@ -127,45 +132,54 @@ pub struct ListQuery {
     security(("bearer" = [])))]
 pub async fn list(
     State(app): State<AppState>,
-    q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+    ApiQuery(q): ApiQuery<ListQuery>,
 ) -> Answer<Json<JobList>> {
-    let Query(q) =
-        q.map_err(|e| Error::new(StatusCode::BAD_REQUEST, "invalid_query", e.body_text()))?;
-    let state = match q.state.as_deref() {
-        None | Some("") => None,
-        Some(s) => Some(JobState::parse(s).ok_or_else(|| Error {
-            status: StatusCode::BAD_REQUEST,
-            body: aviary_proto::jobs::ApiError {
-                error: "invalid_field".into(),
-                field: Some("state".into()),
-                message: format!(
-                    "unknown state {s:?}; expected queued, running, succeeded, failed or cancelled"
-                ),
-            },
-        })?),
-    };
     let limit = q.limit.unwrap_or(100);
     if !(1..=1000).contains(&limit) {
-        return Err(Error {
-            status: StatusCode::BAD_REQUEST,
-            body: aviary_proto::jobs::ApiError {
-                error: "invalid_field".into(),
-                field: Some("limit".into()),
-                message: "must be between 1 and 1000".into(),
-            },
-        });
+        return Err(super::extract::bad_parameter(
+            "limit",
+            "must be between 1 and 1000",
+        ));
     }
     let offset = q.offset.unwrap_or(0);
     let (jobs, total) = app
         .hub
         .store
-        .list(state, offset, limit)
+        .list(q.state, offset, limit)
         .map_err(Error::internal)?;
     Ok(Json(JobList {
         jobs,
         total,
         offset,
     }))
+}
+
+/// The `{id}` of a job route.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Path)]
+pub struct JobPath {
+    /// Job id.
+    pub id: String,
+}
+
+/// The `{id}` and `{name}` of a checkpoint route.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Path)]
+pub struct CheckpointPath {
+    /// Job id.
+    pub id: String,
+    /// Checkpoint name (from `GET /v1/jobs/{id}/checkpoints`).
+    pub name: String,
+}
+
+/// The `{id}` and `{n}` of an episode route.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Path)]
+pub struct EpisodePath {
+    /// Job id.
+    pub id: String,
+    /// Episode number (from `GET /v1/jobs/{id}/episodes`).
+    pub n: usize,
 }
 
 fn job(app: &AppState, id: &str) -> Answer<Job> {
@@ -177,24 +191,24 @@ fn job(app: &AppState, id: &str) -> Answer<Job> {
 }
 
 /// `GET /v1/jobs/{id}`.
-#[utoipa::path(get, path = "/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+#[utoipa::path(get, path = "/jobs/{id}", tag = "jobs", params(JobPath),
     responses((status = 200, description = "The job", body = Job), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
     security(("bearer" = [])))]
 pub async fn get_job(
     State(app): State<AppState>,
-    UrlPath(id): UrlPath<String>,
+    ApiPath(JobPath { id }): ApiPath<JobPath>,
 ) -> Answer<Json<Job>> {
     Ok(Json(job(&app, &id)?))
 }
 
 /// `POST /v1/jobs/{id}/cancel`: a queued job is cancelled at once, a running one stops at
 /// its next step (well within 2 s) after checkpointing.
-#[utoipa::path(post, path = "/jobs/{id}/cancel", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+#[utoipa::path(post, path = "/jobs/{id}/cancel", tag = "jobs", params(JobPath),
     responses((status = 200, description = "The job (cancelled, or stopping)", body = Job), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
     security(("bearer" = [])))]
 pub async fn cancel(
     State(app): State<AppState>,
-    UrlPath(id): UrlPath<String>,
+    ApiPath(JobPath { id }): ApiPath<JobPath>,
 ) -> Answer<Json<Job>> {
     job(&app, &id)?;
     app.hub
@@ -204,7 +218,7 @@ pub async fn cancel(
 }
 
 /// `DELETE /v1/jobs/{id}`: finished jobs only (409 otherwise); removes its files too.
-#[utoipa::path(delete, path = "/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+#[utoipa::path(delete, path = "/jobs/{id}", tag = "jobs", params(JobPath),
     responses(
         (status = 204, description = "Deleted with its files"),
         (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError),
@@ -213,7 +227,7 @@ pub async fn cancel(
     security(("bearer" = [])))]
 pub async fn delete_job(
     State(app): State<AppState>,
-    UrlPath(id): UrlPath<String>,
+    ApiPath(JobPath { id }): ApiPath<JobPath>,
 ) -> Answer<StatusCode> {
     let j = job(&app, &id)?;
     if !j.state.is_terminal() {
@@ -229,15 +243,17 @@ pub async fn delete_job(
 }
 
 /// Query of the metrics route.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct MetricQuery {
+    /// Metric name; without it, the names recorded so far.
     name: Option<String>,
 }
 
 /// `GET /v1/jobs/{id}/metrics?name=...`: the history of one metric; without `name`, the
 /// names recorded so far.
 #[utoipa::path(get, path = "/jobs/{id}/metrics", tag = "jobs",
-    params(("id" = String, Path, description = "Job id"), ("name" = Option<String>, Query, description = "Metric name; without it, the names")),
+    params(JobPath, MetricQuery),
     responses(
         (status = 200, description = "With `name`: its history; without: the names", body = MetricAnswer),
         (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError),
@@ -245,8 +261,8 @@ pub struct MetricQuery {
     security(("bearer" = [])))]
 pub async fn metric(
     State(app): State<AppState>,
-    UrlPath(id): UrlPath<String>,
-    Query(q): Query<MetricQuery>,
+    ApiPath(JobPath { id }): ApiPath<JobPath>,
+    ApiQuery(q): ApiQuery<MetricQuery>,
 ) -> Answer<Response> {
     job(&app, &id)?;
     match q.name {
@@ -273,10 +289,13 @@ pub async fn metric(
 }
 
 /// `GET /v1/jobs/{id}/logs`: the text log.
-#[utoipa::path(get, path = "/jobs/{id}/logs", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+#[utoipa::path(get, path = "/jobs/{id}/logs", tag = "jobs", params(JobPath),
     responses((status = 200, description = "The text log", body = String, content_type = "text/plain"), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
     security(("bearer" = [])))]
-pub async fn logs(State(app): State<AppState>, UrlPath(id): UrlPath<String>) -> Answer<Response> {
+pub async fn logs(
+    State(app): State<AppState>,
+    ApiPath(JobPath { id }): ApiPath<JobPath>,
+) -> Answer<Response> {
     job(&app, &id)?;
     let lines = app.hub.store.log_lines(&id).map_err(Error::internal)?;
     Ok((
@@ -342,12 +361,12 @@ fn info(name: &str, dir: &Path) -> Option<CheckpointInfo> {
 }
 
 /// `GET /v1/jobs/{id}/checkpoints`.
-#[utoipa::path(get, path = "/jobs/{id}/checkpoints", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+#[utoipa::path(get, path = "/jobs/{id}/checkpoints", tag = "jobs", params(JobPath),
     responses((status = 200, description = "Checkpoints", body = Vec<CheckpointInfo>), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
     security(("bearer" = [])))]
 pub async fn checkpoints(
     State(app): State<AppState>,
-    UrlPath(id): UrlPath<String>,
+    ApiPath(JobPath { id }): ApiPath<JobPath>,
 ) -> Answer<Json<Vec<CheckpointInfo>>> {
     job(&app, &id)?;
     Ok(Json(
@@ -359,8 +378,10 @@ pub async fn checkpoints(
 }
 
 /// Query of a checkpoint download.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct FileQuery {
+    /// One of the checkpoint's files (default `model.safetensors`).
     file: Option<String>,
 }
 
@@ -375,8 +396,7 @@ async fn serve_file(path: PathBuf, req: Request) -> Answer<Response> {
 /// `GET /v1/jobs/{id}/checkpoints/{name}?file=model.safetensors|config.json|...` (default
 /// `model.safetensors`; byte ranges supported).
 #[utoipa::path(get, path = "/jobs/{id}/checkpoints/{name}", tag = "jobs",
-    params(("id" = String, Path, description = "Job id"), ("name" = String, Path, description = "Checkpoint name"),
-        ("file" = Option<String>, Query, description = "One of the checkpoint's files (default model.safetensors)")),
+    params(CheckpointPath, FileQuery),
     responses(
         (status = 200, description = "The file: weights, optimizer state (binary) or the JSON config",
             content((Vec<u8> = "application/octet-stream"), (Object = "application/json"))),
@@ -389,8 +409,8 @@ async fn serve_file(path: PathBuf, req: Request) -> Answer<Response> {
     security(("bearer" = [])))]
 pub async fn checkpoint_file(
     State(app): State<AppState>,
-    UrlPath((id, name)): UrlPath<(String, String)>,
-    Query(q): Query<FileQuery>,
+    ApiPath(CheckpointPath { id, name }): ApiPath<CheckpointPath>,
+    ApiQuery(q): ApiQuery<FileQuery>,
     req: Request,
 ) -> Answer<Response> {
     job(&app, &id)?;
@@ -431,12 +451,12 @@ fn episode_files(app: &AppState, id: &str) -> Vec<PathBuf> {
 }
 
 /// `GET /v1/jobs/{id}/episodes`: the logged episodes.
-#[utoipa::path(get, path = "/jobs/{id}/episodes", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+#[utoipa::path(get, path = "/jobs/{id}/episodes", tag = "jobs", params(JobPath),
     responses((status = 200, description = "Logged episodes", body = EpisodeList), (status = 401, description = "Missing or wrong bearer token", body = ApiError), (status = 404, description = "No such job", body = ApiError)),
     security(("bearer" = [])))]
 pub async fn episodes(
     State(app): State<AppState>,
-    UrlPath(id): UrlPath<String>,
+    ApiPath(JobPath { id }): ApiPath<JobPath>,
 ) -> Answer<Json<EpisodeList>> {
     job(&app, &id)?;
     let episodes = episode_files(&app, &id)
@@ -456,7 +476,7 @@ pub async fn episodes(
 
 /// `GET /v1/jobs/{id}/episodes/{n}`: one episode log.
 #[utoipa::path(get, path = "/jobs/{id}/episodes/{n}", tag = "jobs",
-    params(("id" = String, Path, description = "Job id"), ("n" = usize, Path, description = "Episode number")),
+    params(EpisodePath),
     responses(
         (status = 200, description = "The episode log (MCAP)", body = Vec<u8>, content_type = "application/octet-stream"),
         (status = 206, description = "A byte range of it", body = Vec<u8>, content_type = "application/octet-stream"),
@@ -467,7 +487,7 @@ pub async fn episodes(
     security(("bearer" = [])))]
 pub async fn episode_file(
     State(app): State<AppState>,
-    UrlPath((id, n)): UrlPath<(String, usize)>,
+    ApiPath(EpisodePath { id, n }): ApiPath<EpisodePath>,
     req: Request,
 ) -> Answer<Response> {
     job(&app, &id)?;

@@ -3,7 +3,9 @@
 
 pub mod error;
 pub mod events;
+pub mod extract;
 pub mod jobs;
+pub mod openapi;
 pub mod web;
 
 use std::sync::Arc;
@@ -208,6 +210,11 @@ pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi, Router<AppState>
     nested.components = v1_doc.components;
     doc = doc.nest("/v1", nested);
     (v1, doc, open)
+}
+
+/// The finished OpenAPI document (see [`openapi`]), as served at `/openapi.json`.
+pub fn document() -> serde_json::Value {
+    openapi::finish(routes().1)
 }
 
 /// The router: `/v1` behind the token, a body size limit of `body_limit` bytes.

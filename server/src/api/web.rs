@@ -33,32 +33,60 @@ const FILES: &[(&str, &str, &str)] = &[
 
 const INDEX: &str = include_str!("../../../web-client/index.html");
 
-/// The documented job specs of `examples/jobs/`, offered as presets on the submit page.
-const PRESETS: &[(&str, &str)] = &[
-    ("smoke", include_str!("../../../examples/jobs/smoke.json")),
-    (
-        "orchard-imitation",
-        include_str!("../../../examples/jobs/orchard-imitation.json"),
-    ),
-    (
-        "orchard-dagger",
-        include_str!("../../../examples/jobs/orchard-dagger.json"),
-    ),
-    (
-        "rollout",
-        include_str!("../../../examples/jobs/rollout.json"),
-    ),
+/// A job preset of the submit page: one of `examples/jobs/`, with what it runs and roughly
+/// how long that takes.
+struct Preset {
+    name: &'static str,
+    runs: &'static str,
+    duration: &'static str,
+    spec: &'static str,
+}
+
+/// The presets, in the order the submit page offers them: the quick check first.
+const PRESETS: &[Preset] = &[
+    Preset {
+        name: "smoke",
+        runs: "A real orchard imitation run at toy size (16 teacher episodes, 60 segmenter and 300 \
+               student steps, 10 evaluation episodes). It writes checkpoints and episode logs: \
+               for checking an installation, not for results.",
+        duration: "about 2 minutes on 2 cores",
+        spec: include_str!("../../../examples/jobs/smoke.json"),
+    },
+    Preset {
+        name: "rollout",
+        runs: "The expert flies 16 orchard episodes with the fruit hidden; every episode is \
+               logged (MCAP) to open in the episode viewer.",
+        duration: "about a minute",
+        spec: include_str!("../../../examples/jobs/rollout.json"),
+    },
+    Preset {
+        name: "orchard-imitation",
+        runs: "The documented default orchard learner without DAgger: 300 teacher episodes, the \
+               U-Net segmenter, 12,000 ResNet8 imitation steps, 210 evaluation episodes.",
+        duration: "about 10-20 minutes on 2 cores",
+        spec: include_str!("../../../examples/jobs/orchard-imitation.json"),
+    },
+    Preset {
+        name: "orchard-dagger",
+        runs: "The full default orchard learner: imitation followed by 6,000 steps of \
+               asynchronous DAgger (BENCHMARKS.md: 82.5% success overall).",
+        duration: "about 17-30 minutes on 2 cores",
+        spec: include_str!("../../../examples/jobs/orchard-dagger.json"),
+    },
 ];
 
 fn presets_json() -> String {
-    let mut m = serde_json::Map::new();
-    for (name, text) in PRESETS {
-        // The presets are this repository's own files (checked by a test); one that does not
-        // parse is shown as a string rather than failing the page.
-        let v = serde_json::from_str(text).unwrap_or_else(|_| serde_json::Value::from(*text));
-        m.insert((*name).to_string(), v);
-    }
-    serde_json::Value::Object(m).to_string()
+    let list: Vec<serde_json::Value> = PRESETS
+        .iter()
+        .map(|p| {
+            // The presets are this repository's own files (checked by a test); one that does
+            // not parse is shown as a string rather than failing the page.
+            let spec = serde_json::from_str(p.spec)
+                .unwrap_or_else(|_| serde_json::Value::from(p.spec));
+            serde_json::json!({"name": p.name, "runs": p.runs, "duration": p.duration, "spec": spec})
+        })
+        .collect();
+    serde_json::Value::Array(list).to_string()
 }
 
 /// `GET /`: the web UI.
@@ -77,7 +105,7 @@ pub async fn index() -> Response {
 
 /// `GET /ui/{file}`: the UI's scripts, style sheet and `presets.json`.
 #[utoipa::path(get, path = "/ui/{file}", tag = "web",
-    params(("file" = String, Path, description = "app.js, chart.js, mcap.js, style.css or presets.json")),
+    params(("file" = String, Path, description = "app.js, chart.js, mcap.js, style.css or presets.json (the submit page's presets: name, what it runs, duration, spec)")),
     responses(
         (status = 200, description = "The file", content(
             (String = "text/javascript"), (String = "text/css"), (Object = "application/json"))),
@@ -108,9 +136,15 @@ pub async fn asset(Path(file): Path<String>) -> Result<Response, Error> {
 mod tests {
     #[test]
     fn every_preset_is_a_job_spec() {
-        for (name, text) in super::PRESETS {
-            let spec: Result<aviary_proto::jobs::JobSpec, _> = serde_json::from_str(text);
-            assert!(spec.is_ok(), "{name}: {spec:?}");
+        for p in super::PRESETS {
+            let value: serde_json::Value = serde_json::from_str(p.spec).unwrap_or_default();
+            let spec = crate::jobs::kinds::parse_spec(&value);
+            assert!(spec.is_ok(), "{}: {spec:?}", p.name);
         }
+        assert_eq!(
+            super::PRESETS[0].name,
+            "smoke",
+            "the submit page opens on the first"
+        );
     }
 }

@@ -20,7 +20,8 @@ pub struct ServeArgs {
     /// generated on first start).
     #[arg(long)]
     pub token: Option<String>,
-    /// Jobs running at once.
+    /// Jobs running at once; 0 accepts and queues jobs without running any (to drain a
+    /// machine, or to check a client against the API without spending its cores).
     #[arg(long, default_value_t = 1)]
     pub max_running: usize,
     /// Jobs that may wait in the queue.
@@ -42,7 +43,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
             .token
             .or_else(|| std::env::var("AVIARY_TOKEN").ok())
             .filter(|t| !t.is_empty()),
-        max_running: a.max_running.max(1),
+        max_running: a.max_running,
         max_queued: a.max_queued.max(1),
         body_limit: a.body_limit.max(1024),
     };

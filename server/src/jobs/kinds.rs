@@ -6,8 +6,9 @@ use std::sync::atomic::Ordering;
 
 use aviary_learners::LearnError;
 use aviary_learners::orchard::{OrchardTrainConfig, Progress, train_orchard};
+use aviary_proto::events::JobEvent;
 use aviary_proto::jobs::{JobKind, JobSpec, RolloutSpec};
-use aviary_proto::{EpisodeSpec, FieldError, OrchardScenario, PolicySpec, WorldKind, WorldSpec};
+use aviary_proto::{EpisodeSpec, FieldError, PolicySpec, WorldSpec};
 
 use aviary_sim::episode::vision::VisionConfig;
 use aviary_sim::render::Renderer;
@@ -42,15 +43,9 @@ impl From<LearnError> for JobError {
 
 /// The orchard configuration of a spec (the job's seed replaces the config's).
 pub fn orchard_config(spec: &JobSpec) -> Result<OrchardTrainConfig, FieldError> {
-    let value = if spec.config.is_null() {
-        serde_json::json!({})
-    } else {
-        spec.config.clone()
-    };
-    let mut cfg: OrchardTrainConfig = serde_json::from_value(value).map_err(|e| {
-        // serde names the unknown or mistyped field in its message.
-        FieldError::new("config", e.to_string())
-    })?;
+    let value = serde_json::Value::Object(spec.config.clone());
+    let mut cfg: OrchardTrainConfig =
+        serde_path_to_error::deserialize(&value).map_err(|e| field_error("config", e))?;
     cfg.seed = spec.seed;
     if spec.kind == JobKind::OrchardImitation {
         cfg.dagger.learner_steps = 0;
@@ -60,45 +55,70 @@ pub fn orchard_config(spec: &JobSpec) -> Result<OrchardTrainConfig, FieldError> 
     Ok(cfg)
 }
 
-/// The rollout settings of a spec, checked.
-pub fn rollout_config(spec: &JobSpec) -> Result<(RolloutSpec, WorldSpec), FieldError> {
+/// The rollout settings of a spec.
+pub fn rollout_config(spec: &JobSpec) -> (RolloutSpec, WorldSpec) {
     let r = spec.rollout.clone().unwrap_or_default();
-    let kind = WorldKind::parse(&r.world).ok_or_else(|| {
-        FieldError::new(
-            "rollout.world",
-            format!(
-                "unknown world {:?}; expected orchard, arena-cage or arena-large",
-                r.world
-            ),
-        )
-    })?;
-    let mut world = WorldSpec::preset(kind);
-    if let Some(s) = &r.scenario {
-        world.scenario = OrchardScenario::parse(s).ok_or_else(|| {
-            FieldError::new(
-                "rollout.scenario",
-                format!("unknown scenario {s:?}; expected head-on, hidden or no-fruit"),
-            )
-        })?;
+    let mut world = WorldSpec::preset(r.world);
+    if let Some(s) = r.scenario {
+        world.scenario = s;
     }
-    Ok((r, world))
+    (r, world)
 }
 
-/// Checks a spec fully (what `POST /v1/jobs` answers 422 for).
-pub fn validate(spec: &JobSpec) -> Result<(), FieldError> {
+/// A serde error at a path as the field it names: the path (under `prefix`), and for unknown
+/// or missing fields the field itself.
+pub fn field_error(prefix: &str, e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
+    let path = e.path().to_string();
+    let inner = e.into_inner();
+    let msg = inner.to_string();
+    let named = ["unknown field `", "missing field `"]
+        .iter()
+        .find_map(|p| msg.split(p).nth(1))
+        .and_then(|rest| rest.split('`').next())
+        .map(str::to_string);
+    let mut parts: Vec<&str> = Vec::new();
+    if !prefix.is_empty() {
+        parts.push(prefix);
+    }
+    if path != "." && !path.is_empty() {
+        parts.push(&path);
+    }
+    if let Some(n) = &named {
+        parts.push(n);
+    }
+    // serde_json appends " at line L column C", which means nothing for a parsed value.
+    let problem = msg
+        .rsplit_once(" at line ")
+        .map_or(msg.as_str(), |(m, _)| m)
+        .to_string();
+    FieldError::new(parts.join("."), problem)
+}
+
+/// Parses and checks a submitted spec (what `POST /v1/jobs` answers 422 for): the spec's own
+/// fields, then its kind's config, naming the first bad field.
+pub fn parse_spec(value: &serde_json::Value) -> Result<JobSpec, FieldError> {
+    let spec: JobSpec = serde_path_to_error::deserialize(value).map_err(|e| field_error("", e))?;
     spec.validate_basic()?;
     match spec.kind {
-        JobKind::OrchardImitation | JobKind::OrchardDagger => orchard_config(spec).map(|_| ()),
+        JobKind::OrchardImitation | JobKind::OrchardDagger => {
+            orchard_config(&spec)?;
+        }
         JobKind::Rollout => {
-            if !(spec.config.is_null() || spec.config.as_object().is_some_and(|o| o.is_empty())) {
+            if !spec.config.is_empty() {
                 return Err(FieldError::new(
                     "config",
-                    "not used by rollout jobs; use \"rollout\"",
+                    "rollout jobs take no config; their settings are in \"rollout\"",
                 ));
             }
-            rollout_config(spec).map(|_| ())
         }
     }
+    Ok(spec)
+}
+
+/// Checks a stored spec fully.
+pub fn validate(spec: &JobSpec) -> Result<(), FieldError> {
+    let value = serde_json::to_value(spec).map_err(|e| FieldError::new("", e.to_string()))?;
+    parse_spec(&value).map(|_| ())
 }
 
 /// Runs the job of `ctx` to completion (or cancellation).
@@ -124,8 +144,11 @@ impl Progress for JobProgress<'_> {
         self.stage = name.to_string();
         self.total = total.max(1);
         let _ = self.ctx.hub.store.set_progress(&self.ctx.job.id, name, 0.0);
-        self.ctx
-            .emit(serde_json::json!({"type": "stage", "stage": name, "total": total}));
+        self.ctx.emit(&JobEvent::Stage {
+            stage: name.to_string(),
+            total,
+            time: now(),
+        });
     }
     fn update(&mut self, done: u64, message: &str) {
         let t = now();
@@ -137,13 +160,18 @@ impl Progress for JobProgress<'_> {
                 .hub
                 .store
                 .set_progress(&self.ctx.job.id, &self.stage, p);
-            self.ctx.emit(serde_json::json!({"type": "progress", "stage": self.stage, "done": done, "total": self.total, "message": message}));
+            self.ctx.emit(&JobEvent::Progress {
+                stage: self.stage.clone(),
+                done,
+                total: self.total,
+                message: message.to_string(),
+                time: t,
+            });
         }
     }
     fn log(&mut self, line: &str) {
         tracing::info!(job = %self.ctx.job.id, "{line}");
-        self.ctx
-            .emit(serde_json::json!({"type": "log", "line": line}));
+        self.ctx.log(line);
     }
     fn metric(&mut self, name: &str, step: u64, value: f64) {
         if name == "train/cross_entropy" {
@@ -153,9 +181,12 @@ impl Progress for JobProgress<'_> {
                 .train_samples
                 .fetch_add(100 * self.batch, Ordering::Relaxed);
         }
-        self.ctx.emit(
-            serde_json::json!({"type": "metric", "name": name, "step": step, "value": value}),
-        );
+        self.ctx.emit(&JobEvent::Metric {
+            name: name.to_string(),
+            step,
+            value,
+            time: now(),
+        });
     }
     fn cancelled(&self) -> bool {
         self.ctx.stop_requested()
@@ -165,7 +196,7 @@ impl Progress for JobProgress<'_> {
 fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
     let cfg = orchard_config(&ctx.job.spec)?;
     let (device, label) = aviary_learners::device::select(None)?;
-    ctx.emit(serde_json::json!({"type": "log", "line": format!("learner device {label}")}));
+    ctx.log(format!("learner device {label}"));
     let mut progress = JobProgress {
         ctx,
         stage: String::new(),
@@ -175,11 +206,22 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
     };
     let report = train_orchard(&cfg, &ctx.dir.join("run"), &device, &mut progress)?;
     let e = &report.eval;
-    for (name, v) in [
+    let mut results = vec![
         ("eval/success_head_on", e.head_on.success_rate),
         ("eval/success_hidden", e.hidden.success_rate),
         ("eval/success_overall", e.overall.success_rate),
-    ] {
+        (
+            "eval/held_out_cross_entropy_nats",
+            report.held_out.cross_entropy,
+        ),
+    ];
+    if let Some(iou) = report.segmenter_iou {
+        results.push(("eval/segmenter_iou", iou));
+    }
+    if let Some(last) = report.held_out.waypoint_error_m.last() {
+        results.push(("eval/waypoint_error_1_5s_m", *last));
+    }
+    for (name, v) in results {
         progress.metric(name, report.steps, v);
     }
     ctx.hub.episodes.fetch_add(
@@ -202,10 +244,17 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
             &cfg.vision,
             &dir.join(format!("{i:06}.mcap")),
         )?;
-        ctx.emit(serde_json::json!({"type": "episode", "index": i, "summary": rec.summary}));
+        ctx.emit(&JobEvent::Episode {
+            index: i as u64,
+            summary: rec.summary.clone(),
+            time: now(),
+        });
     }
     let report_json = serde_json::to_value(&report).map_err(|e| JobError::Failed(e.to_string()))?;
-    ctx.emit(serde_json::json!({"type": "result", "report": report_json}));
+    ctx.emit(&JobEvent::Result {
+        report: report_json,
+        time: now(),
+    });
     Ok(())
 }
 
@@ -232,7 +281,7 @@ fn write_record(path: &std::path::Path, rec: &aviary_proto::EpisodeRecord) -> Re
 }
 
 fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
-    let (r, world) = rollout_config(&ctx.job.spec)?;
+    let (r, world) = rollout_config(&ctx.job.spec);
     let dir = ctx.dir.join("episodes");
     let records = ctx.dir.join("records");
     for d in [&dir, &records] {
@@ -273,8 +322,17 @@ fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
             rec.summary
         };
         successes += usize::from(summary.success);
-        ctx.emit(serde_json::json!({"type": "episode", "index": i, "summary": summary}));
-        ctx.emit(serde_json::json!({"type": "metric", "name": "rollout/success_rate", "step": i + 1, "value": successes as f64 / (i + 1) as f64}));
+        ctx.emit(&JobEvent::Episode {
+            index: i as u64,
+            summary,
+            time: now(),
+        });
+        ctx.emit(&JobEvent::Metric {
+            name: "rollout/success_rate".into(),
+            step: (i + 1) as u64,
+            value: successes as f64 / (i + 1) as f64,
+            time: now(),
+        });
         let _ =
             ctx.hub
                 .store

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
+use aviary_proto::events::JobEvent;
 use aviary_proto::jobs::{Job, JobState};
 use tokio::sync::{Notify, broadcast};
 
@@ -68,10 +69,14 @@ impl Hub {
     }
 
     /// Stores an event of job `id` and broadcasts it.
-    pub fn emit(&self, id: &str, mut data: serde_json::Value) {
-        if data.get("time").is_none() {
-            data["time"] = serde_json::json!(now());
-        }
+    pub fn emit(&self, id: &str, event: &JobEvent) {
+        let data = match serde_json::to_value(event) {
+            Ok(v) => v,
+            Err(e) => {
+                tracing::error!(job = id, "serialising an event: {e}");
+                return;
+            }
+        };
         match self.store.append_event(id, &data) {
             Ok(seq) => {
                 let _ = self.events.send(LiveEvent {
@@ -139,8 +144,16 @@ impl JobContext {
     }
 
     /// Stores and broadcasts an event.
-    pub fn emit(&self, data: serde_json::Value) {
-        self.hub.emit(&self.job.id, data);
+    pub fn emit(&self, event: &JobEvent) {
+        self.hub.emit(&self.job.id, event);
+    }
+
+    /// Stores and broadcasts a log line.
+    pub fn log(&self, line: impl Into<String>) {
+        self.emit(&JobEvent::Log {
+            line: line.into(),
+            time: now(),
+        });
     }
 }
 
@@ -163,7 +176,7 @@ impl Scheduler {
     pub fn new(hub: Arc<Hub>, max_running: usize) -> Self {
         Self {
             hub,
-            max_running: max_running.max(1),
+            max_running,
             running: Arc::new(AtomicU64::new(0)),
         }
     }
@@ -173,7 +186,13 @@ impl Scheduler {
         if let Ok((jobs, _)) = self.hub.store.list(Some(JobState::Running), 0, 1_000_000) {
             for j in jobs {
                 tracing::info!(job = %j.id, "requeueing a job the last run left running");
-                self.hub.emit(&j.id, serde_json::json!({"type": "log", "line": "server restarted; resuming from the last checkpoint"}));
+                self.hub.emit(
+                    &j.id,
+                    &JobEvent::Log {
+                        line: "server restarted; resuming from the last checkpoint".into(),
+                        time: now(),
+                    },
+                );
                 self.hub.set_state(&j.id, JobState::Queued, None);
             }
         }
@@ -245,7 +264,13 @@ impl Scheduler {
                 }
                 // Interrupted by shutdown: stays running, resumes on the next start.
                 Ok(Err(kinds::JobError::Cancelled)) if shutting_down => {
-                    hub.emit(&id, serde_json::json!({"type": "log", "line": "server shutting down; checkpointed"}));
+                    hub.emit(
+                        &id,
+                        &JobEvent::Log {
+                            line: "server shutting down; checkpointed".into(),
+                            time: now(),
+                        },
+                    );
                 }
                 Ok(Err(e)) => hub.set_state(&id, JobState::Failed, Some(&e.to_string())),
                 Err(_) => hub.set_state(&id, JobState::Failed, Some("the job panicked")),

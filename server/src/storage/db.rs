@@ -58,6 +58,16 @@ CREATE TABLE IF NOT EXISTS events (
 CREATE INDEX IF NOT EXISTS events_metric ON events(job_id, kind, name);
 ";
 
+/// A state-change event as stored.
+fn state_event(state: JobState, error: Option<&str>, time: f64) -> serde_json::Value {
+    serde_json::to_value(aviary_proto::events::JobEvent::State {
+        state,
+        error: error.map(str::to_string),
+        time,
+    })
+    .unwrap_or_default()
+}
+
 /// Seconds since the Unix epoch.
 pub fn now() -> f64 {
     std::time::SystemTime::now()
@@ -70,9 +80,15 @@ fn job_from_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<(Job, String)> {
     let spec_text: String = row.get(3)?;
     let kind: String = row.get(1)?;
     let state: String = row.get(2)?;
-    let spec: JobSpec = serde_json::from_str(&spec_text).map_err(|e| {
+    let conversion = |e: serde_json::Error| {
         rusqlite::Error::FromSqlConversionFailure(3, rusqlite::types::Type::Text, Box::new(e))
-    })?;
+    };
+    let mut value: serde_json::Value = serde_json::from_str(&spec_text).map_err(conversion)?;
+    // Earlier builds stored a missing config as `null`; the API always answers an object.
+    if value.get("config").is_some_and(serde_json::Value::is_null) {
+        value["config"] = serde_json::json!({});
+    }
+    let spec: JobSpec = serde_json::from_value(value).map_err(conversion)?;
     let bad = |what: &str, v: &str| {
         rusqlite::Error::FromSqlConversionFailure(
             1,
@@ -147,7 +163,7 @@ impl Store {
                 "INSERT INTO jobs (id, kind, state, spec, created_at) VALUES (?1, ?2, 'queued', ?3, ?4)",
                 params![id, spec.kind.as_str(), spec_text, t],
             )?;
-            let ev = serde_json::json!({"type": "state", "state": "queued", "time": t});
+            let ev = state_event(JobState::Queued, None, t);
             tx.execute(
                 "INSERT INTO events (job_id, seq, kind, data) VALUES (?1, 1, 'state', ?2)",
                 params![id, ev.to_string()],
@@ -275,10 +291,7 @@ impl Store {
                 params![id],
                 |r| r.get(0),
             )?;
-            let mut ev = serde_json::json!({"type": "state", "state": state.as_str(), "time": t});
-            if let Some(e) = error {
-                ev["error"] = serde_json::Value::String(e.to_string());
-            }
+            let ev = state_event(state, error, t);
             tx.execute(
                 "INSERT INTO events (job_id, seq, kind, data) VALUES (?1, ?2, 'state', ?3)",
                 params![id, seq, ev.to_string()],

@@ -15,8 +15,9 @@ use crate::render::{
 use super::core::{Command, Episode};
 
 /// The camera every episode carries and how its scenes are randomised.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct VisionConfig {
     /// Image size and field of view (drif's 128x96 at 84 degrees by default).
     pub intrinsics: Intrinsics,

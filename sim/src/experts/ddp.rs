@@ -28,8 +28,9 @@ type Mux = SMatrix<f64, 4, 7>;
 type Mxu = SMatrix<f64, 7, 4>;
 
 /// Teacher parameters. Weights are per second of trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct DdpParams {
     /// Knot interval, seconds.
     pub dt: f64,

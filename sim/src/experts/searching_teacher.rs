@@ -35,8 +35,9 @@ pub const LABEL_PERIOD_S: f64 = 0.5;
 const REPLAN_DISTANCE_M: f64 = 0.3;
 
 /// Parameters of the searching teacher.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct SearchingTeacherParams {
     /// The DDP teacher's parameters.
     pub ddp: DdpParams,

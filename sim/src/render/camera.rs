@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::math::{DMat3, DQuat, DVec2, DVec3};
 
 /// Image size and field of view.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Intrinsics {
     /// Width, pixels.
     pub width: u32,
@@ -50,9 +50,10 @@ impl Intrinsics {
 }
 
 /// Where the camera sits on the body: offset in the body frame and a downward tilt.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Mount {
     /// Camera position in the body frame (FLU), metres.
+    #[schema(value_type = Vec<f64>, min_items = 3, max_items = 3)]
     pub offset: [f64; 3],
     /// Rotation of the optical axis below the body's x axis, radians (positive tilts down).
     pub tilt_down_rad: f64,

@@ -113,20 +113,25 @@ impl Lighting {
 }
 
 /// How much randomisation a seed applies.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct Randomisation {
     /// Apply any randomisation at all.
     pub enabled: bool,
     /// Relative per-channel colour jitter per object (0.1 = +-10%).
     pub colour_jitter: f32,
     /// Range of the sun's elevation, radians.
+    #[schema(value_type = Vec<f32>, min_items = 2, max_items = 2)]
     pub sun_elevation_rad: [f32; 2],
     /// Range of the sun's intensity.
+    #[schema(value_type = Vec<f32>, min_items = 2, max_items = 2)]
     pub sun_intensity: [f32; 2],
     /// Range of the ambient intensity.
+    #[schema(value_type = Vec<f32>, min_items = 2, max_items = 2)]
     pub ambient: [f32; 2],
     /// Range of the texture noise amplitude.
+    #[schema(value_type = Vec<f32>, min_items = 2, max_items = 2)]
     pub noise_amplitude: [f32; 2],
 }
 
