@@ -7,9 +7,11 @@ student's the frame pooled by `downsample`), bin ranges need max > min, and scen
 must not all be zero. The document describes these in words, and the server answers 422
 naming the field.
 
-So for `POST /v1/jobs` the built-in positive-data check is replaced by this one: a
-schema-valid job spec must be accepted, except for a 422 that names one of those fields.
-Anything else a valid spec gets back (a 422 for any other field, a 400) is a contract bug.
+So the built-in positive-data check is replaced by this one, equally strict everywhere: a
+schema-valid request must be accepted (2xx, 3xx, or 401/403/404/409/429, as schemathesis
+allows by default), and for `POST /v1/jobs` a 422 is accepted only when it names one of those
+fields. Anything else a valid request gets back is a contract bug. (A per-operation override
+would not reach the stateful phase, which checks submissions too.)
 """
 
 import schemathesis
@@ -24,16 +26,16 @@ CROSS_FIELD = (
     "config.dagger.scenarios",
 )
 
-# What a valid submission may get besides success: wrong token, an id reused with another
-# spec, a full queue.
-ALLOWED = {401, 409, 429}
+# What a valid request may get besides success: wrong token, forbidden, no such resource, an
+# id reused with another spec, a full queue (5xx is the not_a_server_error check's).
+ALLOWED = {401, 403, 404, 409, 429}
 
 
 @schemathesis.check
-def valid_job_specs_are_accepted(ctx, response, case):
-    if case.operation.label != "POST /v1/jobs" or case.meta is None:
+def valid_requests_are_accepted(ctx, response, case):
+    if case.meta is None or not case.meta.generation.mode.is_positive:
         return None
-    if not case.meta.generation.mode.is_positive or response.status_code < 400:
+    if response.status_code < 400 or response.status_code >= 500:
         return None
     if response.status_code in ALLOWED:
         return None
@@ -42,9 +44,10 @@ def valid_job_specs_are_accepted(ctx, response, case):
     except ValueError:
         body = {}
     field = body.get("field") or ""
-    if response.status_code == 422 and field.startswith(CROSS_FIELD):
+    submission = case.operation.label == "POST /v1/jobs"
+    if submission and response.status_code == 422 and field.startswith(CROSS_FIELD):
         return None
     raise AssertionError(
-        f"a schema-valid job spec was rejected with {response.status_code} "
+        f"a schema-valid request was rejected with {response.status_code} "
         f"for field {field!r}: {body.get('message')}"
     )

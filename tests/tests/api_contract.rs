@@ -53,17 +53,15 @@ fn the_api_holds_its_openapi_contract_under_property_based_fuzzing() {
         .arg(py.join("schemathesis.toml"))
         .args(["run", &format!("http://{}/openapi.json", server.addr)])
         .args(["--header", &format!("Authorization: Bearer {TOKEN}")])
-        // Bounded: the phases repeat until the time is spent.
+        // Every check; positive-data acceptance is the hook's (tests/python/api_fuzz_hooks.py).
         .args([
             "--checks",
             "all",
-            "--max-time",
-            "60",
-            "--seed",
-            "1",
-            "--workers",
-            "1",
+            "--exclude-checks",
+            "positive_data_acceptance",
         ])
+        // Bounded: the phases repeat until the time is spent.
+        .args(["--max-time", "60", "--seed", "1", "--workers", "1"])
         .args(["--no-color", "--generation-database", "none"]);
     let (ok, text) = output(st);
     println!("{text}");
@@ -80,9 +78,15 @@ fn a_generated_python_client_parses_a_whole_job_lifecycle() {
     let doc = aviary_tests::server::request(&server.addr, "GET", "/openapi.json", None, &[], None);
     assert_eq!(doc.status, 200);
     std::fs::write(dir.join("openapi.json"), &doc.body).unwrap();
-    let mut generate = Command::new(program("openapi-python-client"));
+    let generator = program("openapi-python-client");
+    // Its post-generation formatter (ruff) is installed beside it.
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let mut dirs: Vec<PathBuf> = generator.parent().map(PathBuf::from).into_iter().collect();
+    dirs.extend(std::env::split_paths(&path));
+    let mut generate = Command::new(&generator);
     generate
         .current_dir(&dir)
+        .env("PATH", std::env::join_paths(dirs).unwrap())
         .args(["generate", "--path", "openapi.json", "--meta", "none"])
         .args(["--output-path", "aviary_client", "--overwrite"]);
     let (ok, text) = output(generate);

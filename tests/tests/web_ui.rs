@@ -53,6 +53,13 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         Duration::from_secs(20),
         "return document.getElementById('jobs') !== null",
     );
+    // The empty jobs list says so and points to Submit.
+    let empty = b.wait_for(
+        "the empty-state line",
+        Duration::from_secs(20),
+        "const e = document.getElementById('jobs-empty'); return e && e.textContent",
+    );
+    assert!(empty.as_str().unwrap().contains("Submit one"), "{empty}");
     let url = b.eval("return location.href", json!([]));
     assert!(
         !url.as_str().unwrap().contains(TOKEN),
@@ -76,6 +83,24 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
             "{presets}"
         );
     }
+    // It opens on the two-minute smoke preset and says what it runs and how long it takes.
+    let first = b.eval(
+        "return [document.getElementById('preset').value, document.getElementById('preset-about').textContent]",
+        json!([]),
+    );
+    assert_eq!(first[0], "smoke", "{first}");
+    assert!(first[1].as_str().unwrap().contains("minutes"), "{first}");
+    // The config's fields come with their documentation and defaults, from the schema.
+    let docs = b.wait_for(
+        "the config field docs",
+        Duration::from_secs(20),
+        "const r = document.querySelector(\"#config-docs tr[data-field='config.student.steps']\"); return r && r.textContent",
+    );
+    let docs = docs.as_str().unwrap();
+    assert!(
+        docs.contains("12000") && docs.contains("Optimizer steps"),
+        "{docs}"
+    );
     submit(
         &b,
         &json!({"kind": "rollout", "rollout": {"world": "orchard", "episodes": 0}}),
@@ -86,6 +111,10 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "const e = document.querySelector('#field-error .field-error'); return e && e.dataset.field",
     );
     assert_eq!(field, "rollout.episodes");
+    b.eval(
+        "document.getElementById('config-docs').open = true;",
+        json!([]),
+    );
     shot(&b, "web-submit");
 
     // A small real job submitted from the form.
@@ -113,12 +142,44 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         Duration::from_secs(900),
         "const s = document.querySelector('#job-state [data-state]'); return s && s.dataset.state === 'succeeded'",
     );
-    let points = b.wait_for(
-        "a metric point",
+    // Evaluation results are a table; charts are drawn only for series with several points.
+    let result = b.wait_for(
+        "the results table",
         Duration::from_secs(20),
-        "return Math.max(0, ...[...document.querySelectorAll('canvas.chart')].map(c => Number(c.dataset.points || 0)))",
+        "const v = document.querySelector(\"#results tr[data-metric='eval/success_overall'] td.value\"); return v && v.textContent",
     );
-    assert!(points.as_f64().unwrap() >= 1.0);
+    assert!(result.as_str().unwrap().ends_with('%'), "{result}");
+    let rows = b.eval(
+        "return [...document.querySelectorAll('#results tr')].map(r => r.dataset.metric)",
+        json!([]),
+    );
+    for m in [
+        "eval/success_head_on",
+        "eval/success_hidden",
+        "eval/held_out_cross_entropy_nats",
+    ] {
+        assert!(
+            rows.as_array().unwrap().iter().any(|r| r == m),
+            "{m} missing: {rows}"
+        );
+    }
+    let points = b.eval(
+        "return [...document.querySelectorAll('canvas.chart')].map(c => Number(c.dataset.points || 0))",
+        json!([]),
+    );
+    assert!(
+        points
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|p| p.as_f64().unwrap() >= 2.0),
+        "a chart of fewer than two points: {points}"
+    );
+    let log = b.eval(
+        "return document.getElementById('log').textContent",
+        json!([]),
+    );
+    assert!(!log.as_str().unwrap().contains("Some("), "{log}");
     b.wait_for(
         "the episode list",
         Duration::from_secs(20),

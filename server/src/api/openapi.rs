@@ -114,6 +114,7 @@ fn describe_events(doc: &mut Value) {
     for (name, s) in schemas_of::<JobEvent>() {
         schemas[name.as_str()] = s;
     }
+    name_event_variants(schemas);
     schemas["ServerSentEvent"] = json!({
         "description": "One Server-Sent Event of a job's stream (the stream's body is a sequence of these; it ends after the job's terminal `state` event).",
         "type": "object",
@@ -133,6 +134,33 @@ fn describe_events(doc: &mut Value) {
     ok["content"] = json!({
         "text/event-stream": {"schema": {"$ref": format!("{SCHEMAS}/ServerSentEvent")}}
     });
+}
+
+/// Gives each `JobEvent` variant a component of its own (`StateEvent`, `MetricEvent`, ...)
+/// with `type` as the discriminator, so generated clients get one named class per event.
+fn name_event_variants(schemas: &mut Value) {
+    let Some(variants) = schemas["JobEvent"]["oneOf"].as_array().cloned() else {
+        return;
+    };
+    let mut refs = Vec::new();
+    let mut mapping = serde_json::Map::new();
+    for v in variants {
+        let Some(tag) = v["properties"]["type"]["enum"][0]
+            .as_str()
+            .map(str::to_string)
+        else {
+            continue;
+        };
+        let mut name: String = tag.chars().take(1).flat_map(char::to_uppercase).collect();
+        name.push_str(&tag[1..]);
+        name.push_str("Event");
+        let r = format!("{SCHEMAS}/{name}");
+        refs.push(json!({"$ref": r}));
+        mapping.insert(tag, json!(r));
+        schemas[name.as_str()] = v;
+    }
+    schemas["JobEvent"]["oneOf"] = Value::Array(refs);
+    schemas["JobEvent"]["discriminator"] = json!({"propertyName": "type", "mapping": mapping});
 }
 
 /// Adds the 400 answer to every operation that takes parameters and lacks one.
