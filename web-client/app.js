@@ -57,7 +57,7 @@ const terminal = (s) => ["succeeded", "failed", "cancelled"].includes(s);
 // Rates as percentages, other values with a sensible number of digits; null is "not a number".
 function formatValue(name, v) {
   if (v === null || v === undefined || !Number.isFinite(v)) return "n/a";
-  if (/success|rate|iou/.test(name) && v >= 0 && v <= 1) return `${(100 * v).toFixed(1)}%`;
+  if (/success|rate/.test(name) && v >= 0 && v <= 1) return `${(100 * v).toFixed(1)}%`;
   const a = Math.abs(v);
   if (a !== 0 && (a >= 1e5 || a < 1e-3)) return v.toExponential(3);
   return Number.isInteger(v) ? String(v) : v.toFixed(a < 1 ? 4 : 3);
@@ -142,7 +142,8 @@ function specFields(doc, kind) {
     return t;
   };
   const range = (s) => [s.minimum !== undefined ? `≥ ${s.minimum}` : "", s.exclusiveMinimum !== undefined ? `> ${s.exclusiveMinimum}` : "",
-    s.maximum !== undefined ? `≤ ${s.maximum}` : "", s.exclusiveMaximum !== undefined ? `< ${s.exclusiveMaximum}` : "", s.pattern ? `matches ${s.pattern}` : ""].filter(Boolean).join(", ");
+    // The bounds of 64-bit integers are just "an integer"; they are not worth a column.
+    s.maximum !== undefined && s.maximum < 2 ** 53 ? `≤ ${s.maximum}` : "", s.exclusiveMaximum !== undefined ? `< ${s.exclusiveMaximum}` : "", s.pattern ? `matches ${s.pattern}` : ""].filter(Boolean).join(", ");
   const rows = [];
   const walk = (schema, prefix, description) => {
     const s = deref(schema);
@@ -175,7 +176,7 @@ async function submitPage() {
     if (kind === shownKind) return;
     shownKind = kind;
     const rows = specFields(doc, kind);
-    fields.replaceChildren(el("summary", {}, rows.length ? `The fields of a ${kind} job (${rows.length}, all optional)` : `Unknown kind ${JSON.stringify(kind)}`),
+    fields.replaceChildren(el("summary", {}, rows.length ? `Fields of ${kind} jobs (${rows.length}, all optional)` : `Unknown kind ${JSON.stringify(kind)}`),
       el("table", { class: "fields" }, el("thead", {}, el("tr", {}, ["field", "type", "default", "range", ""].map((h) => el("th", {}, h)))),
         el("tbody", {}, rows.map((r) => el("tr", { "data-field": r.path },
           el("td", {}, el("code", {}, r.path)), el("td", {}, r.type),

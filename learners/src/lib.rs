@@ -11,6 +11,7 @@ pub mod layers;
 pub mod losses;
 pub mod ops;
 pub mod orchard;
+pub mod pvn;
 pub mod resnet8;
 pub mod unet;
 

@@ -66,8 +66,8 @@ pub enum JobEvent {
     Episode {
         /// Its number among the job's logged episodes.
         index: u64,
-        /// Its result.
-        summary: EpisodeSummary,
+        /// Its result (boxed: it is several times larger than the other events).
+        summary: Box<EpisodeSummary>,
         /// When, Unix seconds.
         time: f64,
     },

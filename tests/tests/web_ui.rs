@@ -31,7 +31,7 @@ fn shot(b: &Browser, name: &str) {
 /// Replaces the submit form's JSON and clicks Submit.
 fn submit(b: &Browser, spec: &serde_json::Value) {
     b.eval(
-        "document.getElementById('spec').value = arguments[0];",
+        "const t = document.getElementById('spec'); t.value = arguments[0]; t.dispatchEvent(new Event('input'));",
         json!([serde_json::to_string_pretty(spec).unwrap()]),
     );
     b.click("#submit");

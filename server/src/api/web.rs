@@ -75,18 +75,33 @@ const PRESETS: &[Preset] = &[
     },
 ];
 
+/// One preset of `GET /ui/presets.json`.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct PresetInfo {
+    /// Its name (the file name in `examples/jobs/` without `.json`).
+    pub name: &'static str,
+    /// What it runs.
+    pub runs: &'static str,
+    /// Roughly how long it takes.
+    pub duration: &'static str,
+    /// The job spec to submit.
+    #[schema(value_type = Object)]
+    pub spec: serde_json::Value,
+}
+
 fn presets_json() -> String {
-    let list: Vec<serde_json::Value> = PRESETS
+    let list: Vec<PresetInfo> = PRESETS
         .iter()
-        .map(|p| {
+        .map(|p| PresetInfo {
+            name: p.name,
+            runs: p.runs,
+            duration: p.duration,
             // The presets are this repository's own files (checked by a test); one that does
             // not parse is shown as a string rather than failing the page.
-            let spec = serde_json::from_str(p.spec)
-                .unwrap_or_else(|_| serde_json::Value::from(p.spec));
-            serde_json::json!({"name": p.name, "runs": p.runs, "duration": p.duration, "spec": spec})
+            spec: serde_json::from_str(p.spec).unwrap_or_else(|_| serde_json::Value::from(p.spec)),
         })
         .collect();
-    serde_json::Value::Array(list).to_string()
+    serde_json::to_string(&list).unwrap_or_else(|_| "[]".into())
 }
 
 /// `GET /`: the web UI.
@@ -108,7 +123,7 @@ pub async fn index() -> Response {
     params(("file" = String, Path, description = "app.js, chart.js, mcap.js, style.css or presets.json (the submit page's presets: name, what it runs, duration, spec)")),
     responses(
         (status = 200, description = "The file", content(
-            (String = "text/javascript"), (String = "text/css"), (Object = "application/json"))),
+            (String = "text/javascript"), (String = "text/css"), (Vec<PresetInfo> = "application/json"))),
         (status = 404, description = "No such file", body = aviary_proto::jobs::ApiError),
     ))]
 pub async fn asset(Path(file): Path<String>) -> Result<Response, Error> {

@@ -71,9 +71,10 @@ pub fn field_error(prefix: &str, e: serde_path_to_error::Error<serde_json::Error
     let path = e.path().to_string();
     let inner = e.into_inner();
     let msg = inner.to_string();
-    let named = ["unknown field `", "missing field `"]
-        .iter()
-        .find_map(|p| msg.split(p).nth(1))
+    // An unknown field's path ends at the field; a missing one's at the object lacking it.
+    let named = msg
+        .split("missing field `")
+        .nth(1)
         .and_then(|rest| rest.split('`').next())
         .map(str::to_string);
     let mut parts: Vec<&str> = Vec::new();
@@ -246,7 +247,7 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
         )?;
         ctx.emit(&JobEvent::Episode {
             index: i as u64,
-            summary: rec.summary.clone(),
+            summary: Box::new(rec.summary.clone()),
             time: now(),
         });
     }
@@ -324,7 +325,7 @@ fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
         successes += usize::from(summary.success);
         ctx.emit(&JobEvent::Episode {
             index: i as u64,
-            summary,
+            summary: Box::new(summary),
             time: now(),
         });
         ctx.emit(&JobEvent::Metric {
@@ -339,4 +340,46 @@ fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
                 .set_progress(&ctx.job.id, "rollout", (i + 1) as f64 / r.episodes as f64);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(spec: serde_json::Value) -> String {
+        parse_spec(&spec).map_or_else(|e| e.field, |_| String::from("(accepted)"))
+    }
+
+    #[test]
+    fn bad_specs_name_the_field_as_a_dotted_path() {
+        use serde_json::json;
+        assert_eq!(field_of(json!({"kind": "rollout", "colour": 3})), "colour");
+        assert_eq!(field_of(json!({"kind": "juggling"})), "kind");
+        assert_eq!(field_of(json!({"seed": 1})), "kind");
+        assert_eq!(
+            field_of(json!({"kind": "rollout", "rollout": {"world": "moon"}})),
+            "rollout.world"
+        );
+        assert_eq!(
+            field_of(json!({"kind": "orchard-dagger", "config": {"student": {"btch": 3}}})),
+            "config.student.btch"
+        );
+        assert_eq!(
+            field_of(json!({"kind": "orchard-dagger", "config": {"student": {"batch": "x"}}})),
+            "config.student.batch"
+        );
+        assert_eq!(
+            field_of(json!({"kind": "orchard-dagger", "config": {"student": {"batch": 0}}})),
+            "config.student.batch"
+        );
+        assert_eq!(
+            field_of(json!({"kind": "rollout", "config": {"x": 1}})),
+            "config"
+        );
+        assert_eq!(
+            field_of(json!({"kind": "rollout", "config": null})),
+            "config"
+        );
+        assert_eq!(field_of(json!({"kind": "orchard-imitation"})), "(accepted)");
+    }
 }

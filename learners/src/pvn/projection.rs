@@ -1,0 +1,235 @@
+//! Inverse pinhole projection of map cells onto a frame's feature map (REFERENCE.md A2): each
+//! cell's centre on the ground is projected into the camera with the same function the
+//! renderer draws with ([`Camera::project`]), and the feature map is sampled there bilinearly.
+//! Cells that fall outside the image get nothing; the coverage of a frame is the same sampling
+//! of an all-ones image (1 inside, fractional at the border, 0 outside or behind the camera).
+//!
+//! The sampling is a fixed sparse linear map from features to cells (four taps and weights
+//! per cell, computed once per frame on the CPU from the pose), applied with tensor gathers,
+//! so it is differentiable in the features.
+
+use aviary_sim::math::DVec2;
+use aviary_sim::render::Camera;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use super::map::MapGrid;
+
+/// The bilinear taps of every cell of a grid into one frame's feature map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProjectionPlan {
+    /// Feature map width and height, pixels.
+    pub feature_size: (usize, usize),
+    /// Image pixels per feature pixel (drif's feature net: 4).
+    pub downscale: f64,
+    /// Image coordinates `(u, v)` (pixels, continuous, the image's top-left corner at 0) of
+    /// each cell centre, where it is in front of the camera.
+    pub uv: Vec<Option<DVec2>>,
+    /// Per tap (4) and cell: flat index `y * width + x` into the feature map.
+    taps: [Vec<i64>; 4],
+    /// Per tap and cell: bilinear weight (0 for taps outside the feature map).
+    weights: [Vec<f32>; 4],
+}
+
+impl ProjectionPlan {
+    /// The plan for `grid` seen by `camera`, whose image is sampled through a feature map of
+    /// `feature_size` (width, height) at `downscale` image pixels per feature pixel.
+    pub fn new(
+        grid: &MapGrid,
+        camera: &Camera,
+        feature_size: (usize, usize),
+        downscale: f64,
+    ) -> Self {
+        let (fw, fh) = feature_size;
+        let points = grid.ground_points();
+        let mut taps: [Vec<i64>; 4] = Default::default();
+        let mut weights: [Vec<f32>; 4] = Default::default();
+        let mut uvs = Vec::with_capacity(points.len());
+        for p in points {
+            let uv = camera.project(p).map(|(uv, _)| uv);
+            uvs.push(uv);
+            // Feature pixel k covers image pixels [k s, (k + 1) s): its centre is at k + 0.5
+            // in feature coordinates.
+            let f = uv.map(|uv| uv / downscale - DVec2::splat(0.5));
+            let (x0, y0, ax, ay) = match f {
+                Some(f) if f.x.is_finite() && f.y.is_finite() => {
+                    let (x0, y0) = (f.x.floor(), f.y.floor());
+                    (x0, y0, f.x - x0, f.y - y0)
+                }
+                _ => (-10.0, -10.0, 0.0, 0.0),
+            };
+            let corners = [
+                (x0, y0, (1.0 - ax) * (1.0 - ay)),
+                (x0 + 1.0, y0, ax * (1.0 - ay)),
+                (x0, y0 + 1.0, (1.0 - ax) * ay),
+                (x0 + 1.0, y0 + 1.0, ax * ay),
+            ];
+            for (k, (x, y, w)) in corners.into_iter().enumerate() {
+                let inside = x >= 0.0 && y >= 0.0 && x < fw as f64 && y < fh as f64;
+                if inside {
+                    taps[k].push(y as i64 * fw as i64 + x as i64);
+                    weights[k].push(w as f32);
+                } else {
+                    taps[k].push(0);
+                    weights[k].push(0.0);
+                }
+            }
+        }
+        Self {
+            feature_size,
+            downscale,
+            uv: uvs,
+            taps,
+            weights,
+        }
+    }
+
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.uv.len()
+    }
+
+    /// The frame's coverage of each cell, 0..=1.
+    pub fn coverage(&self) -> Vec<f32> {
+        (0..self.cells())
+            .map(|i| self.weights.iter().map(|w| w[i]).sum())
+            .collect()
+    }
+
+    /// The coverage as a `[n, n]` tensor for a grid of `n x n` cells.
+    pub fn coverage_map(&self, n: usize, device: &Device) -> Tensor<2> {
+        Tensor::from_data(TensorData::new(self.coverage(), [n, n]), device)
+    }
+
+    /// Samples `features` `[c, h, w]` at every cell: `[c, cells]`.
+    pub fn sample(&self, features: Tensor<3>) -> Tensor<2> {
+        let [c, h, w] = features.dims();
+        let device = features.device();
+        let flat = features.reshape([c, h * w]);
+        let n = self.cells();
+        let mut out: Option<Tensor<2>> = None;
+        for k in 0..4 {
+            let idx =
+                Tensor::<1, Int>::from_data(TensorData::new(self.taps[k].clone(), [n]), &device);
+            let wts =
+                Tensor::<2>::from_data(TensorData::new(self.weights[k].clone(), [1, n]), &device);
+            let part = flat.clone().select(1, idx).mul(wts);
+            out = Some(match out {
+                Some(o) => o + part,
+                None => part,
+            });
+        }
+        out.unwrap_or_else(|| Tensor::zeros([c, n], &device))
+    }
+
+    /// Samples `features` `[c, h, w]` onto a grid of `n x n` cells: `[c, n, n]`.
+    pub fn sample_map(&self, features: Tensor<3>, n: usize) -> Tensor<3> {
+        let c = features.dims()[0];
+        self.sample(features).reshape([c, n, n])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aviary_sim::math::DVec3;
+    use aviary_sim::render::Intrinsics;
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .unwrap_or_default()
+    }
+
+    #[test]
+    fn a_ground_point_ahead_projects_below_the_centre_by_the_pinhole_formula() {
+        // Camera 0.7 m up, level, facing +x: a ground point d metres ahead is at
+        // v = H/2 + f h / d on the image's vertical centre line.
+        let k = Intrinsics::default();
+        let cam = Camera::looking(k, DVec3::new(0.0, 0.0, 0.7), 0.0, 0.0);
+        let grid = MapGrid {
+            cells: 1,
+            cell_m: 0.1,
+            centre: DVec2::new(2.0, 0.0),
+            yaw: 0.0,
+        };
+        let plan = ProjectionPlan::new(&grid, &cam, (32, 24), 4.0);
+        let uv = plan.uv[0].unwrap_or_default();
+        let f = k.focal();
+        assert!((uv.x - 64.0).abs() < 1e-9, "{uv}");
+        assert!((uv.y - (48.0 + f * 0.7 / 2.0)).abs() < 1e-9, "{uv}");
+        assert!((plan.coverage()[0] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn sampling_is_bilinear_and_cells_out_of_view_get_nothing() {
+        let device = Device::flex();
+        let k = Intrinsics::default();
+        let cam = Camera::looking(k, DVec3::new(0.0, 0.0, 0.7), 0.0, 0.0);
+        // A 4x4 grid around the drone: the cells behind the camera are not seen.
+        let grid = MapGrid {
+            cells: 4,
+            cell_m: 1.0,
+            centre: DVec2::new(0.0, 0.0),
+            yaw: 0.0,
+        };
+        let plan = ProjectionPlan::new(&grid, &cam, (32, 24), 4.0);
+        let cov = plan.coverage();
+        // A feature map that is x + 100 y in feature pixels: bilinear sampling returns exactly
+        // that linear function at the cell's feature coordinates.
+        let (w, h) = (32usize, 24usize);
+        let data: Vec<f32> = (0..h)
+            .flat_map(|y| (0..w).map(move |x| x as f32 + 100.0 * y as f32))
+            .collect();
+        let feats = Tensor::<3>::from_data(TensorData::new(data, [1, h, w]), &device);
+        let s = values(plan.sample(feats));
+        let mut seen = 0;
+        for (i, uv) in plan.uv.iter().enumerate() {
+            let row = i / 4;
+            let col = i % 4;
+            let ahead = grid.cell_centre(row, col).x > 0.0;
+            if !ahead {
+                assert_eq!(cov[i], 0.0, "cell {i} behind the camera is covered");
+                assert_eq!(s[i], 0.0);
+                continue;
+            }
+            if (cov[i] - 1.0).abs() < 1e-6 {
+                let f = uv.unwrap_or_default() / 4.0 - DVec2::splat(0.5);
+                let want = f.x + 100.0 * f.y;
+                assert!(
+                    (f64::from(s[i]) - want).abs() < 1e-3,
+                    "cell {i}: {} vs {want}",
+                    s[i]
+                );
+                seen += 1;
+            }
+        }
+        assert!(seen >= 1, "no cell fully in view: {cov:?}");
+    }
+
+    #[test]
+    fn the_sampling_is_differentiable_in_the_features() {
+        let device = Device::flex().autodiff();
+        let k = Intrinsics::default();
+        let cam = Camera::looking(k, DVec3::new(0.0, 0.0, 0.7), 0.0, 0.0);
+        let grid = MapGrid {
+            cells: 1,
+            cell_m: 0.1,
+            centre: DVec2::new(2.0, 0.0),
+            yaw: 0.0,
+        };
+        let plan = ProjectionPlan::new(&grid, &cam, (32, 24), 4.0);
+        let feats = Tensor::<3>::ones([2, 24, 32], &device).require_grad();
+        let out = plan.sample(feats.clone()).sum();
+        let grads = out.backward();
+        let g = feats.grad(&grads).map(values).unwrap_or_default();
+        let total: f32 = g.iter().sum();
+        // Each channel's weights sum to the cell's coverage (1 here).
+        assert!((total - 2.0).abs() < 1e-5, "gradient mass {total}");
+        assert_eq!(
+            g.iter().filter(|v| **v != 0.0).count(),
+            8,
+            "4 taps x 2 channels"
+        );
+    }
+}
