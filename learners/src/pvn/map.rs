@@ -95,7 +95,7 @@ impl MapGrid {
     pub fn cell_of(&self, p: DVec2) -> Option<(usize, usize)> {
         let g = self.to_grid(p);
         let n = self.cells as f64;
-        (g.x >= 0.0 && g.y >= 0.0 && g.x < n && g.y < n).then(|| (g.x as usize, g.y as usize))
+        (g.x >= 0.0 && g.y >= 0.0 && g.x < n && g.y < n).then_some((g.x as usize, g.y as usize))
     }
 }
 
