@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod device;
 pub mod kernels;
 pub mod layers;
+pub mod lingunet;
 pub mod losses;
 pub mod ops;
 pub mod orchard;

@@ -1,15 +1,21 @@
 //! PVN2 (Blukis et al. 2019; `../shared/REFERENCE.md` A and A2): the instruction-following
 //! policy that first predicts where it will go (visitation distributions over a map) and only
 //! then how to fly there. This module holds its map machinery, one concept per file:
+//! - [`feature_net`]: the per-frame image features (drif's ResNet13S);
 //! - [`map`]: the global and egocentric grids (cell geometry, world <-> cell);
 //! - [`projection`]: inverse pinhole projection of map cells onto image features, bilinear and
 //!   differentiable in the features, with per-frame coverage;
 //! - [`integrator`]: the leaky integrator that accumulates projected features over a flight;
 //! - [`labels`]: visitation labels from ground-truth paths, masked by what has been observed;
-//! - [`text`]: the tokenizer, vocabulary and LSTM sentence encoder.
+//! - [`text`]: the tokenizer, vocabulary and LSTM sentence encoder;
+//! - [`visitation`]: distributions over cells plus the outside outcome, and their loss.
+//!
+//! The instruction-conditioned network itself is [`crate::lingunet`].
 
+pub mod feature_net;
 pub mod integrator;
 pub mod labels;
 pub mod map;
 pub mod projection;
 pub mod text;
+pub mod visitation;

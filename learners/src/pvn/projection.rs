@@ -14,46 +14,31 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use super::map::MapGrid;
 
-/// The bilinear taps of every cell of a grid into one frame's feature map.
+/// A fixed bilinear resampling from a `[c, h, w]` source onto a list of points: four taps and
+/// weights per point, applied with tensor gathers (so differentiable in the source). Points
+/// outside the source get nothing; each point's coverage is the sum of its in-source weights.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ProjectionPlan {
-    /// Feature map width and height, pixels.
-    pub feature_size: (usize, usize),
-    /// Image pixels per feature pixel (drif's feature net: 4).
-    pub downscale: f64,
-    /// Image coordinates `(u, v)` (pixels, continuous, the image's top-left corner at 0) of
-    /// each cell centre, where it is in front of the camera.
-    pub uv: Vec<Option<DVec2>>,
-    /// Per tap (4) and cell: flat index `y * width + x` into the feature map.
+pub struct BilinearSampler {
+    /// Source width and height, pixels.
+    pub source_size: (usize, usize),
+    /// Per tap (4) and point: flat index `y * width + x` into the source.
     taps: [Vec<i64>; 4],
-    /// Per tap and cell: bilinear weight (0 for taps outside the feature map).
+    /// Per tap and point: bilinear weight (0 for taps outside the source).
     weights: [Vec<f32>; 4],
 }
 
-impl ProjectionPlan {
-    /// The plan for `grid` seen by `camera`, whose image is sampled through a feature map of
-    /// `feature_size` (width, height) at `downscale` image pixels per feature pixel.
-    pub fn new(
-        grid: &MapGrid,
-        camera: &Camera,
-        feature_size: (usize, usize),
-        downscale: f64,
-    ) -> Self {
-        let (fw, fh) = feature_size;
-        let points = grid.ground_points();
+impl BilinearSampler {
+    /// Samples at `points`, in source pixel coordinates where pixel `(x, y)`'s centre is at
+    /// `(x, y)`; `None` points get nothing.
+    pub fn new(points: &[Option<DVec2>], source_size: (usize, usize)) -> Self {
+        let (w, h) = source_size;
         let mut taps: [Vec<i64>; 4] = Default::default();
         let mut weights: [Vec<f32>; 4] = Default::default();
-        let mut uvs = Vec::with_capacity(points.len());
         for p in points {
-            let uv = camera.project(p).map(|(uv, _)| uv);
-            uvs.push(uv);
-            // Feature pixel k covers image pixels [k s, (k + 1) s): its centre is at k + 0.5
-            // in feature coordinates.
-            let f = uv.map(|uv| uv / downscale - DVec2::splat(0.5));
-            let (x0, y0, ax, ay) = match f {
-                Some(f) if f.x.is_finite() && f.y.is_finite() => {
-                    let (x0, y0) = (f.x.floor(), f.y.floor());
-                    (x0, y0, f.x - x0, f.y - y0)
+            let (x0, y0, ax, ay) = match p {
+                Some(p) if p.x.is_finite() && p.y.is_finite() => {
+                    let (x0, y0) = (p.x.floor(), p.y.floor());
+                    (x0, y0, p.x - x0, p.y - y0)
                 }
                 _ => (-10.0, -10.0, 0.0, 0.0),
             };
@@ -63,49 +48,41 @@ impl ProjectionPlan {
                 (x0, y0 + 1.0, (1.0 - ax) * ay),
                 (x0 + 1.0, y0 + 1.0, ax * ay),
             ];
-            for (k, (x, y, w)) in corners.into_iter().enumerate() {
-                let inside = x >= 0.0 && y >= 0.0 && x < fw as f64 && y < fh as f64;
-                if inside {
-                    taps[k].push(y as i64 * fw as i64 + x as i64);
-                    weights[k].push(w as f32);
+            for (k, (x, y, wt)) in corners.into_iter().enumerate() {
+                let inside = x >= 0.0 && y >= 0.0 && x < w as f64 && y < h as f64;
+                taps[k].push(if inside {
+                    y as i64 * w as i64 + x as i64
                 } else {
-                    taps[k].push(0);
-                    weights[k].push(0.0);
-                }
+                    0
+                });
+                weights[k].push(if inside { wt as f32 } else { 0.0 });
             }
         }
         Self {
-            feature_size,
-            downscale,
-            uv: uvs,
+            source_size,
             taps,
             weights,
         }
     }
 
-    /// Number of cells.
-    pub fn cells(&self) -> usize {
-        self.uv.len()
+    /// Number of points.
+    pub fn points(&self) -> usize {
+        self.taps[0].len()
     }
 
-    /// The frame's coverage of each cell, 0..=1.
+    /// Each point's coverage, 0..=1.
     pub fn coverage(&self) -> Vec<f32> {
-        (0..self.cells())
+        (0..self.points())
             .map(|i| self.weights.iter().map(|w| w[i]).sum())
             .collect()
     }
 
-    /// The coverage as a `[n, n]` tensor for a grid of `n x n` cells.
-    pub fn coverage_map(&self, n: usize, device: &Device) -> Tensor<2> {
-        Tensor::from_data(TensorData::new(self.coverage(), [n, n]), device)
-    }
-
-    /// Samples `features` `[c, h, w]` at every cell: `[c, cells]`.
-    pub fn sample(&self, features: Tensor<3>) -> Tensor<2> {
-        let [c, h, w] = features.dims();
-        let device = features.device();
-        let flat = features.reshape([c, h * w]);
-        let n = self.cells();
+    /// Samples `source` `[c, h, w]` at every point: `[c, points]`.
+    pub fn sample(&self, source: Tensor<3>) -> Tensor<2> {
+        let [c, h, w] = source.dims();
+        let device = source.device();
+        let flat = source.reshape([c, h * w]);
+        let n = self.points();
         let mut out: Option<Tensor<2>> = None;
         for k in 0..4 {
             let idx =
@@ -120,12 +97,85 @@ impl ProjectionPlan {
         }
         out.unwrap_or_else(|| Tensor::zeros([c, n], &device))
     }
+}
+
+/// The bilinear taps of every cell of a grid into one frame's feature map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProjectionPlan {
+    /// Image pixels per feature pixel (drif's feature net: 4).
+    pub downscale: f64,
+    /// Image coordinates `(u, v)` (pixels, continuous, the image's top-left corner at 0) of
+    /// each cell centre, where it is in front of the camera.
+    pub uv: Vec<Option<DVec2>>,
+    /// The sampling of the feature map.
+    pub sampler: BilinearSampler,
+}
+
+impl ProjectionPlan {
+    /// The plan for `grid` seen by `camera`, whose image is sampled through a feature map of
+    /// `feature_size` (width, height) at `downscale` image pixels per feature pixel.
+    pub fn new(
+        grid: &MapGrid,
+        camera: &Camera,
+        feature_size: (usize, usize),
+        downscale: f64,
+    ) -> Self {
+        let uv: Vec<Option<DVec2>> = grid
+            .ground_points()
+            .into_iter()
+            .map(|p| camera.project(p).map(|(uv, _)| uv))
+            .collect();
+        // Feature pixel k covers image pixels [k s, (k + 1) s): its centre is at k + 0.5.
+        let points: Vec<Option<DVec2>> = uv
+            .iter()
+            .map(|uv| uv.map(|uv| uv / downscale - DVec2::splat(0.5)))
+            .collect();
+        Self {
+            downscale,
+            sampler: BilinearSampler::new(&points, feature_size),
+            uv,
+        }
+    }
+
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.uv.len()
+    }
+
+    /// The frame's coverage of each cell, 0..=1.
+    pub fn coverage(&self) -> Vec<f32> {
+        self.sampler.coverage()
+    }
+
+    /// The coverage as a `[n, n]` tensor for a grid of `n x n` cells.
+    pub fn coverage_map(&self, n: usize, device: &Device) -> Tensor<2> {
+        Tensor::from_data(TensorData::new(self.coverage(), [n, n]), device)
+    }
+
+    /// Samples `features` `[c, h, w]` at every cell: `[c, cells]`.
+    pub fn sample(&self, features: Tensor<3>) -> Tensor<2> {
+        self.sampler.sample(features)
+    }
 
     /// Samples `features` `[c, h, w]` onto a grid of `n x n` cells: `[c, n, n]`.
     pub fn sample_map(&self, features: Tensor<3>, n: usize) -> Tensor<3> {
         let c = features.dims()[0];
         self.sample(features).reshape([c, n, n])
     }
+}
+
+/// The resampling of maps on grid `from` onto grid `to` (global <-> egocentric): each cell of
+/// `to` reads `from` bilinearly at its centre; cells off `from` read nothing.
+pub fn map_transform(from: &MapGrid, to: &MapGrid) -> BilinearSampler {
+    let mut points = Vec::with_capacity(to.len());
+    for r in 0..to.cells {
+        for c in 0..to.cells {
+            // Grid coordinates put cell centres at i + 0.5; pixel coordinates at i.
+            let g = from.to_grid(to.cell_centre(r, c));
+            points.push(Some(DVec2::new(g.y - 0.5, g.x - 0.5)));
+        }
+    }
+    BilinearSampler::new(&points, (from.cells, from.cells))
 }
 
 #[cfg(test)]
@@ -205,6 +255,40 @@ mod tests {
             }
         }
         assert!(seen >= 1, "no cell fully in view: {cov:?}");
+    }
+
+    #[test]
+    fn global_and_egocentric_maps_resample_into_each_other() {
+        let device = Device::flex();
+        let global = MapGrid::global(DVec2::ZERO, 4.7, 32);
+        // A map whose value is the cell's world x coordinate.
+        let values_x: Vec<f32> = (0..global.len())
+            .map(|i| global.cell_centre(i / 32, i % 32).x as f32)
+            .collect();
+        let src = Tensor::<3>::from_data(TensorData::new(values_x, [1, 32, 32]), &device);
+        let ego = MapGrid::egocentric(&global, 16, DVec2::new(2.0, 2.5), 0.7);
+        let t = map_transform(&global, &ego);
+        let out = values(t.sample(src));
+        let cov = t.coverage();
+        for i in 0..ego.len() {
+            if (cov[i] - 1.0).abs() < 1e-6 {
+                let want = ego.cell_centre(i / 16, i % 16).x as f32;
+                assert!(
+                    (out[i] - want).abs() < 1e-4,
+                    "cell {i}: {} vs {want}",
+                    out[i]
+                );
+            }
+        }
+        assert!(
+            cov.iter().all(|c| (c - 1.0).abs() < 1e-6),
+            "the ego map lies inside the world"
+        );
+        // An egocentric map twice the world's extent reaches beyond it: those cells get nothing.
+        let wide = MapGrid::egocentric(&global, 64, DVec2::new(0.5, 0.5), 0.0);
+        let cov = map_transform(&global, &wide).coverage();
+        assert_eq!(cov[0], 0.0);
+        assert!(cov.contains(&1.0));
     }
 
     #[test]
