@@ -7,6 +7,7 @@
 //!   differentiable in the features, with per-frame coverage;
 //! - [`integrator`]: the leaky integrator that accumulates projected features over a flight;
 //! - [`labels`]: visitation labels from ground-truth paths, masked by what has been observed;
+//! - [`oracle_data`]: carrot-planner flights recorded frame by frame, as safetensors shards;
 //! - [`text`]: the tokenizer, vocabulary and LSTM sentence encoder;
 //! - [`visitation`]: distributions over cells plus the outside outcome, and their loss.
 //!
@@ -16,6 +17,7 @@ pub mod feature_net;
 pub mod integrator;
 pub mod labels;
 pub mod map;
+pub mod oracle_data;
 pub mod projection;
 pub mod text;
 pub mod visitation;

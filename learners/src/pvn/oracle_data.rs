@@ -1,0 +1,233 @@
+//! Oracle data for PVN2 (REFERENCE.md A): drif's carrot planner flies rendered arena
+//! episodes over generated instructions (1-2 merged segments in `arena-cage`, as the preset
+//! says), and every 0.5 s action step is recorded: the first-person frame the step starts
+//! from, the pose and the oracle's action. Episodes keep their instruction text and
+//! ground-truth path, from which Stage 1's visitation labels are built. A batch of episodes is
+//! stored as one safetensors shard (readable from Python): tensors `rgb` `[n, h, w, 3]` u8,
+//! `pose` `[n, 3]` f32 (x, y metres, yaw radians; world ENU), `action` `[n, 3]` f32 (forward
+//! m/s, yaw rate rad/s, stop 0/1), `episode` `[n]` i64 (index into the episodes), and the
+//! episodes themselves as JSON in the metadata key `episodes`.
+
+use std::collections::HashMap;
+
+use aviary_proto::{
+    Action, EpisodeSpec, Point2, PolicySpec, VelocityCommand, WorldKind, WorldSpec,
+};
+use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes, VisionConfig};
+use aviary_sim::episode::{Command, Episode, Task};
+use aviary_sim::episode::{ExpertPolicy, Policy};
+use aviary_sim::render::{Frame, Renderer};
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+
+/// One recorded action step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OracleStep {
+    /// The frame the step starts from, RGB8 row-major.
+    pub rgb: Vec<u8>,
+    /// Position (x, y, metres) and yaw (radians) at the frame.
+    pub pose: [f32; 3],
+    /// The oracle's action: forward speed m/s, yaw rate rad/s, stop (0 or 1).
+    pub action: [f32; 3],
+}
+
+/// One oracle flight.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OracleEpisode {
+    /// Episode seed (layout, instruction and scene).
+    pub seed: u64,
+    /// The instruction.
+    pub instruction: String,
+    /// Instruction segments merged into it.
+    pub segments: usize,
+    /// Ground-truth path on the ground plane, metres (world ENU).
+    pub path: Vec<Point2>,
+    /// Whether the oracle stopped at the goal.
+    pub success: bool,
+    /// The recorded steps (not in the JSON: they are the shard's tensors).
+    #[serde(skip)]
+    pub steps: Vec<OracleStep>,
+}
+
+/// Arena episode specs for oracle flights: `n` seeds from `first_seed` in world `kind`.
+pub fn oracle_specs(kind: WorldKind, first_seed: u64, n: usize) -> Vec<EpisodeSpec> {
+    (0..n as u64)
+        .map(|i| {
+            EpisodeSpec::new(
+                WorldSpec::preset(kind),
+                first_seed.wrapping_add(i),
+                PolicySpec::Expert,
+            )
+        })
+        .collect()
+}
+
+/// The carrot planner of every episode in a rendered batch, recording each step.
+struct OracleBatch {
+    experts: Vec<ExpertPolicy>,
+    steps: Vec<Vec<OracleStep>>,
+}
+
+impl BatchImagePolicy for OracleBatch {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        let mut out = Vec::with_capacity(ids.len());
+        for ((&i, ep), frame) in ids.iter().zip(episodes).zip(frames) {
+            let command = self.experts[i].act(ep);
+            let v = match &command {
+                Command::Action(Action::Velocity(v)) => *v,
+                _ => VelocityCommand {
+                    v_forward: 0.0,
+                    yaw_rate: 0.0,
+                    stop: true,
+                },
+            };
+            let pose = ep.pose();
+            self.steps[i].push(OracleStep {
+                rgb: frame.rgb.clone(),
+                pose: [
+                    pose.position[0] as f32,
+                    pose.position[1] as f32,
+                    pose.yaw as f32,
+                ],
+                action: [
+                    v.v_forward as f32,
+                    v.yaw_rate as f32,
+                    f32::from(u8::from(v.stop)),
+                ],
+            });
+            out.push(command);
+        }
+        out
+    }
+}
+
+/// Flies the oracle on arena `specs` as one rendered batch and records every step.
+pub fn record_oracle(
+    renderer: &mut Renderer,
+    specs: &[EpisodeSpec],
+    vision: &VisionConfig,
+) -> Result<Vec<OracleEpisode>, LearnError> {
+    let mut eps =
+        ImageEpisodes::new(specs, vision.clone()).map_err(|e| LearnError::Sim(e.to_string()))?;
+    let mut batch = OracleBatch {
+        experts: specs.iter().map(|_| ExpertPolicy::new()).collect(),
+        steps: vec![Vec::new(); specs.len()],
+    };
+    eps.run_batched(renderer, &mut batch)
+        .map_err(|e| LearnError::Sim(e.to_string()))?;
+    let mut out = Vec::with_capacity(specs.len());
+    for (ep, steps) in eps.episodes().iter().zip(batch.steps) {
+        let Task::Arena(a) = ep.task() else {
+            return Err(LearnError::Sim(format!(
+                "episode {} is not an arena episode: the oracle flies instructions",
+                ep.spec().seed
+            )));
+        };
+        out.push(OracleEpisode {
+            seed: ep.spec().seed,
+            instruction: a.instruction.text.clone(),
+            segments: a.instruction.segments.len(),
+            path: a.instruction.path.iter().map(|p| [p.x, p.y]).collect(),
+            success: ep.summary().success,
+            steps,
+        });
+    }
+    Ok(out)
+}
+
+fn view(dtype: Dtype, shape: Vec<usize>, data: &[u8]) -> Result<TensorView<'_>, String> {
+    TensorView::new(dtype, shape, data).map_err(|e| e.to_string())
+}
+
+/// Encodes `episodes` (frames of `width x height`) as one safetensors shard.
+pub fn encode_shard(
+    episodes: &[OracleEpisode],
+    width: usize,
+    height: usize,
+) -> Result<Vec<u8>, String> {
+    let n: usize = episodes.iter().map(|e| e.steps.len()).sum();
+    let mut rgb = Vec::with_capacity(n * width * height * 3);
+    let mut pose = Vec::with_capacity(n * 12);
+    let mut action = Vec::with_capacity(n * 12);
+    let mut episode = Vec::with_capacity(n * 8);
+    for (i, e) in episodes.iter().enumerate() {
+        for s in &e.steps {
+            if s.rgb.len() != width * height * 3 {
+                return Err(format!(
+                    "episode {}: a frame is not {width}x{height} RGB",
+                    e.seed
+                ));
+            }
+            rgb.extend_from_slice(&s.rgb);
+            pose.extend(s.pose.iter().flat_map(|v| v.to_le_bytes()));
+            action.extend(s.action.iter().flat_map(|v| v.to_le_bytes()));
+            episode.extend((i as i64).to_le_bytes());
+        }
+    }
+    let tensors = vec![
+        ("action", view(Dtype::F32, vec![n, 3], &action)?),
+        ("episode", view(Dtype::I64, vec![n], &episode)?),
+        ("pose", view(Dtype::F32, vec![n, 3], &pose)?),
+        ("rgb", view(Dtype::U8, vec![n, height, width, 3], &rgb)?),
+    ];
+    let meta = serde_json::to_string(episodes).map_err(|e| e.to_string())?;
+    let info = HashMap::from([
+        ("episodes".to_string(), meta),
+        ("format".to_string(), "aviary-pvn-oracle-1".to_string()),
+    ]);
+    safetensors::serialize(tensors, Some(info)).map_err(|e| e.to_string())
+}
+
+/// Decodes a shard written by [`encode_shard`].
+pub fn decode_shard(bytes: &[u8]) -> Result<Vec<OracleEpisode>, String> {
+    let (_, meta) =
+        SafeTensors::read_metadata(bytes).map_err(|e| format!("not safetensors: {e}"))?;
+    let info = meta.metadata().clone().unwrap_or_default();
+    if info.get("format").map(String::as_str) != Some("aviary-pvn-oracle-1") {
+        return Err("not an aviary PVN2 oracle shard (metadata format)".into());
+    }
+    let mut episodes: Vec<OracleEpisode> =
+        serde_json::from_str(info.get("episodes").map_or("[]", String::as_str))
+            .map_err(|e| format!("episodes: {e}"))?;
+    let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not safetensors: {e}"))?;
+    let get = |name: &str| st.tensor(name).map_err(|e| format!("{name}: {e}"));
+    let (rgb, pose, action, index) = (get("rgb")?, get("pose")?, get("action")?, get("episode")?);
+    let shape = rgb.shape().to_vec();
+    let [n, h, w, 3] = shape[..] else {
+        return Err(format!("rgb: shape {shape:?} is not [n, h, w, 3]"));
+    };
+    let f32s = |d: &[u8]| {
+        d.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect::<Vec<_>>()
+    };
+    let (pose, action) = (f32s(pose.data()), f32s(action.data()));
+    let index: Vec<i64> = index
+        .data()
+        .chunks_exact(8)
+        .map(|c| i64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+        .collect();
+    if pose.len() != n * 3 || action.len() != n * 3 || index.len() != n {
+        return Err(format!("tensor lengths disagree with {n} steps"));
+    }
+    let px = h * w * 3;
+    for k in 0..n {
+        let e = usize::try_from(index[k])
+            .ok()
+            .and_then(|i| episodes.get_mut(i))
+            .ok_or_else(|| format!("step {k}: episode {} out of range", index[k]))?;
+        e.steps.push(OracleStep {
+            rgb: rgb.data()[k * px..(k + 1) * px].to_vec(),
+            pose: [pose[3 * k], pose[3 * k + 1], pose[3 * k + 2]],
+            action: [action[3 * k], action[3 * k + 1], action[3 * k + 2]],
+        });
+    }
+    Ok(episodes)
+}
