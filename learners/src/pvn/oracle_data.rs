@@ -4,7 +4,7 @@
 //! from, the pose and the oracle's action. Episodes keep their instruction text and
 //! ground-truth path, from which Stage 1's visitation labels are built. A batch of episodes is
 //! stored as one safetensors shard (readable from Python): tensors `rgb` `[n, h, w, 3]` u8,
-//! `pose` `[n, 3]` f32 (x, y metres, yaw radians; world ENU), `action` `[n, 3]` f32 (forward
+//! `pose` `[n, 6]` f32 (x, y, z metres, yaw, pitch, roll radians; world ENU), `action` `[n, 3]` f32 (forward
 //! m/s, yaw rate rad/s, stop 0/1), `episode` `[n]` i64 (index into the episodes), and the
 //! episodes themselves as JSON in the metadata key `episodes`.
 
@@ -28,7 +28,7 @@ pub struct OracleStep {
     /// The frame the step starts from, RGB8 row-major.
     pub rgb: Vec<u8>,
     /// Position (x, y, metres) and yaw (radians) at the frame.
-    pub pose: [f32; 3],
+    pub pose: [f32; 6],
     /// The oracle's action: forward speed m/s, yaw rate rad/s, stop (0 or 1).
     pub action: [f32; 3],
 }
@@ -46,6 +46,10 @@ pub struct OracleEpisode {
     pub path: Vec<Point2>,
     /// Whether the oracle stopped at the goal.
     pub success: bool,
+    /// Lower corner of the world's area, metres.
+    pub bounds_min: Point2,
+    /// Upper corner of the world's area, metres.
+    pub bounds_max: Point2,
     /// The recorded steps (not in the JSON: they are the shard's tensors).
     #[serde(skip)]
     pub steps: Vec<OracleStep>,
@@ -94,7 +98,10 @@ impl BatchImagePolicy for OracleBatch {
                 pose: [
                     pose.position[0] as f32,
                     pose.position[1] as f32,
+                    pose.position[2] as f32,
                     pose.yaw as f32,
+                    pose.pitch as f32,
+                    pose.roll as f32,
                 ],
                 action: [
                     v.v_forward as f32,
@@ -136,6 +143,8 @@ pub fn record_oracle(
             segments: a.instruction.segments.len(),
             path: a.instruction.path.iter().map(|p| [p.x, p.y]).collect(),
             success: ep.summary().success,
+            bounds_min: [a.arena.world.bounds_min.x, a.arena.world.bounds_min.y],
+            bounds_max: [a.arena.world.bounds_max.x, a.arena.world.bounds_max.y],
             steps,
         });
     }
@@ -154,7 +163,7 @@ pub fn encode_shard(
 ) -> Result<Vec<u8>, String> {
     let n: usize = episodes.iter().map(|e| e.steps.len()).sum();
     let mut rgb = Vec::with_capacity(n * width * height * 3);
-    let mut pose = Vec::with_capacity(n * 12);
+    let mut pose = Vec::with_capacity(n * 24);
     let mut action = Vec::with_capacity(n * 12);
     let mut episode = Vec::with_capacity(n * 8);
     for (i, e) in episodes.iter().enumerate() {
@@ -174,13 +183,13 @@ pub fn encode_shard(
     let tensors = vec![
         ("action", view(Dtype::F32, vec![n, 3], &action)?),
         ("episode", view(Dtype::I64, vec![n], &episode)?),
-        ("pose", view(Dtype::F32, vec![n, 3], &pose)?),
+        ("pose", view(Dtype::F32, vec![n, 6], &pose)?),
         ("rgb", view(Dtype::U8, vec![n, height, width, 3], &rgb)?),
     ];
     let meta = serde_json::to_string(episodes).map_err(|e| e.to_string())?;
     let info = HashMap::from([
         ("episodes".to_string(), meta),
-        ("format".to_string(), "aviary-pvn-oracle-1".to_string()),
+        ("format".to_string(), "aviary-pvn-oracle-2".to_string()),
     ]);
     safetensors::serialize(tensors, Some(info)).map_err(|e| e.to_string())
 }
@@ -190,7 +199,7 @@ pub fn decode_shard(bytes: &[u8]) -> Result<Vec<OracleEpisode>, String> {
     let (_, meta) =
         SafeTensors::read_metadata(bytes).map_err(|e| format!("not safetensors: {e}"))?;
     let info = meta.metadata().clone().unwrap_or_default();
-    if info.get("format").map(String::as_str) != Some("aviary-pvn-oracle-1") {
+    if info.get("format").map(String::as_str) != Some("aviary-pvn-oracle-2") {
         return Err("not an aviary PVN2 oracle shard (metadata format)".into());
     }
     let mut episodes: Vec<OracleEpisode> =
@@ -214,7 +223,7 @@ pub fn decode_shard(bytes: &[u8]) -> Result<Vec<OracleEpisode>, String> {
         .chunks_exact(8)
         .map(|c| i64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
         .collect();
-    if pose.len() != n * 3 || action.len() != n * 3 || index.len() != n {
+    if pose.len() != n * 6 || action.len() != n * 3 || index.len() != n {
         return Err(format!("tensor lengths disagree with {n} steps"));
     }
     let px = h * w * 3;
@@ -225,7 +234,7 @@ pub fn decode_shard(bytes: &[u8]) -> Result<Vec<OracleEpisode>, String> {
             .ok_or_else(|| format!("step {k}: episode {} out of range", index[k]))?;
         e.steps.push(OracleStep {
             rgb: rgb.data()[k * px..(k + 1) * px].to_vec(),
-            pose: [pose[3 * k], pose[3 * k + 1], pose[3 * k + 2]],
+            pose: std::array::from_fn(|j| pose[6 * k + j]),
             action: [action[3 * k], action[3 * k + 1], action[3 * k + 2]],
         });
     }
