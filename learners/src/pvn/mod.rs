@@ -8,6 +8,7 @@
 //! - [`integrator`]: the leaky integrator that accumulates projected features over a flight;
 //! - [`labels`]: visitation labels from ground-truth paths, masked by what has been observed;
 //! - [`oracle_data`]: carrot-planner flights recorded frame by frame, as safetensors shards;
+//! - [`stage1`]: the assembled Stage 1 (features, maps, LingUNet) and its training step;
 //! - [`text`]: the tokenizer, vocabulary and LSTM sentence encoder;
 //! - [`visitation`]: distributions over cells plus the outside outcome, and their loss.
 //!
@@ -19,5 +20,6 @@ pub mod labels;
 pub mod map;
 pub mod oracle_data;
 pub mod projection;
+pub mod stage1;
 pub mod text;
 pub mod visitation;

@@ -77,6 +77,20 @@ impl BilinearSampler {
             .collect()
     }
 
+    /// Samples one plane `source` (`h * w` values, row-major) at every point, on the CPU.
+    pub fn sample_plane(&self, source: &[f32]) -> Vec<f32> {
+        (0..self.points())
+            .map(|i| {
+                (0..4)
+                    .map(|k| {
+                        let v = source.get(self.taps[k][i] as usize).copied().unwrap_or(0.0);
+                        self.weights[k][i] * v
+                    })
+                    .sum()
+            })
+            .collect()
+    }
+
     /// Samples `source` `[c, h, w]` at every point: `[c, points]`.
     pub fn sample(&self, source: Tensor<3>) -> Tensor<2> {
         let [c, h, w] = source.dims();
