@@ -1,6 +1,7 @@
 //! PVN2 (Blukis et al. 2019; `../shared/REFERENCE.md` A and A2): the instruction-following
 //! policy that first predicts where it will go (visitation distributions over a map) and only
 //! then how to fly there. This module holds its map machinery, one concept per file:
+//! - [`control`]: Stage 2, the control network (actions from visitation distributions);
 //! - [`feature_net`]: the per-frame image features (drif's ResNet13S);
 //! - [`map`]: the global and egocentric grids (cell geometry, world <-> cell);
 //! - [`projection`]: inverse pinhole projection of map cells onto image features, bilinear and
@@ -14,6 +15,7 @@
 //!
 //! The instruction-conditioned network itself is [`crate::lingunet`].
 
+pub mod control;
 pub mod feature_net;
 pub mod integrator;
 pub mod labels;
