@@ -49,9 +49,22 @@ impl ControlInput {
         inside: Tensor<3>,
         cells: usize,
     ) -> Self {
-        let b = logits.trajectory.dims()[0];
         let probs = |l: &Tensor<2>| softmax(l.clone(), 1);
         let (pt, pg) = (probs(&logits.trajectory), probs(&logits.goal));
+        Self::from_distributions(pt, pg, coverage, inside, cells)
+    }
+
+    /// The inputs from trajectory and goal distributions `[b, cells^2 + 1]` (probabilities,
+    /// the outside outcome last): Stage 1's predictions, or the oracle's labels for
+    /// behaviour cloning (PVN2-BC).
+    pub fn from_distributions(
+        pt: Tensor<2>,
+        pg: Tensor<2>,
+        coverage: Tensor<3>,
+        inside: Tensor<3>,
+        cells: usize,
+    ) -> Self {
+        let b = pt.dims()[0];
         let n2 = cells * cells;
         let map = |p: &Tensor<2>| p.clone().narrow(1, 0, n2).reshape([b, 1, cells, cells]);
         let lo = cells.saturating_sub(CROP) / 2;

@@ -276,6 +276,26 @@ impl Stage1Example {
     }
 }
 
+impl EpisodeGeometry {
+    /// Each step's egocentric coverage (observed so far) and inside-the-world maps,
+    /// `[steps, cells, cells]` each.
+    pub fn ego_structure(&self, device: &Device) -> (Tensor<3>, Tensor<3>) {
+        let mut cov = Vec::new();
+        let mut inside = Vec::new();
+        let mut e = 1;
+        for ((ego, _, to_ego), c) in self.steps.iter().zip(&self.coverage) {
+            e = ego.cells;
+            cov.extend(to_ego.sample_plane(c));
+            inside.extend(to_ego.coverage());
+        }
+        let t = self.steps.len();
+        (
+            Tensor::from_data(TensorData::new(cov, [t, e, e]), device),
+            Tensor::from_data(TensorData::new(inside, [t, e, e]), device),
+        )
+    }
+}
+
 /// Stage 1's loss on one example: trajectory plus goal soft cross-entropy, nats per step.
 pub fn stage1_loss(model: &Stage1, ex: &Stage1Example, lambda: f32) -> Tensor<1> {
     let out = model.forward(ex.frames.clone(), &ex.geometry, &ex.words, lambda);
