@@ -44,14 +44,20 @@ impl LeakyIntegrator {
     /// Blends one frame's projected features `obs` `[c, n, n]` seen with coverage `cov`
     /// `[n, n]` into `map`. Differentiable in `obs` and in the map's features.
     pub fn step(&self, map: IntegratedMap, obs: Tensor<3>, cov: Tensor<2>) -> IntegratedMap {
-        let l = self.lambda;
-        let [n, m] = cov.dims();
-        let c3 = cov.clone().reshape([1, n, m]);
-        let features = map.features.clone().mul_scalar(1.0 - l)
-            + obs.mul(c3.clone()).mul_scalar(l)
-            + map.features.mul(c3.neg().add_scalar(1.0)).mul_scalar(l);
+        let features = self.blend(map.features, obs, cov.clone());
         let coverage = (map.coverage + cov).clamp(0.0, 1.0);
         IntegratedMap { features, coverage }
+    }
+
+    /// The feature update of [`LeakyIntegrator::step`] alone: `features` `[c, n, n]` after
+    /// seeing `obs` with coverage `cov` `[n, n]`.
+    pub fn blend(&self, features: Tensor<3>, obs: Tensor<3>, cov: Tensor<2>) -> Tensor<3> {
+        let l = self.lambda;
+        let [n, m] = cov.dims();
+        let c3 = cov.reshape([1, n, m]);
+        features.clone().mul_scalar(1.0 - l)
+            + obs.mul(c3.clone()).mul_scalar(l)
+            + features.mul(c3.neg().add_scalar(1.0)).mul_scalar(l)
     }
 }
 

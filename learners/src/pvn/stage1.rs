@@ -20,7 +20,7 @@ use crate::orchard::sample::ImageSize;
 use crate::orchard::tensors::{rgb_batch, to_vec};
 
 use super::feature_net::FeatureNet;
-use super::integrator::start_wedge;
+use super::integrator::{LeakyIntegrator, start_wedge};
 use super::labels::{goal_label, trajectory_label};
 use super::map::MapGrid;
 use super::oracle_data::OracleEpisode;
@@ -210,15 +210,13 @@ impl Stage1 {
         let [t, c, h, w] = feats.dims();
         let n = geo.global.cells;
         let mut map = Tensor::<3>::zeros([c, n, n], &device);
+        let integrator = LeakyIntegrator { lambda };
         let mut inputs = Vec::with_capacity(t);
         for (i, (ego, plan, to_ego)) in geo.steps.iter().enumerate().take(t) {
             let frame = feats.clone().narrow(0, i, 1).reshape([c, h, w]);
             let obs = plan.sample_map(frame, n);
-            let cov = plane(plan.coverage(), n, &device);
-            // The leaky integrator (see integrator.rs): unseen cells keep their value.
-            map = map.clone().mul_scalar(1.0 - lambda)
-                + obs.mul(cov.clone()).mul_scalar(lambda)
-                + map.mul(cov.neg().add_scalar(1.0)).mul_scalar(lambda);
+            let cov = Tensor::from_data(TensorData::new(plan.coverage(), [n, n]), &device);
+            map = integrator.blend(map, obs, cov);
             let e = ego.cells;
             let ego_feats = to_ego.sample(map.clone()).reshape([c, e, e]);
             let extra = [

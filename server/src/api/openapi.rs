@@ -5,7 +5,9 @@
 //!   every field and the server is no stricter than the document;
 //! - the events route's `text/event-stream` describes each Server-Sent Event (`id`, `data`
 //!   holding a `JobEvent` as JSON);
-//! - every operation with path, query or header parameters documents its 400 answer.
+//! - every operation with path, query or header parameters documents its 400 answer, and
+//!   those parameters do not admit `null`;
+//! - unsigned integers state their exact range (0 ..= 2^64 - 1), which is what serde accepts.
 
 use aviary_learners::orchard::OrchardTrainConfig;
 use aviary_proto::events::JobEvent;
@@ -41,16 +43,21 @@ fn config_schema(kind: JobKind) -> Value {
     }
 }
 
-fn kind_schema_name(kind: JobKind) -> String {
+/// `orchard-dagger` -> `OrchardDagger`: schema names from JSON spellings.
+fn pascal_case(kebab: &str) -> String {
     let mut name = String::new();
-    for part in kind.as_str().split('-') {
+    for part in kebab.split('-') {
         let mut c = part.chars();
         if let Some(f) = c.next() {
             name.extend(f.to_uppercase());
             name.push_str(c.as_str());
         }
     }
-    name + "JobSpec"
+    name
+}
+
+fn kind_schema_name(kind: JobKind) -> String {
+    pascal_case(kind.as_str()) + "JobSpec"
 }
 
 /// Replaces the generic `JobSpec` schema with one schema per kind.
@@ -151,9 +158,7 @@ fn name_event_variants(schemas: &mut Value) {
         else {
             continue;
         };
-        let mut name: String = tag.chars().take(1).flat_map(char::to_uppercase).collect();
-        name.push_str(&tag[1..]);
-        name.push_str("Event");
+        let name = pascal_case(&tag) + "Event";
         let r = format!("{SCHEMAS}/{name}");
         refs.push(json!({"$ref": r}));
         mapping.insert(tag, json!(r));
