@@ -156,10 +156,7 @@ mod tests {
     use super::*;
 
     fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        t.into_data()
-            .convert::<f32>()
-            .try_to_vec::<f32>()
-            .unwrap_or_default()
+        crate::orchard::tensors::to_vec(t).unwrap_or_default()
     }
 
     #[test]
