@@ -12,6 +12,7 @@ pub mod lingunet;
 pub mod losses;
 pub mod ops;
 pub mod orchard;
+pub mod pipeline;
 pub mod pvn;
 pub mod resnet8;
 pub mod unet;

@@ -7,7 +7,8 @@
 use aviary_learners::orchard::config::{EvalConfig, ScenarioMix};
 use aviary_learners::orchard::pipeline::{EvalPolicy, evaluate_policy, load_networks};
 use aviary_learners::orchard::policy::Networks;
-use aviary_learners::orchard::{OrchardTrainConfig, Silent, train_orchard};
+use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
+use aviary_learners::pipeline::Silent;
 use aviary_sim::render::Renderer;
 use burn::tensor::Device;
 

@@ -18,4 +18,4 @@ pub mod tensors;
 
 pub use config::OrchardTrainConfig;
 pub use eval::EvalReport;
-pub use pipeline::{Progress, Silent, TrainReport, train_orchard};
+pub use pipeline::{TrainReport, train_orchard};

@@ -9,7 +9,8 @@
 //!   report.json       evaluation of the final student (and report.md)
 //! ```
 //! Killing the run loses at most the steps since the last checkpoint: rerunning on the same
-//! directory skips finished stages and resumes the student from its newest checkpoint.
+//! directory skips finished stages and resumes the student from its newest checkpoint (the
+//! shared machinery of [`crate::pipeline`]).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -23,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 use crate::checkpoint::{self, Architecture, CheckpointConfig};
+use crate::pipeline::{Progress, RunDir, StepCheckpoints, check_cancelled};
 use crate::unet::UNet;
 
 use super::baseline::NaiveBaseline;
@@ -36,33 +38,6 @@ use super::segmenter::{iou, predict_masks, train_segmenter};
 use super::student::{HeldOut, StudentTrainer, held_out};
 use super::teacher_data::{TeacherBatch, orchard_spec, record_teacher, sim_err};
 use super::tensors::weights_to_bytes;
-
-/// Progress reporting of a run (the CLI draws bars; tests ignore it).
-pub trait Progress {
-    /// A stage starts with `total` units of work.
-    fn stage(&mut self, name: &str, total: u64);
-    /// `done` units of the current stage are finished; `message` says how it goes.
-    fn update(&mut self, done: u64, message: &str);
-    /// A line for the log.
-    fn log(&mut self, line: &str);
-    /// A named scalar for the metric history (`step` is the student step, or the stage's
-    /// progress).
-    fn metric(&mut self, _name: &str, _step: u64, _value: f64) {}
-    /// Whether the run should stop now (checked between steps; the run returns
-    /// [`LearnError::Cancelled`] after its last checkpoint).
-    fn cancelled(&self) -> bool {
-        false
-    }
-}
-
-/// Progress that goes nowhere.
-pub struct Silent;
-
-impl Progress for Silent {
-    fn stage(&mut self, _: &str, _: u64) {}
-    fn update(&mut self, _: u64, _: &str) {}
-    fn log(&mut self, _: &str) {}
-}
 
 /// What a finished run reports (`<out>/report.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -85,13 +60,6 @@ pub struct TrainReport {
     pub steps: u64,
     /// Wall time of this invocation, seconds (a resumed run counts only its own part).
     pub seconds: f64,
-}
-
-fn io(path: &Path, e: impl std::fmt::Display) -> LearnError {
-    LearnError::Data {
-        path: path.display().to_string(),
-        problem: e.to_string(),
-    }
 }
 
 /// Whether a teacher episode's seed is held out for validation.
@@ -142,9 +110,7 @@ pub fn load_networks(
 
 /// The configuration a run in `out` was started with.
 pub fn read_config(out: &Path) -> Result<OrchardTrainConfig, LearnError> {
-    let p = out.join("config.json");
-    let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
-    serde_json::from_str(&text).map_err(|e| io(&p, format!("not an orchard config: {e}")))
+    RunDir::existing(out)?.read_config()
 }
 
 /// Flies the student on `n` head-on and `n` hidden evaluation episodes and returns their
@@ -242,28 +208,13 @@ pub fn train_orchard(
 ) -> Result<TrainReport, LearnError> {
     cfg.validate()?;
     let t0 = Instant::now();
-    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
-    let cfg_path = out.join("config.json");
-    if cfg_path.exists() {
-        let old = read_config(out)?;
-        if &old != cfg {
-            return Err(io(
-                &cfg_path,
-                "this directory holds a run with another configuration; pass the same config to resume, or another --out",
-            ));
-        }
-    } else {
-        let json = serde_json::to_string_pretty(cfg).map_err(|e| io(out, e))?;
-        let tmp = out.join("config.json.tmp");
-        std::fs::write(&tmp, json).map_err(|e| io(&tmp, e))?;
-        std::fs::rename(&tmp, &cfg_path).map_err(|e| io(&cfg_path, e))?;
-    }
+    let run = RunDir::open(out, cfg)?;
     let size = cfg.render_size();
     let factor = cfg.downsample;
     let mut renderer = Renderer::new().map_err(sim_err)?;
 
     // 1. Teacher demonstrations, one shard per rendered batch.
-    let mut dataset = Dataset::open_or_create(&out.join("dataset"), size)?;
+    let mut dataset = Dataset::open_or_create(&run.path("dataset"), size)?;
     let teacher_shards = |d: &Dataset| {
         d.index()
             .shards
@@ -275,9 +226,7 @@ pub fn train_orchard(
     let total_batches = cfg.teacher.episodes.div_ceil(batch);
     progress.stage("teacher demonstrations", cfg.teacher.episodes as u64);
     while teacher_shards(&dataset) < total_batches {
-        if progress.cancelled() {
-            return Err(LearnError::Cancelled);
-        }
+        check_cancelled(progress)?;
         let b = teacher_shards(&dataset);
         let range = b * batch..((b + 1) * batch).min(cfg.teacher.episodes);
         let specs: Vec<_> = range
@@ -324,41 +273,45 @@ pub fn train_orchard(
     ));
 
     // 2. Segmenter.
-    let seg_dir = out.join("segmenter");
     let plain = device.clone();
-    let (segmenter, seg_iou) = if seg_dir.join("config.json").exists() {
-        let ck = checkpoint::load_config(&seg_dir)?;
-        let iou = ck.metadata.get("held_out_iou").and_then(|v| v.as_f64());
-        (load_segmenter(&seg_dir, cfg, &plain)?, iou)
-    } else {
-        progress.stage("segmenter", cfg.segmenter.steps as u64);
-        let (model, loss) = train_segmenter(
-            &cfg.segmenter,
-            &train,
-            size,
-            cfg.seed,
-            device,
-            &mut |s, l| progress.update(s as u64, &format!("loss {l:.4}")),
-        )?;
-        let model = model.valid();
-        let v = iou(&model, &val, size, &plain)?;
-        let mut ck = CheckpointConfig::new(
-            Architecture::Unet(cfg.segmenter.model.clone()),
-            cfg.segmenter.steps as u64,
-        );
-        ck.metadata = serde_json::json!({"held_out_iou": v, "final_loss": loss, "held_out_frames": val.len()});
-        checkpoint::save(&seg_dir, &ck, &model, None)?;
-        progress.log(&match v {
-            Some(iou) => format!("segmenter: held-out IoU {iou:.3} on {} frames", val.len()),
-            None => "segmenter: held-out IoU not measured (no held-out frames)".to_string(),
-        });
-        (model, v)
-    };
+    let (segmenter, seg_iou) = run.stage(
+        "segmenter",
+        cfg.segmenter.steps as u64,
+        progress,
+        |dir| {
+            let ck = checkpoint::load_config(dir)?;
+            let iou = ck.metadata.get("held_out_iou").and_then(|v| v.as_f64());
+            Ok((load_segmenter(dir, cfg, &plain)?, iou))
+        },
+        |dir, progress| {
+            let (model, loss) = train_segmenter(
+                &cfg.segmenter,
+                &train,
+                size,
+                cfg.seed,
+                device,
+                &mut |s, l| progress.update(s as u64, &format!("loss {l:.4}")),
+            )?;
+            let model = model.valid();
+            let v = iou(&model, &val, size, &plain)?;
+            let mut ck = CheckpointConfig::new(
+                Architecture::Unet(cfg.segmenter.model.clone()),
+                cfg.segmenter.steps as u64,
+            );
+            ck.metadata = serde_json::json!({"held_out_iou": v, "final_loss": loss, "held_out_frames": val.len()});
+            checkpoint::save(dir, &ck, &model, None)?;
+            progress.log(&match v {
+                Some(iou) => format!("segmenter: held-out IoU {iou:.3} on {} frames", val.len()),
+                None => "segmenter: held-out IoU not measured (no held-out frames)".to_string(),
+            });
+            Ok((model, v))
+        },
+    )?;
     let val_masks = predict_masks(&segmenter, &val, size, &plain)?;
 
     // 3. Imitation, then 4. DAgger, on one resumable student.
-    let student_root = out.join("student");
-    let mut trainer = match checkpoint::latest(&student_root) {
+    let steps = StepCheckpoints::new(&run.path("student"));
+    let mut trainer = match steps.latest() {
         Some(dir) => {
             let t = StudentTrainer::resume(&dir, &cfg.student, size, factor, cfg.seed, device)?;
             progress.log(&format!("resuming the student at step {}", t.step));
@@ -378,27 +331,9 @@ pub fn train_orchard(
     let imitation_end = cfg.student.steps as u64;
     let end = imitation_end + cfg.dagger.learner_steps as u64;
     let save = |t: &StudentTrainer, ho: Option<&HeldOut>| -> Result<(), LearnError> {
-        t.save(
-            &student_root.join(checkpoint::step_name(t.step)),
-            serde_json::json!({"held_out": ho}),
-        )?;
-        // Keep the two newest checkpoints.
-        let mut steps: Vec<_> = std::fs::read_dir(&student_root)
-            .map_err(|e| io(&student_root, e))?
-            .flatten()
-            .filter_map(|e| {
-                e.file_name()
-                    .to_str()?
-                    .strip_prefix("step-")?
-                    .parse::<u64>()
-                    .ok()
-            })
-            .collect();
-        steps.sort_unstable();
-        for s in steps.iter().rev().skip(2) {
-            let _ = std::fs::remove_dir_all(student_root.join(checkpoint::step_name(*s)));
-        }
-        Ok(())
+        steps.save(t.step, |dir| {
+            t.save(dir, serde_json::json!({"held_out": ho}))
+        })
     };
     if trainer.step < imitation_end {
         progress.stage("student imitation", imitation_end);
@@ -572,8 +507,6 @@ pub fn train_orchard(
         steps: trainer.step,
         seconds: t0.elapsed().as_secs_f64(),
     };
-    let json = serde_json::to_string_pretty(&report).map_err(|e| io(out, e))?;
-    std::fs::write(out.join("report.json"), json).map_err(|e| io(out, e))?;
-    std::fs::write(out.join("report.md"), report.eval.markdown()).map_err(|e| io(out, e))?;
+    run.write_report(&report, &report.eval.markdown())?;
     Ok(report)
 }

@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use aviary_learners::orchard::{OrchardTrainConfig, Progress, train_orchard};
+use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
+use aviary_learners::pipeline::Progress;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 

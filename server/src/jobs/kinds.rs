@@ -5,7 +5,8 @@
 use std::sync::atomic::Ordering;
 
 use aviary_learners::LearnError;
-use aviary_learners::orchard::{OrchardTrainConfig, Progress, train_orchard};
+use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
+use aviary_learners::pipeline::Progress;
 use aviary_proto::events::JobEvent;
 use aviary_proto::jobs::{JobKind, JobSpec, RolloutSpec};
 use aviary_proto::{EpisodeSpec, FieldError, PolicySpec, WorldSpec};
