@@ -19,12 +19,14 @@
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
+use burn::optim::{AdamConfig, ModuleOptimizer, OptimizerRecord};
 use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::LearnError;
 use crate::bins::BinRanges;
+use crate::pvn::stage1::Stage1Config;
 use crate::resnet8::ResNet8Config;
 use crate::unet::UNetConfig;
 
@@ -39,6 +41,11 @@ pub enum Architecture {
     Resnet8(ResNet8Config),
     /// The U-Net segmenter.
     Unet(UNetConfig),
+    /// PVN2's Stage 1 (feature net, instruction encoder, LingUNet); the vocabulary is in the
+    /// metadata (`vocabulary`: the words by id).
+    Pvn2Stage1(Stage1Config),
+    /// PVN2's Stage 2, the control network (fixed sizes).
+    Pvn2Control,
 }
 
 /// A file of a checkpoint and its checksum.
@@ -264,6 +271,26 @@ pub fn load_optimizer(dir: &Path) -> Result<Option<Vec<u8>>, LearnError> {
     std::fs::read(&p)
         .map(Some)
         .map_err(|e| err(&p, e.to_string()))
+}
+
+/// The state of `optim` as bytes for [`save`] (`dir` names the checkpoint in errors).
+pub fn optimizer_bytes(optim: &ModuleOptimizer, dir: &Path) -> Result<Vec<u8>, LearnError> {
+    optim
+        .to_record()
+        .into_bytes()
+        .map(|b| b.to_vec())
+        .map_err(|e| err(dir, format!("optimizer state: {e:?}")))
+}
+
+/// An Adam optimizer with the state saved in checkpoint `dir` (a fresh one when it has
+/// none).
+pub fn load_adam(dir: &Path) -> Result<ModuleOptimizer, LearnError> {
+    let Some(bytes) = load_optimizer(dir)? else {
+        return Ok(AdamConfig::new().init());
+    };
+    let record = OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .map_err(|e| err(dir, format!("optimizer state: {e:?}")))?;
+    Ok(AdamConfig::new().init().load_record(record))
 }
 
 /// Names and shapes of a module's stored tensors (what `model.safetensors` contains).

@@ -2,7 +2,7 @@
 //! compiled in (`vulkan`, `cuda` cargo features). The choice is made at run time from a name
 //! (`--device`) or `AVIARY_DEVICE`, and logged.
 
-use burn::tensor::Device;
+pub use burn::tensor::Device;
 
 use crate::LearnError;
 

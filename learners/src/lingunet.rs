@@ -31,20 +31,27 @@ use crate::layers::conv2d;
 const SLOPE: f64 = 0.01;
 
 /// Sizes of a LingUNet.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct LingUNetConfig {
     /// Input channels of the map (drif: 32 features + 3 others).
+    #[schema(minimum = 1)]
     pub input_channels: usize,
     /// Side of the square input map, cells (a multiple of 2^levels; drif: 64).
+    #[schema(minimum = 8)]
     pub size: usize,
     /// Encoder and decoder levels (drif: 5).
+    #[schema(minimum = 3, maximum = 8)]
     pub levels: usize,
     /// Channels of every encoder level (drif: 48).
+    #[schema(minimum = 1)]
     pub channels: usize,
     /// Sentence embedding size (drif: 50).
+    #[schema(minimum = 1)]
     pub text: usize,
     /// Output channels of each level's instruction-conditioned 1x1 kernel (drif: 24).
+    #[schema(minimum = 1)]
     pub text_kernels: usize,
 }
 

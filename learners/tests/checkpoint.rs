@@ -7,6 +7,10 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use aviary_learners::checkpoint::{self, Architecture, CheckpointConfig};
 use aviary_learners::losses::binned_cross_entropy;
+use aviary_learners::pvn::control::ControlNet;
+use aviary_learners::pvn::pipeline::load_control;
+use aviary_learners::pvn::stage1::{Stage1Config, Stage1Trainer, load_stage1};
+use aviary_learners::pvn::text::Vocabulary;
 use aviary_learners::resnet8::{ResNet8, ResNet8Config};
 use aviary_learners::unet::UNetConfig;
 
@@ -199,6 +203,8 @@ fn checkpoints_load_in_python_safetensors() {
     for arch in [
         Architecture::Resnet8(ResNet8Config::default()),
         Architecture::Unet(UNetConfig::default()),
+        Architecture::Pvn2Stage1(Stage1Config::default()),
+        Architecture::Pvn2Control,
     ] {
         let dir = tmp("python").join(
             format!("{:?}", std::mem::discriminant(&arch))
@@ -213,6 +219,16 @@ fn checkpoints_load_in_python_safetensors() {
             }
             Architecture::Unet(c) => {
                 let m = c.init(&device);
+                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::tensor_names(&m)
+            }
+            Architecture::Pvn2Stage1(c) => {
+                let m = c.init(40, &device);
+                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::tensor_names(&m)
+            }
+            Architecture::Pvn2Control => {
+                let m = ControlNet::new(&device);
                 checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
@@ -235,10 +251,77 @@ fn checkpoints_load_in_python_safetensors() {
             serde_json::from_slice(&out.stdout).unwrap();
         let ours: std::collections::BTreeMap<String, Vec<usize>> = names.into_iter().collect();
         assert_eq!(py, ours);
+        assert!(!py.is_empty());
         assert!(
-            py.contains_key("stem.weight") || py.contains_key("enc1.a.weight"),
+            py.keys()
+                .any(|k| ["stem.weight", "enc1.a.weight", "lingunet.", "body."]
+                    .iter()
+                    .any(|p| k.starts_with(p))),
             "{:?}",
             py.keys()
         );
     }
+}
+
+/// Asserts that two checkpoints' `model.safetensors` hold the same tensors, bit for bit.
+fn same_tensors(a: &std::path::Path, b: &std::path::Path) {
+    let (ba, bb) = (
+        std::fs::read(a.join("model.safetensors")).unwrap(),
+        std::fs::read(b.join("model.safetensors")).unwrap(),
+    );
+    let (ta, tb) = (
+        safetensors::SafeTensors::deserialize(&ba).unwrap(),
+        safetensors::SafeTensors::deserialize(&bb).unwrap(),
+    );
+    let mut names: Vec<String> = ta.names().into_iter().map(String::from).collect();
+    names.sort();
+    let mut other: Vec<String> = tb.names().into_iter().map(String::from).collect();
+    other.sort();
+    assert_eq!(names, other);
+    for n in &names {
+        let (x, y) = (ta.tensor(n).unwrap(), tb.tensor(n).unwrap());
+        assert_eq!(x.shape(), y.shape(), "{n}");
+        assert!(x.data() == y.data(), "{n}: the values differ");
+    }
+}
+
+/// PVN2's Stage 1 checkpoint (with its vocabulary) and Stage 2 checkpoint round-trip bit for
+/// bit: loading and saving again gives the same weight bytes, and the vocabulary comes back.
+#[test]
+fn pvn2_checkpoints_round_trip_bit_identically() {
+    let device = Device::flex();
+    let cfg = Stage1Config::default();
+    let vocab = Vocabulary::build(["go straight and stop before the planter", "turn left"], 1);
+    let trainer = Stage1Trainer::new(&cfg, vocab.len(), 9, &device);
+    let a = tmp("pvn-a");
+    trainer
+        .save(&a, &vocab, serde_json::json!({"note": 1}))
+        .unwrap();
+    let (cfg2, model, vocab2, _) = load_stage1(&a, &device).unwrap();
+    assert_eq!(cfg2, cfg);
+    assert_eq!(vocab2.words, vocab.words);
+    assert_eq!(
+        vocab2.encode("turn left at the zebra"),
+        vocab.encode("turn left at the zebra")
+    );
+    let b = tmp("pvn-b");
+    checkpoint::save(
+        &b,
+        &CheckpointConfig::new(Architecture::Pvn2Stage1(cfg), 0),
+        &model,
+        None,
+    )
+    .unwrap();
+    same_tensors(&a, &b);
+
+    let net = ControlNet::new(&device);
+    let c = tmp("pvn-c");
+    let ck = CheckpointConfig::new(Architecture::Pvn2Control, 5);
+    checkpoint::save(&c, &ck, &net, None).unwrap();
+    let loaded = load_control(&c, &device).unwrap();
+    let d = tmp("pvn-d");
+    checkpoint::save(&d, &ck, &loaded, None).unwrap();
+    same_tensors(&c, &d);
+    // A Stage 2 checkpoint is not a Stage 1 one.
+    assert!(load_stage1(&c, &device).is_err());
 }

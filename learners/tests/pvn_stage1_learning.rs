@@ -62,13 +62,13 @@ fn stage1_learns_visitation_from_oracle_flights() {
         .iter()
         .map(|e| Stage1Example::new(&cfg, e, &vocab, &vision, &device))
         .collect();
-    let untrained = held_out_loss(&trainer.inference(), &test, cfg.lambda).unwrap();
+    let untrained = held_out_loss(&trainer.inference(), &cfg, &test).unwrap();
     let steps = 2 * train.len();
     let mut losses = Vec::new();
     for i in 0..steps {
         losses.push(trainer.train_step(&train[i % train.len()], 1e-3).unwrap());
     }
-    let trained = held_out_loss(&trainer.inference(), &test, cfg.lambda).unwrap();
+    let trained = held_out_loss(&trainer.inference(), &cfg, &test).unwrap();
     let uniform = 2.0 * ((32 * 32 + 1) as f64).ln();
     println!(
         "stage 1: held-out loss {trained:.3} nats (untrained {untrained:.3}, uniform {uniform:.3}); train first {:.3} last {:.3}; {steps} steps, {:.1} s",

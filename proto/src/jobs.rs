@@ -15,6 +15,9 @@ pub enum JobKind {
     OrchardDagger,
     /// Fly N expert episodes and log them.
     Rollout,
+    /// PVN2 instruction following trained by supervision: oracle flights, Stage 1
+    /// visitation prediction, Stage 2 by behaviour cloning, closed-loop evaluation.
+    Pvn2Supervised,
 }
 
 impl JobKind {
@@ -24,14 +27,20 @@ impl JobKind {
             JobKind::OrchardImitation => "orchard-imitation",
             JobKind::OrchardDagger => "orchard-dagger",
             JobKind::Rollout => "rollout",
+            JobKind::Pvn2Supervised => "pvn2-supervised",
         }
     }
 
     /// Parses the JSON spelling.
     pub fn parse(s: &str) -> Option<Self> {
-        [Self::OrchardImitation, Self::OrchardDagger, Self::Rollout]
-            .into_iter()
-            .find(|k| k.as_str() == s)
+        [
+            Self::OrchardImitation,
+            Self::OrchardDagger,
+            Self::Rollout,
+            Self::Pvn2Supervised,
+        ]
+        .into_iter()
+        .find(|k| k.as_str() == s)
     }
 }
 

@@ -77,7 +77,14 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "return [...document.querySelectorAll('#preset option')].map(o => o.value)",
         json!([]),
     );
-    for k in ["smoke", "orchard-imitation", "orchard-dagger", "rollout"] {
+    for k in [
+        "smoke",
+        "pvn2-toy",
+        "orchard-imitation",
+        "orchard-dagger",
+        "pvn2-supervised",
+        "rollout",
+    ] {
         assert!(
             presets.as_array().unwrap().iter().any(|p| p == k),
             "{presets}"

@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
-use burn::tensor::{Bytes, Device};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::Device;
 use rand::RngExt;
 
 use crate::LearnError;
@@ -75,16 +75,7 @@ impl StudentTrainer {
         }
         let mut t = Self::new(cfg, size, factor, seed, device);
         t.model = checkpoint::load_weights(dir, t.model, true)?;
-        if let Some(bytes) = checkpoint::load_optimizer(dir)? {
-            let record =
-                OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| {
-                    LearnError::Checkpoint {
-                        path: dir.display().to_string(),
-                        problem: format!("optimizer state: {e:?}"),
-                    }
-                })?;
-            t.optim = AdamConfig::new().init().load_record(record);
-        }
+        t.optim = checkpoint::load_adam(dir)?;
         t.step = ck.step;
         Ok(t)
     }
@@ -95,15 +86,7 @@ impl StudentTrainer {
             CheckpointConfig::new(Architecture::Resnet8(self.cfg.model.clone()), self.step);
         ck.bins = Some(self.cfg.bins.clone());
         ck.metadata = metadata;
-        let optim = self
-            .optim
-            .to_record()
-            .into_bytes()
-            .map_err(|e| LearnError::Checkpoint {
-                path: dir.display().to_string(),
-                problem: format!("optimizer state: {e:?}"),
-            })?
-            .to_vec();
+        let optim = checkpoint::optimizer_bytes(&self.optim, dir)?;
         checkpoint::save(dir, &ck, &self.model, Some(optim))
     }
 

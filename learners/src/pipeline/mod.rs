@@ -10,5 +10,5 @@ mod run_dir;
 mod steps;
 
 pub use progress::{Progress, Silent, check_cancelled};
-pub use run_dir::RunDir;
+pub use run_dir::{RunDir, write_atomic};
 pub use steps::StepCheckpoints;

@@ -25,7 +25,7 @@ fn io(path: &Path, e: impl std::fmt::Display) -> LearnError {
 
 /// Writes `bytes` to `path` through a temporary file and a rename, so a crash never leaves a
 /// half-written file under the final name.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, bytes).map_err(|e| io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| io(path, e))

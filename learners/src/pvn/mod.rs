@@ -1,9 +1,14 @@
 //! PVN2 (Blukis et al. 2019; `../shared/REFERENCE.md` A and A2): the instruction-following
 //! policy that first predicts where it will go (visitation distributions over a map) and only
 //! then how to fly there. This module holds its map machinery, one concept per file:
+//! - [`baseline`]: drif's instruction-blind AVERAGE baseline (the mean action sequence);
+//! - [`config`]: the training configuration (`aviary train pvn2 --config`);
 //! - [`control`]: Stage 2, the control network (actions from visitation distributions);
+//! - [`eval`]: closed-loop evaluation with drif's metrics, by goal visibility and segments;
 //! - [`feature_net`]: the per-frame image features (drif's ResNet13S);
 //! - [`map`]: the global and egocentric grids (cell geometry, world <-> cell);
+//! - [`pipeline`]: the resumable training run (oracle data, Stage 1, Stage 2, evaluation);
+//! - [`policy`]: PVN2 flying rendered episodes in closed loop (and recording its maps);
 //! - [`projection`]: inverse pinhole projection of map cells onto image features, bilinear and
 //!   differentiable in the features, with per-frame coverage;
 //! - [`integrator`]: the leaky integrator that accumulates projected features over a flight;
@@ -15,12 +20,17 @@
 //!
 //! The instruction-conditioned network itself is [`crate::lingunet`].
 
+pub mod baseline;
+pub mod config;
 pub mod control;
+pub mod eval;
 pub mod feature_net;
 pub mod integrator;
 pub mod labels;
 pub mod map;
 pub mod oracle_data;
+pub mod pipeline;
+pub mod policy;
 pub mod projection;
 pub mod stage1;
 pub mod text;

@@ -121,15 +121,24 @@ pub fn record_oracle(
     specs: &[EpisodeSpec],
     vision: &VisionConfig,
 ) -> Result<Vec<OracleEpisode>, LearnError> {
-    let mut eps =
+    let eps =
         ImageEpisodes::new(specs, vision.clone()).map_err(|e| LearnError::Sim(e.to_string()))?;
+    record_oracle_episodes(renderer, eps)
+}
+
+/// Flies the oracle on already-built arena episodes (e.g. from an instruction file).
+pub fn record_oracle_episodes(
+    renderer: &mut Renderer,
+    mut eps: ImageEpisodes,
+) -> Result<Vec<OracleEpisode>, LearnError> {
+    let n = eps.episodes().len();
     let mut batch = OracleBatch {
-        experts: specs.iter().map(|_| ExpertPolicy::new()).collect(),
-        steps: vec![Vec::new(); specs.len()],
+        experts: (0..n).map(|_| ExpertPolicy::new()).collect(),
+        steps: vec![Vec::new(); n],
     };
     eps.run_batched(renderer, &mut batch)
         .map_err(|e| LearnError::Sim(e.to_string()))?;
-    let mut out = Vec::with_capacity(specs.len());
+    let mut out = Vec::with_capacity(n);
     for (ep, steps) in eps.episodes().iter().zip(batch.steps) {
         let Task::Arena(a) = ep.task() else {
             return Err(LearnError::Sim(format!(

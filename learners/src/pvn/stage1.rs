@@ -12,9 +12,10 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use aviary_proto::FieldError;
+use aviary_proto::{FieldError, Point2};
 
 use crate::LearnError;
+use crate::checkpoint::{self, Architecture, CheckpointConfig};
 use crate::lingunet::{LingUNet, LingUNetConfig, VisitationLogits};
 use crate::orchard::sample::ImageSize;
 use crate::orchard::tensors::{rgb_batch, to_vec};
@@ -29,20 +30,26 @@ use super::text::{TextEncoder, TextEncoderConfig, Vocabulary};
 use super::visitation::{label_batch, soft_cross_entropy};
 
 /// Sizes of Stage 1.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
+#[schema(default)]
 pub struct Stage1Config {
     /// Feature channels per frame (drif: 32).
+    #[schema(minimum = 1)]
     pub feature_channels: usize,
     /// Cells across the global map (drif: 32 over the 4.7 m arena).
+    #[schema(minimum = 1)]
     pub global_cells: usize,
     /// Cells across the egocentric map, at the global map's scale (drif: 64).
+    #[schema(minimum = 8)]
     pub ego_cells: usize,
     /// The leaky integrator's rate (drif: 0.2).
+    #[schema(exclusive_minimum = 0, maximum = 1)]
     pub lambda: f32,
     /// The LingUNet; its input is the features plus 3 maps (coverage, inside the world, start).
     pub lingunet: LingUNetConfig,
     /// Word embedding and sentence embedding sizes (drif: 50, 50).
+    #[schema(minimum = 1)]
     pub embedding: usize,
 }
 
@@ -112,14 +119,68 @@ pub struct Stage1 {
     pub lingunet: LingUNet,
 }
 
+/// The global grid over a world's area (square, `cells` across the longer side).
+pub fn global_grid(cfg: &Stage1Config, bounds_min: Point2, bounds_max: Point2) -> MapGrid {
+    let side = (bounds_max[0] - bounds_min[0]).max(bounds_max[1] - bounds_min[1]);
+    MapGrid::global(
+        DVec2::new(bounds_min[0], bounds_min[1]),
+        side,
+        cfg.global_cells,
+    )
+}
+
+/// Where one frame looks and how the map lines up with the drone at that moment.
+#[derive(Debug, Clone)]
+pub struct StepGeometry {
+    /// The egocentric grid (centred on the drone, facing its yaw).
+    pub ego: MapGrid,
+    /// The frame's projection onto the global grid.
+    pub plan: ProjectionPlan,
+    /// The global-to-egocentric resampling.
+    pub to_ego: BilinearSampler,
+}
+
+impl StepGeometry {
+    /// The geometry of a frame taken at `pose` (x, y, z metres, yaw, pitch, roll radians;
+    /// world ENU) under `vision`'s camera.
+    pub fn new(
+        cfg: &Stage1Config,
+        global: &MapGrid,
+        pose: [f32; 6],
+        vision: &VisionConfig,
+    ) -> Self {
+        let p = pose.map(f64::from);
+        let camera = Camera::on_body(
+            vision.intrinsics,
+            &vision.mount,
+            DVec3::new(p[0], p[1], p[2]),
+            quat_from_ypr(p[3], p[4], p[5]),
+        );
+        let feature_size = (
+            vision.intrinsics.width as usize / FeatureNet::DOWNSCALE,
+            vision.intrinsics.height as usize / FeatureNet::DOWNSCALE,
+        );
+        let plan = ProjectionPlan::new(global, &camera, feature_size, FeatureNet::DOWNSCALE as f64);
+        let ego = MapGrid::egocentric(global, cfg.ego_cells, DVec2::new(p[0], p[1]), p[3]);
+        let to_ego = map_transform(global, &ego);
+        Self { ego, plan, to_ego }
+    }
+}
+
+/// Accumulates one frame's coverage into the observed-so-far map.
+fn accumulate(acc: &mut [f32], frame: &[f32]) {
+    for (a, c) in acc.iter_mut().zip(frame) {
+        *a = (*a + c).clamp(0.0, 1.0);
+    }
+}
+
 /// Where every step of an episode looks and how its maps line up (all CPU geometry).
 #[derive(Debug, Clone)]
 pub struct EpisodeGeometry {
     /// The global grid over the world.
     pub global: MapGrid,
-    /// Per step: the egocentric grid, the frame's projection onto the global grid, and the
-    /// global-to-egocentric resampling.
-    pub steps: Vec<(MapGrid, ProjectionPlan, BilinearSampler)>,
+    /// Per step.
+    pub steps: Vec<StepGeometry>,
     /// Accumulated coverage of the global map after each step (start wedge included).
     pub coverage: Vec<Vec<f32>>,
     /// The start marker on the global map (the start wedge).
@@ -129,36 +190,19 @@ pub struct EpisodeGeometry {
 impl EpisodeGeometry {
     /// The geometry of `ep`'s recorded steps under `vision`'s camera.
     pub fn new(cfg: &Stage1Config, ep: &OracleEpisode, vision: &VisionConfig) -> Self {
-        let (lo, hi) = (ep.bounds_min, ep.bounds_max);
-        let side = (hi[0] - lo[0]).max(hi[1] - lo[1]);
-        let global = MapGrid::global(DVec2::new(lo[0], lo[1]), side, cfg.global_cells);
-        let feature_size = (
-            vision.intrinsics.width as usize / FeatureNet::DOWNSCALE,
-            vision.intrinsics.height as usize / FeatureNet::DOWNSCALE,
+        let global = global_grid(cfg, ep.bounds_min, ep.bounds_max);
+        let start = wedge(
+            &global,
+            ep.steps.first().map(|s| s.pose).unwrap_or_default(),
         );
-        let start_pose = ep.steps.first().map(|s| s.pose).unwrap_or_default();
-        let start_xy = DVec2::new(f64::from(start_pose[0]), f64::from(start_pose[1]));
-        let start = wedge(&global, start_xy, f64::from(start_pose[3]));
         let mut acc = start.clone();
         let mut steps = Vec::with_capacity(ep.steps.len());
         let mut coverage = Vec::with_capacity(ep.steps.len());
         for s in &ep.steps {
-            let p = s.pose.map(f64::from);
-            let camera = Camera::on_body(
-                vision.intrinsics,
-                &vision.mount,
-                DVec3::new(p[0], p[1], p[2]),
-                quat_from_ypr(p[3], p[4], p[5]),
-            );
-            let plan =
-                ProjectionPlan::new(&global, &camera, feature_size, FeatureNet::DOWNSCALE as f64);
-            for (a, c) in acc.iter_mut().zip(plan.coverage()) {
-                *a = (*a + c).clamp(0.0, 1.0);
-            }
+            let step = StepGeometry::new(cfg, &global, s.pose, vision);
+            accumulate(&mut acc, &step.plan.coverage());
             coverage.push(acc.clone());
-            let ego = MapGrid::egocentric(&global, cfg.ego_cells, DVec2::new(p[0], p[1]), p[3]);
-            let to_ego = map_transform(&global, &ego);
-            steps.push((ego, plan, to_ego));
+            steps.push(step);
         }
         Self {
             global,
@@ -173,21 +217,50 @@ impl EpisodeGeometry {
     pub fn labels(&self, ep: &OracleEpisode, device: &Device) -> (Tensor<2>, Tensor<2>) {
         let mut traj = Vec::with_capacity(self.steps.len());
         let mut goal = Vec::with_capacity(self.steps.len());
-        for ((ego, _, to_ego), cov) in self.steps.iter().zip(&self.coverage) {
-            let ego_cov = to_ego.sample_plane(cov);
-            traj.push(trajectory_label(ego, &ep.path, &ego_cov));
-            goal.push(goal_label(ego, &ep.path, &ego_cov));
+        for (step, cov) in self.steps.iter().zip(&self.coverage) {
+            let ego_cov = step.to_ego.sample_plane(cov);
+            traj.push(trajectory_label(&step.ego, &ep.path, &ego_cov));
+            goal.push(goal_label(&step.ego, &ep.path, &ego_cov));
         }
         (
             label_batch(&traj.iter().collect::<Vec<_>>(), device),
             label_batch(&goal.iter().collect::<Vec<_>>(), device),
         )
     }
+
+    /// Each step's egocentric coverage (observed so far) and inside-the-world maps,
+    /// `[steps, cells, cells]` each.
+    pub fn ego_structure(&self, device: &Device) -> (Tensor<3>, Tensor<3>) {
+        let mut cov = Vec::new();
+        let mut inside = Vec::new();
+        let mut e = 1;
+        for (step, c) in self.steps.iter().zip(&self.coverage) {
+            e = step.ego.cells;
+            cov.extend(step.to_ego.sample_plane(c));
+            inside.extend(step.to_ego.coverage());
+        }
+        let t = self.steps.len();
+        (
+            Tensor::from_data(TensorData::new(cov, [t, e, e]), device),
+            Tensor::from_data(TensorData::new(inside, [t, e, e]), device),
+        )
+    }
 }
 
-fn wedge(grid: &MapGrid, position: DVec2, yaw: f64) -> Vec<f32> {
+/// The start wedge of a flight starting at `pose` (drif: 43 degrees half-angle, 8 cells
+/// deep, a 2-cell disc around the drone).
+fn wedge(grid: &MapGrid, pose: [f32; 6]) -> Vec<f32> {
     let device = Device::flex();
-    let t = start_wedge(grid, position, yaw, 43f64.to_radians(), 8.0, 2.0, &device);
+    let xy = DVec2::new(f64::from(pose[0]), f64::from(pose[1]));
+    let t = start_wedge(
+        grid,
+        xy,
+        f64::from(pose[3]),
+        43f64.to_radians(),
+        8.0,
+        2.0,
+        &device,
+    );
     to_vec(t).unwrap_or_else(|_| vec![0.0; grid.len()])
 }
 
@@ -195,39 +268,105 @@ fn plane(values: Vec<f32>, n: usize, device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(values, [1, n, n]), device)
 }
 
+/// One step's inputs in the drone's frame.
+#[derive(Debug, Clone)]
+pub struct EgoStep {
+    /// LingUNet's input `[1, features + 3, e, e]`: the integrated features, the observed-so-far
+    /// coverage, inside-the-world and the start marker.
+    pub input: Tensor<4>,
+    /// Observed-so-far coverage, `e * e`, row-major (Stage 2's structure map).
+    pub coverage: Vec<f32>,
+    /// Inside the world, `e * e`.
+    pub inside: Vec<f32>,
+}
+
+/// The global map of one flight, integrated frame by frame: what training replays over a
+/// recorded episode and what a flying policy keeps between steps.
+#[derive(Debug, Clone)]
+pub struct FlightMap {
+    /// The global grid.
+    pub global: MapGrid,
+    features: Option<Tensor<3>>,
+    /// Observed-so-far coverage of the global map (start wedge included).
+    pub coverage: Vec<f32>,
+    /// The start marker.
+    pub start: Vec<f32>,
+    integrator: LeakyIntegrator,
+}
+
+impl FlightMap {
+    /// An empty map over `global` for a flight starting at `start_pose`.
+    pub fn new(cfg: &Stage1Config, global: MapGrid, start_pose: [f32; 6]) -> Self {
+        let start = wedge(&global, start_pose);
+        Self {
+            global,
+            features: None,
+            coverage: start.clone(),
+            start,
+            integrator: LeakyIntegrator { lambda: cfg.lambda },
+        }
+    }
+
+    /// Integrates one frame's features `[c, h, w]` seen through `step`, and returns the
+    /// step's egocentric inputs.
+    pub fn observe(&mut self, frame: Tensor<3>, step: &StepGeometry) -> EgoStep {
+        let device = frame.device();
+        let n = self.global.cells;
+        let c = frame.dims()[0];
+        let obs = step.plan.sample_map(frame, n);
+        let frame_cov = step.plan.coverage();
+        let cov = Tensor::from_data(TensorData::new(frame_cov.clone(), [n, n]), &device);
+        let map = self
+            .features
+            .take()
+            .unwrap_or_else(|| Tensor::zeros([c, n, n], &device));
+        let map = self.integrator.blend(map, obs, cov);
+        accumulate(&mut self.coverage, &frame_cov);
+        let e = step.ego.cells;
+        let ego_feats = step.to_ego.sample(map.clone()).reshape([c, e, e]);
+        self.features = Some(map);
+        let coverage = step.to_ego.sample_plane(&self.coverage);
+        let inside = step.to_ego.coverage();
+        let start = step.to_ego.sample_plane(&self.start);
+        let parts = vec![
+            ego_feats,
+            plane(coverage.clone(), e, &device),
+            plane(inside.clone(), e, &device),
+            plane(start, e, &device),
+        ];
+        EgoStep {
+            input: Tensor::cat(parts, 0).unsqueeze::<4>(),
+            coverage,
+            inside,
+        }
+    }
+}
+
 impl Stage1 {
     /// The visitation logits at every step of an episode: `frames` `[steps, 3, h, w]` in
     /// [0, 1], its geometry, and the instruction's word ids.
     pub fn forward(
         &self,
+        cfg: &Stage1Config,
         frames: Tensor<4>,
         geo: &EpisodeGeometry,
+        start_pose: [f32; 6],
         words: &[usize],
-        lambda: f32,
     ) -> VisitationLogits {
         let device = frames.device();
         let feats = self.features.forward(frames);
         let [t, c, h, w] = feats.dims();
-        let n = geo.global.cells;
-        let mut map = Tensor::<3>::zeros([c, n, n], &device);
-        let integrator = LeakyIntegrator { lambda };
-        let mut inputs = Vec::with_capacity(t);
-        for (i, (ego, plan, to_ego)) in geo.steps.iter().enumerate().take(t) {
-            let frame = feats.clone().narrow(0, i, 1).reshape([c, h, w]);
-            let obs = plan.sample_map(frame, n);
-            let cov = Tensor::from_data(TensorData::new(plan.coverage(), [n, n]), &device);
-            map = integrator.blend(map, obs, cov);
-            let e = ego.cells;
-            let ego_feats = to_ego.sample(map.clone()).reshape([c, e, e]);
-            let extra = [
-                to_ego.sample_plane(&geo.coverage[i]),
-                to_ego.coverage(),
-                to_ego.sample_plane(&geo.start),
-            ];
-            let mut parts = vec![ego_feats];
-            parts.extend(extra.into_iter().map(|v| plane(v, e, &device)));
-            inputs.push(Tensor::cat(parts, 0).unsqueeze::<4>());
-        }
+        let mut map = FlightMap::new(cfg, geo.global, start_pose);
+        let inputs: Vec<Tensor<4>> = geo
+            .steps
+            .iter()
+            .enumerate()
+            .take(t)
+            .map(|(i, step)| {
+                let frame = feats.clone().narrow(0, i, 1).reshape([c, h, w]);
+                map.observe(frame, step).input
+            })
+            .collect();
         let text = self.text.forward(&[words.to_vec()], &device);
         let texts = Tensor::cat(vec![text; inputs.len().max(1)], 0);
         self.lingunet.forward(Tensor::cat(inputs, 0), texts)
@@ -242,6 +381,8 @@ pub struct Stage1Example {
     pub geometry: EpisodeGeometry,
     /// Word ids of the instruction.
     pub words: Vec<usize>,
+    /// The pose of the first frame (where the start wedge lies).
+    pub start_pose: [f32; 6],
     /// Trajectory labels.
     pub trajectory: Tensor<2>,
     /// Goal labels.
@@ -268,35 +409,22 @@ impl Stage1Example {
             frames: rgb_batch(&images, size, device),
             geometry,
             words: vocab.encode(&ep.instruction),
+            start_pose: ep.steps.first().map(|s| s.pose).unwrap_or_default(),
             trajectory,
             goal,
         }
     }
 }
 
-impl EpisodeGeometry {
-    /// Each step's egocentric coverage (observed so far) and inside-the-world maps,
-    /// `[steps, cells, cells]` each.
-    pub fn ego_structure(&self, device: &Device) -> (Tensor<3>, Tensor<3>) {
-        let mut cov = Vec::new();
-        let mut inside = Vec::new();
-        let mut e = 1;
-        for ((ego, _, to_ego), c) in self.steps.iter().zip(&self.coverage) {
-            e = ego.cells;
-            cov.extend(to_ego.sample_plane(c));
-            inside.extend(to_ego.coverage());
-        }
-        let t = self.steps.len();
-        (
-            Tensor::from_data(TensorData::new(cov, [t, e, e]), device),
-            Tensor::from_data(TensorData::new(inside, [t, e, e]), device),
-        )
-    }
-}
-
 /// Stage 1's loss on one example: trajectory plus goal soft cross-entropy, nats per step.
-pub fn stage1_loss(model: &Stage1, ex: &Stage1Example, lambda: f32) -> Tensor<1> {
-    let out = model.forward(ex.frames.clone(), &ex.geometry, &ex.words, lambda);
+pub fn stage1_loss(model: &Stage1, cfg: &Stage1Config, ex: &Stage1Example) -> Tensor<1> {
+    let out = model.forward(
+        cfg,
+        ex.frames.clone(),
+        &ex.geometry,
+        ex.start_pose,
+        &ex.words,
+    );
     soft_cross_entropy(out.trajectory, ex.trajectory.clone())
         + soft_cross_entropy(out.goal, ex.goal.clone())
 }
@@ -331,7 +459,7 @@ impl Stage1Trainer {
         ex: &Stage1Example,
         learning_rate: f64,
     ) -> Result<f32, LearnError> {
-        let loss = stage1_loss(&self.model, ex, self.cfg.lambda);
+        let loss = stage1_loss(&self.model, &self.cfg, ex);
         let value = to_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN);
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         self.model = self.optim.step(learning_rate, self.model.clone(), grads);
@@ -343,18 +471,83 @@ impl Stage1Trainer {
     pub fn inference(&self) -> Stage1 {
         self.model.valid()
     }
+
+    /// Saves a resumable checkpoint at `dir`: the networks, the optimizer state, the step,
+    /// the vocabulary (metadata `vocabulary`) and `metadata`'s entries.
+    pub fn save(
+        &self,
+        dir: &std::path::Path,
+        vocab: &Vocabulary,
+        metadata: serde_json::Value,
+    ) -> Result<(), LearnError> {
+        let mut ck = CheckpointConfig::new(Architecture::Pvn2Stage1(self.cfg.clone()), self.step);
+        let mut meta = serde_json::json!({"vocabulary": vocab.words});
+        if let (Some(m), serde_json::Value::Object(extra)) = (meta.as_object_mut(), metadata) {
+            m.extend(extra);
+        }
+        ck.metadata = meta;
+        let optim = checkpoint::optimizer_bytes(&self.optim, dir)?;
+        checkpoint::save(dir, &ck, &self.model, Some(optim))
+    }
+
+    /// Resumes from checkpoint `dir` (weights with parameter ids, optimizer state, step).
+    pub fn resume(
+        dir: &std::path::Path,
+        cfg: &Stage1Config,
+        vocabulary: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, LearnError> {
+        let ck = checkpoint::load_config(dir)?;
+        if ck.model != Architecture::Pvn2Stage1(cfg.clone()) {
+            return Err(LearnError::Checkpoint {
+                path: dir.display().to_string(),
+                problem: "was trained with another stage1 config".into(),
+            });
+        }
+        let mut t = Self::new(cfg, vocabulary, seed, device);
+        t.model = checkpoint::load_weights(dir, t.model, true)?;
+        t.optim = checkpoint::load_adam(dir)?;
+        t.step = ck.step;
+        Ok(t)
+    }
+}
+
+/// Loads Stage 1 and its vocabulary from checkpoint `dir` onto `device`.
+pub fn load_stage1(
+    dir: &std::path::Path,
+    device: &Device,
+) -> Result<(Stage1Config, Stage1, Vocabulary, u64), LearnError> {
+    let ck = checkpoint::load_config(dir)?;
+    let Architecture::Pvn2Stage1(cfg) = ck.model else {
+        return Err(LearnError::Checkpoint {
+            path: dir.display().to_string(),
+            problem: "is not a PVN2 Stage 1 checkpoint".into(),
+        });
+    };
+    let words: Vec<String> = ck
+        .metadata
+        .get("vocabulary")
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
+        .ok_or_else(|| LearnError::Checkpoint {
+            path: dir.display().to_string(),
+            problem: "has no vocabulary in its metadata".into(),
+        })?;
+    let vocab = Vocabulary::from_words(words);
+    let model = checkpoint::load_weights(dir, cfg.init(vocab.len(), device), false)?;
+    Ok((cfg, model, vocab, ck.step))
 }
 
 /// Mean Stage 1 loss over `examples` (nats per step, trajectory plus goal).
 pub fn held_out_loss(
     model: &Stage1,
+    cfg: &Stage1Config,
     examples: &[Stage1Example],
-    lambda: f32,
 ) -> Result<f64, LearnError> {
     let mut total = 0.0;
     for ex in examples {
         total += f64::from(
-            to_vec(stage1_loss(model, ex, lambda))?
+            to_vec(stage1_loss(model, cfg, ex))?
                 .first()
                 .copied()
                 .unwrap_or(f32::NAN),

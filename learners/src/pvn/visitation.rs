@@ -4,7 +4,11 @@
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 
+use aviary_sim::math::DVec2;
+use aviary_sim::metrics::earth_movers_distance;
+
 use super::labels::VisitationLabel;
+use super::map::MapGrid;
 
 /// Labels as a `[b, cells + 1]` target (the outside probability last).
 pub fn label_batch(labels: &[&VisitationLabel], device: &Device) -> Tensor<2> {
@@ -26,8 +30,61 @@ pub fn soft_cross_entropy(logits: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
         .div_scalar(b as f32)
 }
 
+/// Equal-weight points standing for a distribution over `grid`'s cells (`probs`, the
+/// in-map part): `n` points at the cell centres where the cumulative mass crosses
+/// `(k + 0.5) / n` (systematic resampling), so the point cloud's histogram approximates the
+/// distribution to within `1 / n` per cell. Empty when the map holds no mass.
+pub fn quantile_points(grid: &MapGrid, probs: &[f32], n: usize) -> Vec<DVec2> {
+    let total: f64 = probs.iter().map(|&p| f64::from(p.max(0.0))).sum();
+    if total <= 1e-12 || n == 0 {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(n);
+    let mut acc = 0.0;
+    let mut k = 0;
+    for (i, &p) in probs.iter().enumerate() {
+        acc += f64::from(p.max(0.0)) / total;
+        while k < n && (k as f64 + 0.5) / n as f64 <= acc {
+            out.push(grid.cell_centre(i / grid.cells, i % grid.cells));
+            k += 1;
+        }
+    }
+    // Rounding can leave the last quantiles unplaced: they belong to the last massive cell.
+    if let Some(last) = probs.iter().rposition(|&p| p > 0.0) {
+        while out.len() < n {
+            out.push(grid.cell_centre(last / grid.cells, last % grid.cells));
+        }
+    }
+    out
+}
+
+/// Earth mover's distance, metres, between two distributions over `grid`'s cells (each
+/// renormalised over the map; the outside outcome is not part of it), through `n` quantile
+/// points each. `None` when either holds no mass on the map.
+pub fn visitation_emd_m(grid: &MapGrid, p: &[f32], q: &[f32], n: usize) -> Option<f64> {
+    let (a, b) = (quantile_points(grid, p, n), quantile_points(grid, q, n));
+    (!a.is_empty() && !b.is_empty()).then(|| earth_movers_distance(&a, &b))
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_emd_of_a_shifted_blob_is_the_shift() {
+        use super::*;
+        let grid = MapGrid::global(DVec2::ZERO, 4.0, 16);
+        let mut p = vec![0.0f32; 256];
+        let mut q = vec![0.0f32; 256];
+        // Two cells of equal mass; q is p moved 3 cells (0.75 m) along +x.
+        for (r, c) in [(4, 2), (5, 2)] {
+            p[r * 16 + c] = 0.5;
+            q[r * 16 + c + 3] = 0.5;
+        }
+        let d = visitation_emd_m(&grid, &p, &q, 32).unwrap_or(f64::NAN);
+        assert!((d - 0.75).abs() < 1e-9, "{d}");
+        assert_eq!(visitation_emd_m(&grid, &p, &p, 32), Some(0.0));
+        assert_eq!(visitation_emd_m(&grid, &p, &[0.0; 256], 32), None);
+    }
+
     use super::*;
 
     #[test]

@@ -308,13 +308,26 @@ pub async fn logs(
         .into_response())
 }
 
+/// The checkpoints of a job's run directory, named for their stage: a stage directory that
+/// is a checkpoint (`segmenter`, `stage2`) by its name, one with step checkpoints
+/// (`student`, `stage1`) as `<stage>-step-N`.
 fn checkpoint_dirs(app: &AppState, id: &str) -> Vec<(String, PathBuf)> {
     let run = app.hub.job_dir(id).join("run");
+    let mut stages: Vec<_> = std::fs::read_dir(&run)
+        .map(|rd| rd.flatten().filter(|e| e.path().is_dir()).collect())
+        .unwrap_or_default();
+    stages.sort_by_key(|e| e.file_name());
     let mut out = Vec::new();
-    if run.join("segmenter/config.json").exists() {
-        out.push(("segmenter".to_string(), run.join("segmenter")));
-    }
-    if let Ok(rd) = std::fs::read_dir(run.join("student")) {
+    for stage in stages {
+        let name = stage.file_name().to_string_lossy().into_owned();
+        let dir = stage.path();
+        if dir.join("config.json").exists() {
+            out.push((name, dir));
+            continue;
+        }
+        let Ok(rd) = std::fs::read_dir(&dir) else {
+            continue;
+        };
         let mut v: Vec<_> = rd
             .flatten()
             .filter(|e| {
@@ -323,7 +336,7 @@ fn checkpoint_dirs(app: &AppState, id: &str) -> Vec<(String, PathBuf)> {
             })
             .map(|e| {
                 (
-                    format!("student-{}", e.file_name().to_string_lossy()),
+                    format!("{name}-{}", e.file_name().to_string_lossy()),
                     e.path(),
                 )
             })

@@ -10,6 +10,7 @@
 //! - unsigned integers state their exact range (0 ..= 2^64 - 1), which is what serde accepts.
 
 use aviary_learners::orchard::OrchardTrainConfig;
+use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_proto::events::JobEvent;
 use aviary_proto::jobs::JobKind;
 use serde_json::{Value, json};
@@ -33,6 +34,10 @@ fn config_schema(kind: JobKind) -> Value {
         JobKind::OrchardImitation | JobKind::OrchardDagger => json!({
             "$ref": format!("{SCHEMAS}/{}", <OrchardTrainConfig as utoipa::ToSchema>::name()),
             "description": "An `aviary train orchard` config (examples/orchard.json); every field is optional and defaults as shown. The job's `seed` replaces the config's; `orchard-imitation` switches DAgger off. Sizes must agree across fields: the segmenter's input is the rendered frame (`vision.intrinsics`), the student's the frame pooled by `downsample` (422 naming the field otherwise)."
+        }),
+        JobKind::Pvn2Supervised => json!({
+            "$ref": format!("{SCHEMAS}/{}", <Pvn2TrainConfig as utoipa::ToSchema>::name()),
+            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-supervised.json); every field is optional and defaults as shown. The job's `seed` replaces the config's; `data.instructions` is refused (jobs fly generated instructions). Sizes must agree across fields: `stage1.lingunet.input_channels` = `stage1.feature_channels` + 3, `stage1.lingunet.size` = `stage1.ego_cells` (a multiple of 2^levels), `stage1.lingunet.text` = `stage1.embedding` (422 naming the field otherwise)."
         }),
         JobKind::Rollout => json!({
             "type": "object",
@@ -70,6 +75,7 @@ fn split_job_spec(doc: &mut Value) {
         JobKind::Rollout,
         JobKind::OrchardImitation,
         JobKind::OrchardDagger,
+        JobKind::Pvn2Supervised,
     ];
     let mut one_of = Vec::new();
     let mut mapping = serde_json::Map::new();
@@ -100,7 +106,10 @@ fn split_job_spec(doc: &mut Value) {
         "oneOf": one_of,
         "discriminator": {"propertyName": "kind", "mapping": mapping},
     });
-    for (name, s) in schemas_of::<OrchardTrainConfig>() {
+    for (name, s) in schemas_of::<OrchardTrainConfig>()
+        .into_iter()
+        .chain(schemas_of::<Pvn2TrainConfig>())
+    {
         schemas[name.as_str()] = s;
     }
 }
@@ -112,6 +121,9 @@ fn kind_description(kind: JobKind) -> &'static str {
             "the orchard learner without DAgger (teacher data, segmenter, imitation, evaluation)."
         }
         JobKind::OrchardDagger => "the orchard learner with asynchronous DAgger after imitation.",
+        JobKind::Pvn2Supervised => {
+            "PVN2 instruction following trained by supervision (oracle flights, Stage 1 visitation prediction, Stage 2 by behaviour cloning, closed-loop evaluation against the oracle and the instruction-blind baseline)."
+        }
     }
 }
 

@@ -53,6 +53,15 @@ const PRESETS: &[Preset] = &[
         spec: include_str!("../../../examples/jobs/smoke.json"),
     },
     Preset {
+        name: "pvn2-toy",
+        runs: "A real PVN2 instruction-following run at toy size (96 oracle flights, 288 Stage 1 \
+               and 400 Stage 2 steps on small networks, 40 evaluation episodes each for the \
+               student, the oracle and the instruction-blind baseline). Logs episodes with the \
+               predicted visitation maps: for trying an installation, not for results.",
+        duration: "about a minute on 2 cores",
+        spec: include_str!("../../../examples/jobs/pvn2-toy.json"),
+    },
+    Preset {
         name: "rollout",
         runs: "The expert flies 16 orchard episodes with the fruit hidden; every episode is \
                logged (MCAP) to open in the episode viewer.",
@@ -72,6 +81,15 @@ const PRESETS: &[Preset] = &[
                asynchronous DAgger (BENCHMARKS.md: 82.5% success overall).",
         duration: "about 17-30 minutes on 2 cores",
         spec: include_str!("../../../examples/jobs/orchard-dagger.json"),
+    },
+    Preset {
+        name: "pvn2-supervised",
+        runs: "The documented default PVN2 learner (drif's network sizes): oracle flights over \
+               generated 1-2 segment arena-cage instructions, Stage 1 visitation prediction, \
+               Stage 2 by behaviour cloning, 200 evaluation episodes against the oracle and the \
+               instruction-blind baseline (BENCHMARKS.md has its numbers).",
+        duration: "about an hour on 2 cores",
+        spec: include_str!("../../../examples/jobs/pvn2-supervised.json"),
     },
 ];
 

@@ -1,5 +1,6 @@
-//! `aviary eval orchard --checkpoint DIR [--json]`: closed-loop evaluation of a trained
-//! orchard policy (or of the naive baseline) by scenario, start occlusion and without fruit.
+//! `aviary eval orchard|pvn2 --checkpoint DIR [--json]`: closed-loop evaluation of a trained
+//! policy (or of its task's baselines). Orchard: by scenario, start occlusion and without
+//! fruit. PVN2: see `eval_pvn2.rs`.
 
 use std::path::PathBuf;
 
@@ -20,6 +21,8 @@ pub struct EvalArgs {
 enum EvalTask {
     /// Evaluate an orchard policy.
     Orchard(OrchardEvalArgs),
+    /// Evaluate a PVN2 instruction-following policy (or the oracle, or the average baseline).
+    Pvn2(super::eval_pvn2::Pvn2EvalArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -59,7 +62,10 @@ struct OrchardEvalArgs {
 
 /// Runs `aviary eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    let EvalTask::Orchard(a) = args.task;
+    let a = match args.task {
+        EvalTask::Orchard(a) => a,
+        EvalTask::Pvn2(a) => return super::eval_pvn2::run(a),
+    };
     // Inference runs on the CPU backend: batches are small and frames come from the CPU.
     let (device, _) = aviary_learners::device::select(Some("flex")).map_err(super::learn_error)?;
     let mut renderer = aviary_sim::render::Renderer::new().context("renderer")?;

@@ -4,6 +4,7 @@ mod ar_dataset;
 mod bench;
 mod episode;
 mod eval;
+mod eval_pvn2;
 mod instructions;
 mod metrics;
 mod remote;
@@ -43,7 +44,7 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Train a policy (`aviary train orchard --config FILE.json --out DIR`).
     Train(train::TrainArgs),
-    /// Evaluate a trained policy (`aviary eval orchard --checkpoint DIR`).
+    /// Evaluate a trained policy (`aviary eval orchard|pvn2 --checkpoint DIR`).
     Eval(eval::EvalArgs),
     /// Submit a job spec (JSON) to a running server; prints the job.
     Submit(remote::SubmitArgs),

@@ -1,13 +1,18 @@
-//! `aviary train orchard --config FILE.json --out DIR`: the orchard learner end to end
-//! (teacher data, segmenter, imitation, DAgger, evaluation), resumable from DIR.
+//! `aviary train orchard|pvn2 --config FILE.json --out DIR`: a task's learner end to end,
+//! resumable from DIR. Orchard: teacher data, segmenter, imitation, DAgger, evaluation. PVN2:
+//! oracle flights, Stage 1, Stage 2 (behaviour cloning), closed-loop evaluation against the
+//! oracle and the instruction-blind baseline.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Progress;
+use aviary_learners::pvn::config::Pvn2TrainConfig;
+use aviary_learners::pvn::pipeline::train_pvn2;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use serde::de::DeserializeOwned;
 
 use super::UsageError;
 
@@ -21,11 +26,14 @@ pub struct TrainArgs {
 #[derive(Debug, Subcommand)]
 enum TrainTask {
     /// Train the orchard fruit-approach policy (U-Net + ResNet8, DDP teacher, DAgger).
-    Orchard(OrchardArgs),
+    Orchard(TaskArgs),
+    /// Train the PVN2 instruction-following policy (oracle data, Stage 1 visitation
+    /// prediction, Stage 2 control by behaviour cloning).
+    Pvn2(TaskArgs),
 }
 
 #[derive(Debug, Args)]
-struct OrchardArgs {
+struct TaskArgs {
     /// Run configuration (JSON; every field optional, `{}` is the default run). Without it
     /// the defaults are used.
     #[arg(long)]
@@ -45,8 +53,22 @@ struct OrchardArgs {
 }
 
 /// Progress bars on stderr (hidden when stderr is not a terminal), plus log lines.
-struct Bars {
+pub(super) struct Bars {
     bar: Option<ProgressBar>,
+}
+
+impl Bars {
+    /// No bar yet.
+    pub(super) fn new() -> Self {
+        Self { bar: None }
+    }
+
+    /// Finishes the current bar.
+    pub(super) fn finish(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish();
+        }
+    }
 }
 
 impl Progress for Bars {
@@ -79,32 +101,89 @@ impl Progress for Bars {
     }
 }
 
+/// The configuration of `--config` (defaults without it).
+fn read_config<C: DeserializeOwned + Default>(path: Option<&PathBuf>) -> Result<C, UsageError> {
+    let Some(p) = path else {
+        return Ok(C::default());
+    };
+    let text = std::fs::read_to_string(p)
+        .map_err(|e| UsageError(format!("--config {}: {e}", p.display())))?;
+    let de = &mut serde_json::Deserializer::from_str(&text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        UsageError(format!(
+            "--config {}: {}: {}",
+            p.display(),
+            e.path(),
+            e.inner()
+        ))
+    })
+}
+
 /// Runs `aviary train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let TrainTask::Orchard(a) = args.task;
-    let cfg: OrchardTrainConfig = match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| UsageError(format!("--config {}: {e}", p.display())))?;
-            serde_json::from_str(&text)
-                .map_err(|e| UsageError(format!("--config {}: {e}", p.display())))?
-        }
-        None => OrchardTrainConfig::default(),
-    };
+    match args.task {
+        TrainTask::Orchard(a) => orchard(a),
+        TrainTask::Pvn2(a) => pvn2(a),
+    }
+}
+
+fn device(a: &TaskArgs) -> Result<aviary_learners::device::Device, UsageError> {
+    aviary_learners::device::select(a.device.as_deref())
+        .map(|(d, label)| {
+            tracing::info!(device = label, "learner device");
+            d
+        })
+        .map_err(|e| UsageError(format!("--device: {e}")))
+}
+
+fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
+    let cfg: Pvn2TrainConfig = read_config(a.config.as_ref())?;
     cfg.validate().map_err(UsageError::from)?;
     if a.print_config {
         println!("{}", serde_json::to_string_pretty(&cfg).context("config")?);
         return Ok(());
     }
-    let out = a.out.ok_or_else(|| UsageError("--out: required".into()))?;
-    let (device, label) = aviary_learners::device::select(a.device.as_deref())
-        .map_err(|e| UsageError(format!("--device: {e}")))?;
-    tracing::info!(device = label, out = %out.display(), "training orchard");
-    let mut bars = Bars { bar: None };
-    let report = train_orchard(&cfg, &out, &device, &mut bars).map_err(super::learn_error)?;
-    if let Some(b) = bars.bar.take() {
-        b.finish();
+    let out = a
+        .out
+        .clone()
+        .ok_or_else(|| UsageError("--out: required".into()))?;
+    let device = device(&a)?;
+    tracing::info!(out = %out.display(), "training pvn2");
+    let mut bars = Bars::new();
+    let report = train_pvn2(&cfg, &out, &device, &mut bars).map_err(super::learn_error)?;
+    bars.finish();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).context("report")?
+        );
+    } else {
+        println!(
+            "{}
+{:.0} s",
+            report.markdown(),
+            report.seconds
+        );
     }
+    Ok(())
+}
+
+fn orchard(a: TaskArgs) -> anyhow::Result<()> {
+    let cfg: OrchardTrainConfig = read_config(a.config.as_ref())?;
+    cfg.validate().map_err(UsageError::from)?;
+    if a.print_config {
+        println!("{}", serde_json::to_string_pretty(&cfg).context("config")?);
+        return Ok(());
+    }
+    let out = a
+        .out
+        .clone()
+        .ok_or_else(|| UsageError("--out: required".into()))?;
+    let device = device(&a)?;
+    tracing::info!(out = %out.display(), "training orchard");
+    let mut bars = Bars::new();
+    let report = train_orchard(&cfg, &out, &device, &mut bars).map_err(super::learn_error)?;
+    bars.finish();
     if a.json {
         println!(
             "{}",

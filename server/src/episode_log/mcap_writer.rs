@@ -13,12 +13,12 @@ use aviary_sim::math::{DQuat, quat_from_ypr};
 use foxglove::Encode;
 use foxglove::schemas::{
     CameraCalibration, Color, CompressedImage, CubePrimitive, CylinderPrimitive, FrameTransform,
-    LinePrimitive, Point3, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate,
+    Grid, LinePrimitive, Point3, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate,
     SpherePrimitive, Timestamp, Vector3,
 };
 use mcap::records::MessageHeader;
 
-use super::{EpisodeLogError, LoggedFrame};
+use super::{EpisodeLogError, LoggedFrame, MapLayer};
 
 /// The `world` frame (ENU).
 pub const WORLD_FRAME: &str = "world";
@@ -241,6 +241,18 @@ pub fn write_mcap(
     vision: &VisionConfig,
     path: &Path,
 ) -> Result<TopicCounts, EpisodeLogError> {
+    write_mcap_with_layers(record, frames, vision, &[], path)
+}
+
+/// [`write_mcap`] with map layers (e.g. PVN2's visitation distributions) as
+/// `foxglove.Grid` channels, one per layer.
+pub fn write_mcap_with_layers(
+    record: &EpisodeRecord,
+    frames: &[LoggedFrame],
+    vision: &VisionConfig,
+    layers: &[MapLayer],
+    path: &Path,
+) -> Result<TopicCounts, EpisodeLogError> {
     let io = |p: &Path| {
         let p = p.display().to_string();
         move |source| EpisodeLogError::Io { path: p, source }
@@ -251,7 +263,7 @@ pub fn write_mcap(
     );
     let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     let file = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-    let result = write_to(record, frames, vision, BufWriter::new(file));
+    let result = write_to(record, frames, vision, layers, BufWriter::new(file));
     match result {
         Ok((counts, file)) => {
             file.sync_all().map_err(io(&tmp))?;
@@ -269,6 +281,7 @@ fn write_to(
     record: &EpisodeRecord,
     frames: &[LoggedFrame],
     vision: &VisionConfig,
+    layers: &[MapLayer],
     out: BufWriter<std::fs::File>,
 ) -> Result<(TopicCounts, std::fs::File), EpisodeLogError> {
     let opts = mcap::WriteOptions::new()
@@ -290,6 +303,9 @@ fn write_to(
     let instruction = record.summary.instruction.clone();
     if instruction.is_some() {
         log.json_channel("/instruction")?;
+    }
+    for l in layers {
+        log.channel::<Grid>(l.topic)?;
     }
 
     let mut entities: Vec<SceneEntity> = record.objects.iter().filter_map(entity).collect();
@@ -383,6 +399,11 @@ fn write_to(
                     format: "png".into(),
                 },
             )?;
+        }
+    }
+    for l in layers {
+        for (t, values) in &l.frames {
+            log.write(l.topic, *t, &l.grid(values, stamp(*t)))?;
         }
     }
     for a in &record.actions {

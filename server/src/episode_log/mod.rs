@@ -19,17 +19,21 @@
 //! | `/actions` | json | - | each action with its sim time |
 //! | `/instruction` | json | - | `{"text": ...}` once (language tasks) |
 //! | `/summary` | json | - | the episode summary, at the end |
+//! | `/pvn/visitation` | protobuf | `foxglove.Grid` (RGBA) | PVN2 episodes: the predicted trajectory-visitation distribution on the global map, each action step, in `world` |
+//! | `/pvn/goal` | protobuf | `foxglove.Grid` (RGBA) | PVN2 episodes: the predicted goal distribution, likewise |
 //!
 //! Frames: `world` is ENU (x east, y north, z up), `base_link` is the body's FLU frame, and
 //! `camera` is the optical frame Foxglove expects (x right, y down, z forward).
 
 pub mod frames;
+pub mod map_layers;
 pub mod mcap_reader;
 pub mod mcap_writer;
 
 pub use frames::{LoggedFrame, render_frames};
+pub use map_layers::MapLayer;
 pub use mcap_reader::{McapContents, read_mcap};
-pub use mcap_writer::write_mcap;
+pub use mcap_writer::{write_mcap, write_mcap_with_layers};
 
 /// Errors of episode logging.
 #[derive(Debug, thiserror::Error)]

@@ -1,12 +1,13 @@
-//! What each job kind does. Orchard jobs run the orchard learner in the job's directory
-//! (so a restarted job resumes from its checkpoints); rollouts fly expert episodes and keep
-//! each episode's record.
+//! What each job kind does. Orchard and PVN2 jobs run their task's learner in the job's
+//! directory (so a restarted job resumes from its checkpoints; PVN2 in `pvn2_job.rs`);
+//! rollouts fly expert episodes and keep each episode's record.
 
 use std::sync::atomic::Ordering;
 
 use aviary_learners::LearnError;
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Progress;
+use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_proto::events::JobEvent;
 use aviary_proto::jobs::{JobKind, JobSpec, RolloutSpec};
 use aviary_proto::{EpisodeSpec, FieldError, PolicySpec, WorldSpec};
@@ -14,8 +15,9 @@ use aviary_proto::{EpisodeSpec, FieldError, PolicySpec, WorldSpec};
 use aviary_sim::episode::vision::VisionConfig;
 use aviary_sim::render::Renderer;
 
+use super::progress::JobProgress;
 use super::scheduler::JobContext;
-use crate::episode_log::{render_frames, write_mcap};
+use crate::episode_log::{MapLayer, render_frames, write_mcap_with_layers};
 use crate::storage::now;
 
 /// Why a job did not succeed.
@@ -50,6 +52,23 @@ pub fn orchard_config(spec: &JobSpec) -> Result<OrchardTrainConfig, FieldError> 
     cfg.seed = spec.seed;
     if spec.kind == JobKind::OrchardImitation {
         cfg.dagger.learner_steps = 0;
+    }
+    cfg.validate()
+        .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
+    Ok(cfg)
+}
+
+/// The PVN2 configuration of a spec (the job's seed replaces the config's).
+pub fn pvn2_config(spec: &JobSpec) -> Result<Pvn2TrainConfig, FieldError> {
+    let value = serde_json::Value::Object(spec.config.clone());
+    let mut cfg: Pvn2TrainConfig =
+        serde_path_to_error::deserialize(&value).map_err(|e| field_error("config", e))?;
+    cfg.seed = spec.seed;
+    if cfg.data.instructions.is_some() {
+        return Err(FieldError::new(
+            "config.data.instructions",
+            "jobs fly generated instructions (a server reads no client paths); use `aviary train pvn2` for an instruction file",
+        ));
     }
     cfg.validate()
         .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
@@ -105,6 +124,9 @@ pub fn parse_spec(value: &serde_json::Value) -> Result<JobSpec, FieldError> {
         JobKind::OrchardImitation | JobKind::OrchardDagger => {
             orchard_config(&spec)?;
         }
+        JobKind::Pvn2Supervised => {
+            pvn2_config(&spec)?;
+        }
         JobKind::Rollout => {
             if !spec.config.is_empty() {
                 return Err(FieldError::new(
@@ -130,68 +152,7 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     match ctx.job.kind {
         JobKind::OrchardImitation | JobKind::OrchardDagger => run_orchard(ctx),
         JobKind::Rollout => run_rollout(ctx),
-    }
-}
-
-struct JobProgress<'a> {
-    ctx: &'a JobContext,
-    stage: String,
-    total: u64,
-    last_write: f64,
-    batch: u64,
-}
-
-impl Progress for JobProgress<'_> {
-    fn stage(&mut self, name: &str, total: u64) {
-        self.stage = name.to_string();
-        self.total = total.max(1);
-        let _ = self.ctx.hub.store.set_progress(&self.ctx.job.id, name, 0.0);
-        self.ctx.emit(&JobEvent::Stage {
-            stage: name.to_string(),
-            total,
-            time: now(),
-        });
-    }
-    fn update(&mut self, done: u64, message: &str) {
-        let t = now();
-        if t - self.last_write > 0.5 {
-            self.last_write = t;
-            let p = (done as f64 / self.total as f64).clamp(0.0, 1.0);
-            let _ = self
-                .ctx
-                .hub
-                .store
-                .set_progress(&self.ctx.job.id, &self.stage, p);
-            self.ctx.emit(&JobEvent::Progress {
-                stage: self.stage.clone(),
-                done,
-                total: self.total,
-                message: message.to_string(),
-                time: t,
-            });
-        }
-    }
-    fn log(&mut self, line: &str) {
-        tracing::info!(job = %self.ctx.job.id, "{line}");
-        self.ctx.log(line);
-    }
-    fn metric(&mut self, name: &str, step: u64, value: f64) {
-        if name == "train/cross_entropy" {
-            // Reported every 100 steps.
-            self.ctx
-                .hub
-                .train_samples
-                .fetch_add(100 * self.batch, Ordering::Relaxed);
-        }
-        self.ctx.emit(&JobEvent::Metric {
-            name: name.to_string(),
-            step,
-            value,
-            time: now(),
-        });
-    }
-    fn cancelled(&self) -> bool {
-        self.ctx.stop_requested()
+        JobKind::Pvn2Supervised => super::pvn2_job::run(ctx),
     }
 }
 
@@ -199,13 +160,7 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
     let cfg = orchard_config(&ctx.job.spec)?;
     let (device, label) = aviary_learners::device::select(None)?;
     ctx.log(format!("learner device {label}"));
-    let mut progress = JobProgress {
-        ctx,
-        stage: String::new(),
-        total: 1,
-        last_write: 0.0,
-        batch: cfg.student.batch as u64,
-    };
+    let mut progress = JobProgress::new(ctx, cfg.student.batch as u64);
     let report = train_orchard(&cfg, &ctx.dir.join("run"), &device, &mut progress)?;
     let e = &report.eval;
     let mut results = vec![
@@ -270,9 +225,20 @@ fn log_episode(
     vision: &VisionConfig,
     path: &std::path::Path,
 ) -> Result<(), JobError> {
+    log_episode_with_layers(renderer, rec, vision, &[], path)
+}
+
+/// [`log_episode`] with map layers (PVN2's predicted distributions).
+pub(super) fn log_episode_with_layers(
+    renderer: &mut Renderer,
+    rec: &aviary_proto::EpisodeRecord,
+    vision: &VisionConfig,
+    layers: &[MapLayer],
+    path: &std::path::Path,
+) -> Result<(), JobError> {
     let failed = |e: crate::episode_log::EpisodeLogError| JobError::Failed(e.to_string());
     let frames = render_frames(rec, vision, renderer, 1, MAX_LOGGED_FRAMES).map_err(failed)?;
-    write_mcap(rec, &frames, vision, path).map_err(failed)?;
+    write_mcap_with_layers(rec, &frames, vision, layers, path).map_err(failed)?;
     Ok(())
 }
 

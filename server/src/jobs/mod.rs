@@ -2,6 +2,8 @@
 //! what each job kind does.
 
 pub mod kinds;
+pub mod progress;
+pub mod pvn2_job;
 pub mod scheduler;
 
 pub use scheduler::{Hub, Scheduler};

@@ -88,6 +88,25 @@ impl ImageEpisodes {
         })
     }
 
+    /// Already-built episodes (e.g. with tasks loaded from an instruction file), each with
+    /// the scene of its world and seed.
+    pub fn from_episodes(episodes: Vec<Episode>, config: VisionConfig) -> Self {
+        let scenes = episodes
+            .iter()
+            .map(|e| Scene::new(e.task().world(), e.spec().seed, &config.randomisation))
+            .collect();
+        Self {
+            episodes,
+            scenes,
+            config,
+        }
+    }
+
+    /// The episodes, by value (after flying them).
+    pub fn into_episodes(self) -> Vec<Episode> {
+        self.episodes
+    }
+
     /// The episodes.
     pub fn episodes(&self) -> &[Episode] {
         &self.episodes

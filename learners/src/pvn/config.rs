@@ -1,0 +1,290 @@
+//! PVN2's training configuration (`aviary train pvn2 --config FILE.json`, the
+//! `pvn2-supervised` job's `config`): every field has a default, so `{}` is the documented
+//! default run (`examples/jobs/pvn2-supervised.json`).
+
+use std::path::PathBuf;
+
+use aviary_proto::{FieldError, WorldKind};
+use aviary_sim::episode::vision::VisionConfig;
+use serde::{Deserialize, Serialize};
+
+use super::stage1::Stage1Config;
+
+/// Everything a PVN2 training run needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct Pvn2TrainConfig {
+    /// Seed of the whole run (episode seeds, shuffling, initial weights).
+    pub seed: u64,
+    /// The arena family the oracle flies and the evaluation uses (`arena-cage` or
+    /// `arena-large`).
+    pub world: WorldKind,
+    /// Camera and scene randomisation (drif's 128x96 at 84 degrees by default).
+    pub vision: VisionConfig,
+    /// Oracle demonstrations.
+    pub data: OracleDataConfig,
+    /// Stage 1's networks.
+    pub stage1: Stage1Config,
+    /// Stage 1's training.
+    pub stage1_training: Stage1TrainConfig,
+    /// Stage 2's behaviour cloning on the oracle's distributions (PVN2-BC).
+    pub stage2_training: Stage2TrainConfig,
+    /// How the trained policy flies.
+    pub policy: Pvn2PolicyConfig,
+    /// The closed-loop evaluation at the end.
+    pub eval: Pvn2EvalConfig,
+}
+
+impl Default for Pvn2TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            world: WorldKind::ArenaCage,
+            vision: VisionConfig::default(),
+            data: OracleDataConfig::default(),
+            stage1: Stage1Config::default(),
+            stage1_training: Stage1TrainConfig::default(),
+            stage2_training: Stage2TrainConfig::default(),
+            policy: Pvn2PolicyConfig::default(),
+            eval: Pvn2EvalConfig::default(),
+        }
+    }
+}
+
+/// Oracle flights recorded for training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct OracleDataConfig {
+    /// Training flights (generated layouts and 1-2 segment instructions).
+    #[schema(minimum = 1)]
+    pub episodes: usize,
+    /// Held-out flights (other layouts and instructions) for Stage 1's validation loss and
+    /// EMD.
+    pub held_out: usize,
+    /// Flights rendered together and stored as one shard.
+    #[schema(minimum = 1)]
+    pub batch: usize,
+    /// Fly these instructions instead of generated ones: a JSON file in the format
+    /// `aviary instructions` writes (its first `episodes` are flown for training, the next
+    /// `held_out` held out).
+    #[schema(value_type = Option<String>)]
+    pub instructions: Option<PathBuf>,
+    /// Words seen fewer times in the training instructions map to the unknown word.
+    #[schema(minimum = 1)]
+    pub min_word_count: usize,
+}
+
+impl Default for OracleDataConfig {
+    fn default() -> Self {
+        Self {
+            episodes: 1200,
+            held_out: 48,
+            batch: 32,
+            instructions: None,
+            min_word_count: 1,
+        }
+    }
+}
+
+/// Stage 1's training: Adam over whole recorded flights (one flight per step, as drif).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct Stage1TrainConfig {
+    /// Optimizer steps (one flight each).
+    pub steps: usize,
+    /// Adam learning rate.
+    #[schema(exclusive_minimum = 0)]
+    pub learning_rate: f64,
+    /// Steps between resumable checkpoints.
+    #[schema(minimum = 1)]
+    pub checkpoint_every: usize,
+    /// Steps between held-out losses reported as metrics (0: only at the end).
+    pub validate_every: usize,
+}
+
+impl Default for Stage1TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 2400,
+            learning_rate: 1e-3,
+            checkpoint_every: 200,
+            validate_every: 400,
+        }
+    }
+}
+
+/// Stage 2's behaviour cloning: mini-batches of recorded steps, inputs built from the oracle's
+/// visitation labels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct Stage2TrainConfig {
+    /// Optimizer steps.
+    pub steps: usize,
+    /// Steps per mini-batch.
+    #[schema(minimum = 1)]
+    pub batch: usize,
+    /// Adam learning rate.
+    #[schema(exclusive_minimum = 0)]
+    pub learning_rate: f64,
+    /// Which distributions Stage 2 learns from.
+    pub inputs: Stage2Inputs,
+}
+
+impl Default for Stage2TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 1500,
+            batch: 256,
+            learning_rate: 1e-3,
+            inputs: Stage2Inputs::Oracle,
+        }
+    }
+}
+
+/// The visitation distributions Stage 2's behaviour cloning sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stage2Inputs {
+    /// The oracle's labels (drif's PVN2-BC).
+    Oracle,
+    /// Stage 1's predictions on the training flights: Stage 2 learns on the kind of maps it
+    /// will fly on.
+    Predicted,
+}
+
+/// How the trained policy flies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct Pvn2PolicyConfig {
+    /// Stop when P(stop) exceeds this.
+    #[schema(minimum = 0, maximum = 1)]
+    pub stop_threshold: f64,
+}
+
+impl Default for Pvn2PolicyConfig {
+    fn default() -> Self {
+        Self {
+            stop_threshold: 0.5,
+        }
+    }
+}
+
+/// The closed-loop evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct Pvn2EvalConfig {
+    /// Held-out generated episodes flown by the student (and by the oracle and the baseline).
+    pub episodes: usize,
+    /// Episodes rendered and flown together.
+    #[schema(minimum = 1)]
+    pub batch: usize,
+    /// Also fly the carrot oracle (the upper bound) and the average baseline.
+    pub references: bool,
+}
+
+impl Default for Pvn2EvalConfig {
+    fn default() -> Self {
+        Self {
+            episodes: 200,
+            batch: 25,
+            references: true,
+        }
+    }
+}
+
+fn nested(prefix: &str, e: FieldError) -> FieldError {
+    FieldError::new(format!("{prefix}.{}", e.field), e.problem)
+}
+
+impl Pvn2TrainConfig {
+    /// Checks the configuration, naming the first bad field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if self.world == WorldKind::Orchard {
+            return Err(FieldError::new(
+                "world",
+                "PVN2 flies instructions: arena-cage or arena-large",
+            ));
+        }
+        self.stage1.validate().map_err(|e| nested("stage1", e))?;
+        if self.data.episodes == 0 {
+            return Err(FieldError::new("data.episodes", "must be at least 1"));
+        }
+        if self.data.batch == 0 {
+            return Err(FieldError::new("data.batch", "must be at least 1"));
+        }
+        if self.data.min_word_count == 0 {
+            return Err(FieldError::new("data.min_word_count", "must be at least 1"));
+        }
+        let t = &self.stage1_training;
+        if !(t.learning_rate.is_finite() && t.learning_rate > 0.0) {
+            return Err(FieldError::new(
+                "stage1_training.learning_rate",
+                "must be positive",
+            ));
+        }
+        if t.checkpoint_every == 0 {
+            return Err(FieldError::new(
+                "stage1_training.checkpoint_every",
+                "must be at least 1",
+            ));
+        }
+        let s = &self.stage2_training;
+        if !(s.learning_rate.is_finite() && s.learning_rate > 0.0) {
+            return Err(FieldError::new(
+                "stage2_training.learning_rate",
+                "must be positive",
+            ));
+        }
+        if s.batch == 0 {
+            return Err(FieldError::new(
+                "stage2_training.batch",
+                "must be at least 1",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.policy.stop_threshold) {
+            return Err(FieldError::new(
+                "policy.stop_threshold",
+                "must be between 0 and 1",
+            ));
+        }
+        if self.eval.batch == 0 {
+            return Err(FieldError::new("eval.batch", "must be at least 1"));
+        }
+        let v = &self.vision.intrinsics;
+        let d = super::feature_net::FeatureNet::DOWNSCALE as u32;
+        if !v.width.is_multiple_of(d) || !v.height.is_multiple_of(d) {
+            return Err(FieldError::new(
+                "vision.intrinsics.width",
+                format!("image width and height must be multiples of {d}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn the_default_is_valid_and_errors_name_the_field() {
+        Pvn2TrainConfig::default().validate().unwrap();
+        let mut c = Pvn2TrainConfig::default();
+        c.stage1.lingunet.size = 32;
+        assert_eq!(c.validate().unwrap_err().field, "stage1.lingunet.size");
+        let c = Pvn2TrainConfig {
+            world: WorldKind::Orchard,
+            ..Default::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "world");
+        let c: Pvn2TrainConfig = serde_json::from_str("{}").unwrap();
+        assert_eq!(c, Pvn2TrainConfig::default());
+    }
+}

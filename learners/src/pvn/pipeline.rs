@@ -1,0 +1,886 @@
+//! `aviary train pvn2`: a whole PVN2 run in resumable stages under one output directory
+//! (the shared machinery of [`crate::pipeline`]).
+//!
+//! ```text
+//! <out>/
+//!   config.json                  the run's configuration (a rerun must pass the same one)
+//!   data/train-NNNN.safetensors  oracle flights, one shard per rendered batch (oracle_data.rs)
+//!   data/held-out-NNNN...        held-out flights (other layouts and instructions)
+//!   vocabulary.json              the training instructions' words, by id
+//!   stage1/step-N/               resumable Stage 1 checkpoints (vocabulary in the metadata)
+//!   stage2/                      the behaviour-cloned control network
+//!   baseline.json                the instruction-blind average baseline's action sequence
+//!   report.json, report.md       Stage 1 quality and the closed-loop evaluation
+//! ```
+
+use std::path::Path;
+use std::time::Instant;
+
+use aviary_sim::episode::Episode;
+use aviary_sim::episode::Task;
+use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes};
+use aviary_sim::instructions::InstructionSet;
+use aviary_sim::quadrotor::QuadrotorParams;
+use aviary_sim::render::Renderer;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::checkpoint::{self, Architecture, CheckpointConfig};
+use crate::orchard::tensors::to_vec;
+use crate::pipeline::{Progress, RunDir, StepCheckpoints, check_cancelled, write_atomic};
+
+use super::baseline::AverageBaseline;
+use super::config::{Pvn2TrainConfig, Stage2Inputs};
+use super::control::{ControlInput, ControlNet, bc_loss, bc_targets};
+use super::eval::{EvalReport, EvalSet, OraclePolicy, evaluate};
+use super::oracle_data::{
+    OracleEpisode, decode_shard, encode_shard, oracle_specs, record_oracle, record_oracle_episodes,
+};
+use super::policy::{MapSource, Pvn2Networks, Pvn2Policy, VisitationTrace};
+use super::stage1::{
+    EpisodeGeometry, Stage1, Stage1Config, Stage1Example, Stage1Trainer, held_out_loss, load_stage1,
+};
+use super::text::Vocabulary;
+use super::visitation::visitation_emd_m;
+
+/// First seed of the evaluation episodes: the same for every run (so runs compare), far from
+/// the training seeds (`seed * 1e6 + i`) and the held-out ones (`seed * 1e6 + 5e5 + i`).
+pub const EVAL_SEED_BASE: u64 = 1 << 40;
+
+/// Quantile points per distribution in Stage 1's EMD.
+const EMD_POINTS: usize = 32;
+
+/// Stage 1 on the held-out flights.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stage1Quality {
+    /// Optimizer steps taken.
+    pub steps: u64,
+    /// Held-out frames.
+    pub frames: usize,
+    /// Trajectory plus goal soft cross-entropy, nats per frame.
+    pub held_out_loss_nats: f64,
+    /// The same for the uniform distribution (`2 ln(cells + 1)`): the loss of knowing nothing.
+    pub uniform_loss_nats: f64,
+    /// Mean EMD between the predicted and the true trajectory distribution (over the map),
+    /// metres.
+    pub trajectory_emd_m: f64,
+    /// Mean EMD between the predicted and the true goal distribution, metres.
+    pub goal_emd_m: f64,
+}
+
+/// Stage 2's behaviour cloning.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stage2Quality {
+    /// Optimizer steps.
+    pub steps: u64,
+    /// Recorded steps it learned from.
+    pub samples: usize,
+    /// BC loss on the held-out flights before training.
+    pub held_out_loss_before: f64,
+    /// BC loss on the held-out flights after training.
+    pub held_out_loss: f64,
+}
+
+/// What a finished run reports (`<out>/report.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Pvn2Report {
+    /// Oracle training flights.
+    pub train_episodes: usize,
+    /// Of those, the ones where the oracle stopped at the goal.
+    pub oracle_train_successes: usize,
+    /// Held-out flights.
+    pub held_out_episodes: usize,
+    /// Words in the vocabulary (the unknown word included).
+    pub vocabulary: usize,
+    /// Stage 1 on the held-out flights.
+    pub stage1: Stage1Quality,
+    /// Stage 2's behaviour cloning.
+    pub stage2: Stage2Quality,
+    /// The trained policy in closed loop on held-out generated instructions.
+    pub eval: EvalReport,
+    /// The carrot oracle on the same episodes (the upper bound).
+    pub oracle: Option<EvalReport>,
+    /// The instruction-blind average baseline on the same episodes.
+    pub baseline: Option<EvalReport>,
+    /// Wall time of this invocation, seconds (a resumed run counts only its own part).
+    pub seconds: f64,
+}
+
+impl Pvn2Report {
+    /// `report.md`.
+    pub fn markdown(&self) -> String {
+        let s = &self.stage1;
+        let mut out = format!(
+            "# PVN2 run\n\n{} oracle training flights ({} reached the goal), {} held out, {} words.\n\n\
+             Stage 1 after {} steps on {} held-out frames: loss {:.3} nats (uniform {:.3}), \
+             trajectory EMD {:.3} m, goal EMD {:.3} m.\n\n\
+             Stage 2 (PVN2-BC, {} steps on {} samples): held-out loss {:.3} -> {:.3}.\n\n",
+            self.train_episodes,
+            self.oracle_train_successes,
+            self.held_out_episodes,
+            self.vocabulary,
+            s.steps,
+            s.frames,
+            s.held_out_loss_nats,
+            s.uniform_loss_nats,
+            s.trajectory_emd_m,
+            s.goal_emd_m,
+            self.stage2.steps,
+            self.stage2.samples,
+            self.stage2.held_out_loss_before,
+            self.stage2.held_out_loss,
+        );
+        for r in [
+            Some(&self.eval),
+            self.oracle.as_ref(),
+            self.baseline.as_ref(),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            out.push_str(&r.markdown());
+            out.push('\n');
+        }
+        out
+    }
+}
+
+fn data_err(path: &Path, e: impl std::fmt::Display) -> LearnError {
+    LearnError::Data {
+        path: path.display().to_string(),
+        problem: e.to_string(),
+    }
+}
+
+/// The evaluation episodes of a run: `n` generated held-out instructions.
+pub fn eval_set(cfg: &Pvn2TrainConfig, n: usize) -> EvalSet {
+    EvalSet::Generated {
+        world: cfg.world,
+        first_seed: EVAL_SEED_BASE,
+        episodes: n,
+    }
+}
+
+/// Which of the two recorded splits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Split {
+    Train,
+    HeldOut,
+}
+
+impl Split {
+    fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::HeldOut => "held-out",
+        }
+    }
+}
+
+/// Records (or reads back) one split of oracle flights, one shard per batch.
+fn oracle_split(
+    run: &RunDir,
+    cfg: &Pvn2TrainConfig,
+    file: Option<&InstructionSet>,
+    split: Split,
+    renderer: &mut Renderer,
+    progress: &mut dyn Progress,
+) -> Result<Vec<OracleEpisode>, LearnError> {
+    let (n, base, offset) = match split {
+        Split::Train => (cfg.data.episodes, cfg.seed.wrapping_mul(1_000_000), 0),
+        Split::HeldOut => (
+            cfg.data.held_out,
+            cfg.seed.wrapping_mul(1_000_000) + 500_000,
+            cfg.data.episodes,
+        ),
+    };
+    let dir = run.path("data");
+    std::fs::create_dir_all(&dir).map_err(|e| data_err(&dir, e))?;
+    let (w, h) = (
+        cfg.vision.intrinsics.width as usize,
+        cfg.vision.intrinsics.height as usize,
+    );
+    let batch = cfg.data.batch;
+    let mut out = Vec::with_capacity(n);
+    for b in 0..n.div_ceil(batch) {
+        let path = dir.join(format!("{}-{b:04}.safetensors", split.name()));
+        let range = b * batch..((b + 1) * batch).min(n);
+        if path.exists() {
+            let bytes = std::fs::read(&path).map_err(|e| data_err(&path, e))?;
+            out.extend(decode_shard(&bytes).map_err(|e| data_err(&path, e))?);
+            continue;
+        }
+        check_cancelled(progress)?;
+        let episodes = match file {
+            None => record_oracle(
+                renderer,
+                &oracle_specs(cfg.world, base + range.start as u64, range.len()),
+                &cfg.vision,
+            )?,
+            Some(set) => {
+                let eps = file_episodes(set, offset + range.start..offset + range.end)?;
+                let segments: Vec<usize> = eps.iter().map(|(_, k)| *k).collect();
+                let eps = ImageEpisodes::from_episodes(
+                    eps.into_iter().map(|(e, _)| e).collect(),
+                    cfg.vision.clone(),
+                );
+                let mut recorded = record_oracle_episodes(renderer, eps)?;
+                for (r, k) in recorded.iter_mut().zip(segments) {
+                    r.segments = k;
+                }
+                recorded
+            }
+        };
+        let bytes = encode_shard(&episodes, w, h).map_err(|e| data_err(&path, e))?;
+        write_atomic(&path, &bytes)?;
+        out.extend(episodes);
+        progress.update(
+            out.len() as u64,
+            &format!("{} {} flights", out.len(), split.name()),
+        );
+    }
+    Ok(out)
+}
+
+/// Episodes `range` of an instruction file, with their segment counts.
+fn file_episodes(
+    set: &InstructionSet,
+    range: std::ops::Range<usize>,
+) -> Result<Vec<(Episode, usize)>, LearnError> {
+    let sim = |e: aviary_sim::SimError| LearnError::Sim(e.to_string());
+    set.instructions
+        .get(range.clone())
+        .ok_or_else(|| {
+            LearnError::Invalid(aviary_proto::FieldError::new(
+                "data.instructions",
+                format!(
+                    "the file has {} instructions; data.episodes + data.held_out needs {}",
+                    set.instructions.len(),
+                    range.end
+                ),
+            ))
+        })?
+        .iter()
+        .zip(range)
+        .map(|(r, i)| {
+            let spec = aviary_proto::EpisodeSpec::new(
+                aviary_proto::WorldSpec::preset(r.world),
+                i as u64,
+                aviary_proto::PolicySpec::Expert,
+            );
+            let task = Task::arena(r.arena().map_err(sim)?, r.instruction());
+            let ep = Episode::with_task(&spec, task, QuadrotorParams::default()).map_err(sim)?;
+            Ok((ep, r.segments.len().max(1)))
+        })
+        .collect()
+}
+
+/// A deterministic visiting order of `n` flights for epoch `epoch`.
+fn epoch_order(seed: u64, epoch: u64, n: usize) -> Vec<usize> {
+    let mix = |mut z: u64| {
+        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    };
+    let mut idx: Vec<usize> = (0..n).collect();
+    idx.sort_by_key(|&i| mix(seed ^ mix(epoch ^ mix(i as u64))));
+    idx
+}
+
+/// Stage 1's quality on held-out examples.
+pub fn stage1_quality(
+    model: &Stage1,
+    cfg: &Stage1Config,
+    examples: &[Stage1Example],
+    steps: u64,
+) -> Result<Stage1Quality, LearnError> {
+    let loss = held_out_loss(model, cfg, examples)?;
+    let (mut frames, mut t_emd, mut g_emd, mut nt, mut ng) = (0, 0.0, 0.0, 0, 0);
+    let k = cfg.ego_cells * cfg.ego_cells;
+    for ex in examples {
+        let out = model.forward(
+            cfg,
+            ex.frames.clone(),
+            &ex.geometry,
+            ex.start_pose,
+            &ex.words,
+        );
+        let pt = to_vec(softmax(out.trajectory, 1))?;
+        let pg = to_vec(softmax(out.goal, 1))?;
+        let lt = to_vec(ex.trajectory.clone())?;
+        let lg = to_vec(ex.goal.clone())?;
+        for (i, step) in ex.geometry.steps.iter().enumerate() {
+            let row = |v: &[f32]| v[i * (k + 1)..i * (k + 1) + k].to_vec();
+            if let Some(d) = visitation_emd_m(&step.ego, &row(&pt), &row(&lt), EMD_POINTS) {
+                t_emd += d;
+                nt += 1;
+            }
+            if let Some(d) = visitation_emd_m(&step.ego, &row(&pg), &row(&lg), EMD_POINTS) {
+                g_emd += d;
+                ng += 1;
+            }
+            frames += 1;
+        }
+    }
+    Ok(Stage1Quality {
+        steps,
+        frames,
+        held_out_loss_nats: loss,
+        uniform_loss_nats: 2.0 * ((k + 1) as f64).ln(),
+        trajectory_emd_m: t_emd / nt.max(1) as f64,
+        goal_emd_m: g_emd / ng.max(1) as f64,
+    })
+}
+
+/// Stage 2's inputs and targets for recorded flights, from the oracle's visitation labels:
+/// `(visitation, structure, outside, actions)` rows of 512, 512 and 2 values and 3 targets.
+struct ControlRows {
+    visitation: Vec<f32>,
+    structure: Vec<f32>,
+    outside: Vec<f32>,
+    actions: Vec<[f32; 3]>,
+}
+
+impl ControlRows {
+    fn new(
+        cfg: &Stage1Config,
+        eps: &[OracleEpisode],
+        vision: &aviary_sim::episode::vision::VisionConfig,
+    ) -> Result<Self, LearnError> {
+        let device = Device::flex();
+        let mut rows = Self {
+            visitation: vec![],
+            structure: vec![],
+            outside: vec![],
+            actions: vec![],
+        };
+        for ep in eps {
+            if ep.steps.is_empty() {
+                continue;
+            }
+            let geo = EpisodeGeometry::new(cfg, ep, vision);
+            let (t, g) = geo.labels(ep, &device);
+            let (c, i) = geo.ego_structure(&device);
+            let x = ControlInput::from_distributions(t, g, c, i, cfg.ego_cells);
+            rows.visitation.extend(to_vec(x.visitation)?);
+            rows.structure.extend(to_vec(x.structure)?);
+            rows.outside.extend(to_vec(x.outside)?);
+            rows.actions.extend(ep.steps.iter().map(|s| s.action));
+        }
+        Ok(rows)
+    }
+
+    /// Rows from Stage 1's predictions on the flights instead of the labels.
+    fn predicted(
+        model: &Stage1,
+        cfg: &Stage1Config,
+        eps: &[OracleEpisode],
+        vocab: &Vocabulary,
+        vision: &aviary_sim::episode::vision::VisionConfig,
+    ) -> Result<Self, LearnError> {
+        let device = Device::flex();
+        let mut rows = Self {
+            visitation: vec![],
+            structure: vec![],
+            outside: vec![],
+            actions: vec![],
+        };
+        for ep in eps {
+            if ep.steps.is_empty() {
+                continue;
+            }
+            let ex = Stage1Example::new(cfg, ep, vocab, vision, &device);
+            let logits = model.forward(cfg, ex.frames, &ex.geometry, ex.start_pose, &ex.words);
+            let (c, i) = ex.geometry.ego_structure(&device);
+            let x = ControlInput::from_stage1(&logits, c, i, cfg.ego_cells);
+            rows.visitation.extend(to_vec(x.visitation)?);
+            rows.structure.extend(to_vec(x.structure)?);
+            rows.outside.extend(to_vec(x.outside)?);
+            rows.actions.extend(ep.steps.iter().map(|s| s.action));
+        }
+        Ok(rows)
+    }
+
+    fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    fn batch(&self, idx: &[usize], device: &Device) -> (ControlInput, Tensor<2>) {
+        use super::control::CROP;
+        let m = 2 * CROP * CROP;
+        let pick = |v: &[f32], w: usize| -> Vec<f32> {
+            idx.iter()
+                .flat_map(|&i| v[i * w..(i + 1) * w].iter().copied())
+                .collect()
+        };
+        let b = idx.len();
+        let t4 = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [b, 2, CROP, CROP]), device);
+        let x = ControlInput {
+            visitation: t4(pick(&self.visitation, m)),
+            structure: t4(pick(&self.structure, m)),
+            outside: Tensor::from_data(TensorData::new(pick(&self.outside, 2), [b, 2]), device),
+        };
+        let actions: Vec<[f32; 3]> = idx.iter().map(|&i| self.actions[i]).collect();
+        (x, bc_targets(&actions, device))
+    }
+
+    fn loss(&self, net: &ControlNet, device: &Device) -> Result<f64, LearnError> {
+        if self.len() == 0 {
+            return Ok(f64::NAN);
+        }
+        let idx: Vec<usize> = (0..self.len()).collect();
+        let (x, y) = self.batch(&idx, device);
+        Ok(f64::from(
+            to_vec(bc_loss(&net.forward(&x), y))?
+                .first()
+                .copied()
+                .unwrap_or(f32::NAN),
+        ))
+    }
+}
+
+/// Loads the control network of checkpoint `dir`.
+pub fn load_control(dir: &Path, device: &Device) -> Result<ControlNet, LearnError> {
+    let ck = checkpoint::load_config(dir)?;
+    if ck.model != Architecture::Pvn2Control {
+        return Err(LearnError::Checkpoint {
+            path: dir.display().to_string(),
+            problem: "is not a PVN2 control-network checkpoint".into(),
+        });
+    }
+    checkpoint::load_weights(dir, ControlNet::new(device), false)
+}
+
+/// The configuration a run in `out` was started with.
+pub fn read_config(out: &Path) -> Result<Pvn2TrainConfig, LearnError> {
+    RunDir::existing(out)?.read_config()
+}
+
+/// The trained networks of run `out` (its newest Stage 1 and its Stage 2).
+pub fn load_networks(
+    out: &Path,
+    device: &Device,
+) -> Result<(Pvn2TrainConfig, Pvn2Networks), LearnError> {
+    let cfg = read_config(out)?;
+    let latest = StepCheckpoints::new(&out.join("stage1"))
+        .latest()
+        .ok_or_else(|| LearnError::Checkpoint {
+            path: out.join("stage1").display().to_string(),
+            problem: "has no Stage 1 checkpoint (train first)".into(),
+        })?;
+    let (s1cfg, stage1, vocab, _) = load_stage1(&latest, device)?;
+    let control = load_control(&out.join("stage2"), device)?;
+    Ok((
+        cfg,
+        Pvn2Networks {
+            cfg: s1cfg,
+            stage1,
+            control,
+            vocab,
+        },
+    ))
+}
+
+/// The average baseline of run `out`.
+pub fn load_baseline(out: &Path) -> Result<AverageBaseline, LearnError> {
+    let p = out.join("baseline.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| data_err(&p, e))?;
+    serde_json::from_str(&text).map_err(|e| data_err(&p, e))
+}
+
+/// Which policy an evaluation flies.
+#[derive(Debug, Clone, Copy)]
+pub enum Pvn2EvalPolicy<'a> {
+    /// The trained PVN2.
+    Student(&'a Pvn2Networks),
+    /// The carrot oracle (upper bound).
+    Oracle,
+    /// The trained Stage 2 flying on ground-truth visitation maps (Stage 2's upper bound).
+    GroundTruthMaps(&'a Pvn2Networks),
+    /// The instruction-blind average baseline.
+    Baseline(&'a AverageBaseline),
+}
+
+impl Pvn2EvalPolicy<'_> {
+    /// The policy's name in reports.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Pvn2EvalPolicy::Student(_) => "student",
+            Pvn2EvalPolicy::Oracle => "oracle",
+            Pvn2EvalPolicy::GroundTruthMaps(_) => "ground-truth-maps",
+            Pvn2EvalPolicy::Baseline(_) => "baseline",
+        }
+    }
+}
+
+/// Flies `set` with `policy`; `progress` hears episodes done.
+pub fn evaluate_policy(
+    cfg: &Pvn2TrainConfig,
+    renderer: &mut Renderer,
+    set: &EvalSet,
+    policy: Pvn2EvalPolicy<'_>,
+    device: &Device,
+    progress: &mut dyn FnMut(usize),
+) -> Result<EvalReport, LearnError> {
+    type Boxed = Box<dyn BatchImagePolicy>;
+    let mut make = |n: usize| -> Result<Boxed, LearnError> {
+        Ok(match policy {
+            Pvn2EvalPolicy::Student(nets) => Box::new(Pvn2Policy::new(
+                nets.clone(),
+                cfg.vision.clone(),
+                cfg.policy.stop_threshold,
+                device.clone(),
+                n,
+                false,
+            )),
+            Pvn2EvalPolicy::GroundTruthMaps(nets) => Box::new(
+                Pvn2Policy::new(
+                    nets.clone(),
+                    cfg.vision.clone(),
+                    cfg.policy.stop_threshold,
+                    device.clone(),
+                    n,
+                    false,
+                )
+                .with_source(MapSource::GroundTruth),
+            ),
+            Pvn2EvalPolicy::Oracle => Box::new(OraclePolicy::new(n)),
+            Pvn2EvalPolicy::Baseline(b) => Box::new(b.clone()),
+        })
+    };
+    evaluate(
+        renderer,
+        set,
+        &cfg.vision,
+        cfg.eval.batch,
+        policy.label(),
+        &mut make,
+        progress,
+    )
+}
+
+/// Flies the trained PVN2 on the first `n` evaluation episodes, recording its predicted
+/// distributions: each episode's record (what jobs log) and its visitation trace.
+pub fn record_student_episodes(
+    cfg: &Pvn2TrainConfig,
+    nets: &Pvn2Networks,
+    n: usize,
+    device: &Device,
+) -> Result<Vec<(aviary_proto::EpisodeRecord, VisitationTrace)>, LearnError> {
+    let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+    let cases = eval_set(cfg, n).cases(0..n)?;
+    let episodes: Vec<Episode> = cases.into_iter().map(|c| c.episode).collect();
+    let mut policy = Pvn2Policy::new(
+        nets.clone(),
+        cfg.vision.clone(),
+        cfg.policy.stop_threshold,
+        device.clone(),
+        episodes.len(),
+        true,
+    );
+    let flown = super::eval::fly(&mut renderer, episodes, &cfg.vision, &mut policy)?;
+    Ok(flown
+        .iter()
+        .zip(policy.traces())
+        .filter_map(|(e, t)| Some((e.record(), t?)))
+        .collect())
+}
+
+/// Runs (or resumes) a whole PVN2 training run into `out`.
+pub fn train_pvn2(
+    cfg: &Pvn2TrainConfig,
+    out: &Path,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<Pvn2Report, LearnError> {
+    cfg.validate()?;
+    let t0 = Instant::now();
+    let run = RunDir::open(out, cfg)?;
+    let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+    let file = match &cfg.data.instructions {
+        Some(p) => Some(InstructionSet::load(p).map_err(|e| {
+            LearnError::Invalid(aviary_proto::FieldError::new(
+                "data.instructions",
+                e.to_string(),
+            ))
+        })?),
+        None => None,
+    };
+
+    // 1. Oracle flights.
+    progress.stage(
+        "oracle flights",
+        (cfg.data.episodes + cfg.data.held_out) as u64,
+    );
+    let train = oracle_split(
+        &run,
+        cfg,
+        file.as_ref(),
+        Split::Train,
+        &mut renderer,
+        progress,
+    )?;
+    let held = oracle_split(
+        &run,
+        cfg,
+        file.as_ref(),
+        Split::HeldOut,
+        &mut renderer,
+        progress,
+    )?;
+    let oracle_train_successes = train.iter().filter(|e| e.success).count();
+    progress.log(&format!(
+        "oracle: {oracle_train_successes}/{} training flights stopped at the goal, {} steps; {} held out",
+        train.len(),
+        train.iter().map(|e| e.steps.len()).sum::<usize>(),
+        held.len()
+    ));
+    let train: Vec<OracleEpisode> = train.into_iter().filter(|e| !e.steps.is_empty()).collect();
+
+    // 2. Vocabulary and the average baseline (cheap, deterministic from the data).
+    let vocab = Vocabulary::build(
+        train.iter().map(|e| e.instruction.as_str()),
+        cfg.data.min_word_count,
+    );
+    let vocab_json = serde_json::to_string_pretty(&vocab.words).map_err(|e| data_err(out, e))?;
+    write_atomic(&run.path("vocabulary.json"), vocab_json.as_bytes())?;
+    let baseline = AverageBaseline::fit(&train);
+    let baseline_json = serde_json::to_string_pretty(&baseline).map_err(|e| data_err(out, e))?;
+    write_atomic(&run.path("baseline.json"), baseline_json.as_bytes())?;
+
+    // 3. Stage 1, resumable step by step.
+    let plain = device.clone();
+    let ad = device.clone().autodiff();
+    let held_examples: Vec<Stage1Example> = held
+        .iter()
+        .filter(|e| !e.steps.is_empty())
+        .map(|e| Stage1Example::new(&cfg.stage1, e, &vocab, &cfg.vision, &plain))
+        .collect();
+    let checkpoints = StepCheckpoints::new(&run.path("stage1"));
+    let mut trainer = match checkpoints.latest() {
+        Some(dir) => {
+            let t = Stage1Trainer::resume(&dir, &cfg.stage1, vocab.len(), cfg.seed, device)?;
+            progress.log(&format!("resuming Stage 1 at step {}", t.step));
+            t
+        }
+        None => Stage1Trainer::new(&cfg.stage1, vocab.len(), cfg.seed, device),
+    };
+    let total = cfg.stage1_training.steps as u64;
+    let save = |t: &Stage1Trainer, q: Option<&Stage1Quality>| {
+        checkpoints.save(t.step, |dir| {
+            t.save(dir, &vocab, serde_json::json!({"quality": q}))
+        })
+    };
+    if trainer.step < total && !train.is_empty() {
+        progress.stage("stage 1", total);
+        let mut order = Vec::new();
+        let mut window = Vec::new();
+        while trainer.step < total {
+            if progress.cancelled() {
+                save(&trainer, None)?;
+                return Err(LearnError::Cancelled);
+            }
+            let n = train.len();
+            let (epoch, i) = (trainer.step / n as u64, (trainer.step % n as u64) as usize);
+            if i == 0 || order.len() != n {
+                order = epoch_order(cfg.seed, epoch, n);
+            }
+            let ex = Stage1Example::new(&cfg.stage1, &train[order[i]], &vocab, &cfg.vision, &ad);
+            let loss = trainer.train_step(&ex, cfg.stage1_training.learning_rate)?;
+            window.push(f64::from(loss));
+            if trainer.step.is_multiple_of(20) || trainer.step == total {
+                let mean = window.iter().sum::<f64>() / window.len().max(1) as f64;
+                window.clear();
+                progress.update(trainer.step, &format!("loss {mean:.3} nats"));
+                progress.metric("stage1/loss_nats", trainer.step, mean);
+            }
+            let v = cfg.stage1_training.validate_every as u64;
+            if v > 0 && trainer.step.is_multiple_of(v) && trainer.step < total {
+                let l = held_out_loss(&trainer.inference(), &cfg.stage1, &held_examples)?;
+                progress.metric("stage1/held_out_loss_nats", trainer.step, l);
+            }
+            if trainer
+                .step
+                .is_multiple_of(cfg.stage1_training.checkpoint_every as u64)
+                && trainer.step < total
+            {
+                save(&trainer, None)?;
+            }
+        }
+    }
+    let stage1 = trainer.inference();
+    let latest_quality = checkpoints
+        .latest()
+        .and_then(|d| checkpoint::load_config(&d).ok())
+        .filter(|c| c.step == trainer.step)
+        .and_then(|c| {
+            serde_json::from_value::<Stage1Quality>(c.metadata.get("quality")?.clone()).ok()
+        });
+    let quality = match latest_quality {
+        Some(q) => q,
+        None => {
+            let q = stage1_quality(&stage1, &cfg.stage1, &held_examples, trainer.step)?;
+            save(&trainer, Some(&q))?;
+            q
+        }
+    };
+    progress.log(&format!(
+        "stage 1: held-out loss {:.3} nats (uniform {:.3}), trajectory EMD {:.3} m, goal EMD {:.3} m",
+        quality.held_out_loss_nats, quality.uniform_loss_nats, quality.trajectory_emd_m, quality.goal_emd_m
+    ));
+    progress.metric(
+        "stage1/held_out_loss_nats",
+        trainer.step,
+        quality.held_out_loss_nats,
+    );
+    progress.metric(
+        "stage1/trajectory_emd_m",
+        trainer.step,
+        quality.trajectory_emd_m,
+    );
+    progress.metric("stage1/goal_emd_m", trainer.step, quality.goal_emd_m);
+    drop(held_examples);
+
+    // 4. Stage 2 by behaviour cloning on the oracle's distributions.
+    let s2 = &cfg.stage2_training;
+    let (control, stage2) = run.stage(
+        "stage2",
+        s2.steps as u64,
+        progress,
+        |dir| {
+            let ck = checkpoint::load_config(dir)?;
+            let q = ck
+                .metadata
+                .get("quality")
+                .and_then(|v| serde_json::from_value(v.clone()).ok())
+                .unwrap_or_default();
+            Ok((load_control(dir, &plain)?, q))
+        },
+        |dir, progress| {
+            let (rows, held_rows) = match s2.inputs {
+                Stage2Inputs::Oracle => (
+                    ControlRows::new(&cfg.stage1, &train, &cfg.vision)?,
+                    ControlRows::new(&cfg.stage1, &held, &cfg.vision)?,
+                ),
+                Stage2Inputs::Predicted => (
+                    ControlRows::predicted(&stage1, &cfg.stage1, &train, &vocab, &cfg.vision)?,
+                    ControlRows::predicted(&stage1, &cfg.stage1, &held, &vocab, &cfg.vision)?,
+                ),
+            };
+            ad.seed(cfg.seed ^ 0xc0a7);
+            let mut net = ControlNet::new(&ad);
+            let before = held_rows.loss(&net.valid(), &plain)?;
+            let mut optim: ModuleOptimizer = AdamConfig::new().init();
+            let mut rng = cfg.seed ^ 0x5eed_c0a7;
+            for step in 1..=s2.steps {
+                check_cancelled(progress)?;
+                let idx: Vec<usize> = (0..s2.batch.min(rows.len()))
+                    .map(|_| {
+                        rng ^= rng << 13;
+                        rng ^= rng >> 7;
+                        rng ^= rng << 17;
+                        (rng % rows.len().max(1) as u64) as usize
+                    })
+                    .collect();
+                if idx.is_empty() {
+                    break;
+                }
+                let (x, y) = rows.batch(&idx, &ad);
+                let loss = bc_loss(&net.forward(&x), y);
+                if step % 50 == 0 || step == s2.steps {
+                    let l = f64::from(to_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN));
+                    progress.update(step as u64, &format!("BC loss {l:.3}"));
+                    progress.metric("stage2/bc_loss", step as u64, l);
+                }
+                let grads = GradientsParams::from_grads(loss.backward(), &net);
+                net = optim.step(s2.learning_rate, net, grads);
+            }
+            let net = net.valid();
+            let q = Stage2Quality {
+                steps: s2.steps as u64,
+                samples: rows.len(),
+                held_out_loss_before: before,
+                held_out_loss: held_rows.loss(&net, &plain)?,
+            };
+            let mut ck = CheckpointConfig::new(Architecture::Pvn2Control, q.steps);
+            ck.metadata = serde_json::json!({ "quality": q });
+            checkpoint::save(dir, &ck, &net, None)?;
+            progress.log(&format!(
+                "stage 2: held-out BC loss {:.3} -> {:.3} on {} samples",
+                q.held_out_loss_before, q.held_out_loss, q.samples
+            ));
+            Ok((net, q))
+        },
+    )?;
+
+    // 5. Closed-loop evaluation.
+    let nets = Pvn2Networks {
+        cfg: cfg.stage1.clone(),
+        stage1,
+        control,
+        vocab: vocab.clone(),
+    };
+    let set = eval_set(cfg, cfg.eval.episodes);
+    let refs = if cfg.eval.references { 3 } else { 1 };
+    progress.stage("evaluation", (refs * set.len()) as u64);
+    let mut done = 0u64;
+    let mut fly = |policy: Pvn2EvalPolicy<'_>, progress: &mut dyn Progress| {
+        check_cancelled(progress)?;
+        let base = done;
+        let r = evaluate_policy(cfg, &mut renderer, &set, policy, &plain, &mut |k| {
+            progress.update(base + k as u64, policy.label());
+        })?;
+        done += set.len() as u64;
+        progress.log(&format!(
+            "{}: success {:.1}% on {} episodes, EMD {:.3} m",
+            r.policy,
+            100.0 * r.all.success_rate,
+            r.all.episodes,
+            r.all.emd_m
+        ));
+        Ok::<_, LearnError>(r)
+    };
+    let eval = fly(Pvn2EvalPolicy::Student(&nets), progress)?;
+    let (oracle, baseline_report) = if cfg.eval.references {
+        (
+            Some(fly(Pvn2EvalPolicy::Oracle, progress)?),
+            Some(fly(Pvn2EvalPolicy::Baseline(&baseline), progress)?),
+        )
+    } else {
+        (None, None)
+    };
+    let report = Pvn2Report {
+        train_episodes: train.len(),
+        oracle_train_successes,
+        held_out_episodes: held.len(),
+        vocabulary: vocab.len(),
+        stage1: quality,
+        stage2,
+        eval,
+        oracle,
+        baseline: baseline_report,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    run.write_report(&report, &report.markdown())?;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_epoch_visits_every_flight_once_in_a_seeded_order() {
+        let a = epoch_order(3, 0, 50);
+        let mut sorted = a.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
+        assert_eq!(a, epoch_order(3, 0, 50));
+        assert_ne!(a, epoch_order(3, 1, 50));
+    }
+}

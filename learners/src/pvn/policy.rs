@@ -1,0 +1,314 @@
+//! PVN2 flying in closed loop: each rendered frame goes through the feature net, is projected
+//! onto the flight's global map and integrated, LingUNet predicts the visitation distributions
+//! under the instruction, and Stage 2 turns them into a velocity command. Batches of episodes
+//! fly together (one feature-net, LingUNet and control-net call per step for all of them); each
+//! episode keeps its own map between steps. Optionally records every step's predicted
+//! distributions on the global map, for episode logs.
+
+use aviary_proto::{Action, VelocityCommand};
+use aviary_sim::episode::vision::{BatchImagePolicy, VisionConfig};
+use aviary_sim::episode::{Command, Episode, Task};
+use aviary_sim::render::Frame;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::orchard::sample::ImageSize;
+use crate::orchard::tensors::{rgb_batch, to_vec};
+
+use super::control::{ControlInput, ControlNet, greedy_commands};
+use super::labels::{goal_label, trajectory_label};
+use super::map::MapGrid;
+use super::projection::map_transform;
+use super::stage1::{FlightMap, Stage1, Stage1Config, StepGeometry, global_grid};
+use super::text::Vocabulary;
+use super::visitation::label_batch;
+
+/// A trained PVN2: both stages and the vocabulary they were trained with.
+#[derive(Debug, Clone)]
+pub struct Pvn2Networks {
+    /// Stage 1's sizes.
+    pub cfg: Stage1Config,
+    /// Stage 1 (feature net, text encoder, LingUNet).
+    pub stage1: Stage1,
+    /// Stage 2.
+    pub control: ControlNet,
+    /// The training instructions' vocabulary.
+    pub vocab: Vocabulary,
+}
+
+/// One step's predicted distributions on the global map (the map frame: row 0 at the
+/// world's lower y edge, column 0 at its lower x edge; see [`MapGrid`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VisitationFrame {
+    /// Sim time of the step, seconds.
+    pub t: f64,
+    /// Trajectory-visitation probability per global cell, row-major.
+    pub trajectory: Vec<f32>,
+    /// Goal probability per global cell.
+    pub goal: Vec<f32>,
+    /// P(the trajectory leaves the observed region), P(the goal is outside it).
+    pub outside: [f32; 2],
+}
+
+/// The predicted distributions of one flight.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VisitationTrace {
+    /// Cells across the global map.
+    pub cells: usize,
+    /// The map's lower corner, metres (world ENU).
+    pub origin: [f64; 2],
+    /// The map's side, metres.
+    pub side_m: f64,
+    /// One frame per action step.
+    pub steps: Vec<VisitationFrame>,
+}
+
+struct Flight {
+    map: FlightMap,
+    text: Tensor<2>,
+    trace: VisitationTrace,
+    path: Vec<aviary_proto::Point2>,
+}
+
+/// Where the visitation distributions Stage 2 flies on come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapSource {
+    /// Stage 1's predictions (the PVN2 policy).
+    Predicted,
+    /// The labels of the ground-truth path under the coverage observed so far: Stage 2 on
+    /// perfect maps, the upper bound of what Stage 2 can do (a diagnostic).
+    GroundTruth,
+}
+
+/// PVN2 as a batch image policy for one batch of episodes.
+pub struct Pvn2Policy {
+    nets: Pvn2Networks,
+    vision: VisionConfig,
+    stop_threshold: f64,
+    device: Device,
+    flights: Vec<Option<Flight>>,
+    record: bool,
+    source: MapSource,
+}
+
+impl Pvn2Policy {
+    /// The policy for a batch of `episodes` episodes, stopping when P(stop) exceeds
+    /// `stop_threshold`; `record` keeps every step's distributions ([`Pvn2Policy::traces`]).
+    pub fn new(
+        nets: Pvn2Networks,
+        vision: VisionConfig,
+        stop_threshold: f64,
+        device: Device,
+        episodes: usize,
+        record: bool,
+    ) -> Self {
+        Self {
+            nets,
+            vision,
+            stop_threshold,
+            device,
+            flights: (0..episodes).map(|_| None).collect(),
+            record,
+            source: MapSource::Predicted,
+        }
+    }
+
+    /// The same policy flying on maps from `source`.
+    pub fn with_source(mut self, source: MapSource) -> Self {
+        self.source = source;
+        self
+    }
+
+    /// The recorded distributions of each episode of the batch (empty unless recording).
+    pub fn traces(&self) -> Vec<Option<VisitationTrace>> {
+        self.flights
+            .iter()
+            .map(|f| f.as_ref().filter(|_| self.record).map(|f| f.trace.clone()))
+            .collect()
+    }
+
+    fn flight(&self, ep: &Episode) -> Flight {
+        let (lo, hi, text, path) = match ep.task() {
+            Task::Arena(a) => (
+                [a.arena.world.bounds_min.x, a.arena.world.bounds_min.y],
+                [a.arena.world.bounds_max.x, a.arena.world.bounds_max.y],
+                a.instruction.text.as_str(),
+                a.instruction.path.iter().map(|p| [p.x, p.y]).collect(),
+            ),
+            Task::Orchard(o) => (
+                [o.orchard.world.bounds_min.x, o.orchard.world.bounds_min.y],
+                [o.orchard.world.bounds_max.x, o.orchard.world.bounds_max.y],
+                "",
+                Vec::new(),
+            ),
+        };
+        let global = global_grid(&self.nets.cfg, lo, hi);
+        let words = self.nets.vocab.encode(text);
+        let side_m = global.cell_m * global.cells as f64;
+        let trace = VisitationTrace {
+            cells: global.cells,
+            origin: [
+                global.centre.x - side_m / 2.0,
+                global.centre.y - side_m / 2.0,
+            ],
+            side_m,
+            steps: Vec::new(),
+        };
+        Flight {
+            map: FlightMap::new(&self.nets.cfg, global, pose_of(ep)),
+            text: self.nets.stage1.text.forward(&[words], &self.device),
+            trace,
+            path,
+        }
+    }
+}
+
+fn pose_of(ep: &Episode) -> [f32; 6] {
+    let p = ep.pose();
+    [
+        p.position[0] as f32,
+        p.position[1] as f32,
+        p.position[2] as f32,
+        p.yaw as f32,
+        p.pitch as f32,
+        p.roll as f32,
+    ]
+}
+
+fn stop() -> Command {
+    Command::Action(Action::Velocity(VelocityCommand {
+        v_forward: 0.0,
+        yaw_rate: 0.0,
+        stop: true,
+    }))
+}
+
+impl BatchImagePolicy for Pvn2Policy {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        let Some(first) = frames.first() else {
+            return Vec::new();
+        };
+        let size = ImageSize {
+            width: first.width as usize,
+            height: first.height as usize,
+        };
+        let images: Vec<&[u8]> = frames.iter().map(|f| f.rgb.as_slice()).collect();
+        let feats = self
+            .nets
+            .stage1
+            .features
+            .forward(rgb_batch(&images, size, &self.device));
+        let [_, c, h, w] = feats.dims();
+        let e = self.nets.cfg.ego_cells;
+        let (mut inputs, mut texts, mut cov, mut inside, mut egos, mut labels) =
+            (vec![], vec![], vec![], vec![], vec![], vec![]);
+        for (k, (&id, ep)) in ids.iter().zip(episodes).enumerate() {
+            if self.flights.get(id).is_none() {
+                self.flights.resize_with(id + 1, || None);
+            }
+            if self.flights[id].is_none() {
+                self.flights[id] = Some(self.flight(ep));
+            }
+            let Some(flight) = self.flights[id].as_mut() else {
+                continue;
+            };
+            let step = StepGeometry::new(
+                &self.nets.cfg,
+                &flight.map.global,
+                pose_of(ep),
+                &self.vision,
+            );
+            let frame = feats.clone().narrow(0, k, 1).reshape([c, h, w]);
+            let ego = flight.map.observe(frame, &step);
+            inputs.push(ego.input);
+            texts.push(flight.text.clone());
+            if self.source == MapSource::GroundTruth {
+                labels.push((
+                    trajectory_label(&step.ego, &flight.path, &ego.coverage),
+                    goal_label(&step.ego, &flight.path, &ego.coverage),
+                ));
+            }
+            cov.extend(ego.coverage);
+            inside.extend(ego.inside);
+            egos.push(step.ego);
+        }
+        let b = inputs.len();
+        if b != ids.len() {
+            return ids.iter().map(|_| stop()).collect();
+        }
+        let logits = self
+            .nets
+            .stage1
+            .lingunet
+            .forward(Tensor::cat(inputs, 0), Tensor::cat(texts, 0));
+        let plane = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [b, e, e]), &self.device);
+        let x = match self.source {
+            MapSource::Predicted => {
+                ControlInput::from_stage1(&logits, plane(cov), plane(inside), e)
+            }
+            MapSource::GroundTruth => {
+                let t: Vec<_> = labels.iter().map(|l| &l.0).collect();
+                let g: Vec<_> = labels.iter().map(|l| &l.1).collect();
+                ControlInput::from_distributions(
+                    label_batch(&t, &self.device),
+                    label_batch(&g, &self.device),
+                    plane(cov),
+                    plane(inside),
+                    e,
+                )
+            }
+        };
+        let commands = greedy_commands(&self.nets.control.forward(&x), self.stop_threshold);
+        if self.record {
+            let pt = to_vec(softmax(logits.trajectory, 1)).unwrap_or_default();
+            let pg = to_vec(softmax(logits.goal, 1)).unwrap_or_default();
+            let k1 = e * e + 1;
+            for (k, &id) in ids.iter().enumerate() {
+                if let (Some(Some(f)), Some(ego)) = (self.flights.get_mut(id), egos.get(k)) {
+                    let mut frame = to_global(ego, &f.map.global, &pt, &pg, k * k1, e);
+                    frame.t = episodes.get(k).map_or(0.0, |ep| ep.time());
+                    f.trace.steps.push(frame);
+                }
+            }
+        }
+        commands
+            .into_iter()
+            .map(|c| Command::Action(Action::Velocity(c)))
+            .collect()
+    }
+}
+
+/// One sample's egocentric distributions (starting at `offset` in the batch's rows) resampled
+/// onto the global map.
+fn to_global(
+    ego: &MapGrid,
+    global: &MapGrid,
+    pt: &[f32],
+    pg: &[f32],
+    offset: usize,
+    e: usize,
+) -> VisitationFrame {
+    let back = map_transform(ego, global);
+    let n2 = e * e;
+    let slice = |p: &[f32]| p.get(offset..offset + n2 + 1).map(<[f32]>::to_vec);
+    let (t, g) = (
+        slice(pt).unwrap_or_else(|| vec![0.0; n2 + 1]),
+        slice(pg).unwrap_or_else(|| vec![0.0; n2 + 1]),
+    );
+    // Resampling spreads a cell's probability over the coarser global cells: scale by the
+    // area ratio so the map shows probability per global cell.
+    let ratio = (global.cell_m / ego.cell_m).powi(2) as f32;
+    let scale = |v: Vec<f32>| v.into_iter().map(|p| p * ratio).collect::<Vec<_>>();
+    VisitationFrame {
+        t: 0.0,
+        trajectory: scale(back.sample_plane(&t[..n2])),
+        goal: scale(back.sample_plane(&g[..n2])),
+        outside: [t[n2], g[n2]],
+    }
+}

@@ -1,0 +1,111 @@
+//! `pvn2-supervised` jobs: the PVN2 learner (`aviary train pvn2`) in the job's directory, so a
+//! restarted job resumes from its checkpoints. Streams its stages, Stage 1's losses and EMD,
+//! Stage 2's loss and the evaluation as metrics; logs a few evaluation episodes with the
+//! predicted visitation distributions as map layers (`/pvn/visitation`, `/pvn/goal`).
+
+use std::sync::atomic::Ordering;
+
+use aviary_learners::pipeline::Progress;
+use aviary_learners::pvn::eval::EvalReport;
+use aviary_learners::pvn::pipeline::{load_networks, record_student_episodes, train_pvn2};
+use aviary_learners::pvn::policy::VisitationTrace;
+use aviary_proto::events::JobEvent;
+use aviary_sim::render::Renderer;
+
+use super::kinds::{JobError, log_episode_with_layers, pvn2_config};
+use super::progress::JobProgress;
+use super::scheduler::JobContext;
+use crate::episode_log::MapLayer;
+use crate::storage::now;
+
+/// Evaluation episodes logged with their maps at the end of a job.
+const LOGGED_EPISODES: usize = 4;
+
+/// The two layers of one flight's trace.
+fn layers(trace: &VisitationTrace) -> [MapLayer; 2] {
+    let layer = |topic, colour, pick: &dyn Fn(usize) -> Vec<f32>| MapLayer {
+        topic,
+        cells: trace.cells,
+        origin: trace.origin,
+        cell_m: trace.side_m / trace.cells.max(1) as f64,
+        colour,
+        frames: (0..trace.steps.len())
+            .map(|k| (trace.steps[k].t, pick(k)))
+            .collect(),
+    };
+    [
+        layer("/pvn/visitation", [255, 120, 0], &|k| {
+            trace.steps[k].trajectory.clone()
+        }),
+        layer("/pvn/goal", [0, 110, 255], &|k| trace.steps[k].goal.clone()),
+    ]
+}
+
+fn eval_metrics(progress: &mut JobProgress<'_>, prefix: &str, r: &EvalReport, step: u64) {
+    let mut m = vec![
+        ("success_rate", r.all.success_rate),
+        ("emd_m", r.all.emd_m),
+        ("nemd", r.all.nemd),
+        ("semd", r.all.semd),
+        ("stop_distance_median_m", r.all.stop_distance_median_m),
+        ("success_goal_visible", r.goal_visible.success_rate),
+        ("success_goal_not_visible", r.goal_not_visible.success_rate),
+    ];
+    let segs: Vec<(String, f64)> = r
+        .by_segments
+        .iter()
+        .map(|(k, g)| (format!("success_{k}_segment"), g.success_rate))
+        .collect();
+    m.extend(segs.iter().map(|(k, v)| (k.as_str(), *v)));
+    for (name, v) in m {
+        progress.metric(&format!("{prefix}/{name}"), step, v);
+    }
+}
+
+/// Runs the job of `ctx`.
+pub fn run(ctx: &JobContext) -> Result<(), JobError> {
+    let cfg = pvn2_config(&ctx.job.spec)?;
+    let (device, label) = aviary_learners::device::select(None)?;
+    ctx.log(format!("learner device {label}"));
+    let mut progress = JobProgress::new(ctx, 0);
+    let run_dir = ctx.dir.join("run");
+    let report = train_pvn2(&cfg, &run_dir, &device, &mut progress)?;
+    let step = report.stage1.steps;
+    eval_metrics(&mut progress, "eval", &report.eval, step);
+    for r in [report.oracle.as_ref(), report.baseline.as_ref()]
+        .into_iter()
+        .flatten()
+    {
+        eval_metrics(&mut progress, &r.policy, r, step);
+    }
+    ctx.hub
+        .episodes
+        .fetch_add(report.eval.all.episodes as u64, Ordering::Relaxed);
+    let plain = aviary_learners::device::Device::flex();
+    let (_, nets) = load_networks(&run_dir, &plain)?;
+    let flown = record_student_episodes(&cfg, &nets, LOGGED_EPISODES, &plain)?;
+    let dir = ctx.dir.join("episodes");
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| JobError::Failed(format!("{}: {e}", dir.display())))?;
+    let mut renderer = Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?;
+    for (i, (rec, trace)) in flown.iter().enumerate() {
+        log_episode_with_layers(
+            &mut renderer,
+            rec,
+            &cfg.vision,
+            &layers(trace),
+            &dir.join(format!("{i:06}.mcap")),
+        )?;
+        ctx.emit(&JobEvent::Episode {
+            index: i as u64,
+            summary: Box::new(rec.summary.clone()),
+            time: now(),
+        });
+    }
+    let report_json = serde_json::to_value(&report).map_err(|e| JobError::Failed(e.to_string()))?;
+    ctx.emit(&JobEvent::Result {
+        report: report_json,
+        time: now(),
+    });
+    Ok(())
+}

@@ -1,0 +1,138 @@
+//! A `pvn2-supervised` job end to end over HTTP: the toy preset (`examples/jobs/pvn2-toy.json`)
+//! is submitted to a real `aviary serve`, followed over SSE to `succeeded` (its stages, Stage
+//! 1's losses and EMD and the evaluation arrive as events), then both stages' checkpoints are
+//! downloaded and loaded (Stage 1 with its vocabulary) and an episode log is downloaded and
+//! checked for the predicted visitation channels.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use aviary_learners::pvn::pipeline::load_control;
+use aviary_learners::pvn::stage1::load_stage1;
+use aviary_tests::python::workspace_root;
+use aviary_tests::server::{Server, follow_sse};
+
+const TOKEN: &str = "test-token-pvn2-0123456789";
+
+#[test]
+fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
+    let dir = std::env::temp_dir().join(format!("aviary-e2e-pvn2-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let server = Server::start(&dir, TOKEN, &[]);
+    let preset =
+        std::fs::read_to_string(workspace_root().join("examples/jobs/pvn2-toy.json")).unwrap();
+    let mut spec: serde_json::Value = serde_json::from_str(&preset).unwrap();
+    spec["job_id"] = "pvn2-toy".into();
+    let r = server.request("POST", "/v1/jobs", Some(&spec.to_string()));
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+
+    let (status, events) = follow_sse(
+        &server.addr,
+        "/v1/jobs/pvn2-toy/events",
+        TOKEN,
+        None,
+        |_| false,
+    );
+    assert_eq!(status, 200);
+    let states: Vec<&str> = events
+        .iter()
+        .filter(|e| e.data["type"] == "state")
+        .filter_map(|e| e.data["state"].as_str())
+        .collect();
+    assert_eq!(states, ["queued", "running", "succeeded"], "{events:?}");
+    let stages: Vec<&str> = events
+        .iter()
+        .filter(|e| e.data["type"] == "stage")
+        .filter_map(|e| e.data["stage"].as_str())
+        .collect();
+    for s in ["oracle flights", "stage 1", "stage2", "evaluation"] {
+        assert!(stages.contains(&s), "stages {stages:?}");
+    }
+    let metric = |name: &str| {
+        events
+            .iter()
+            .filter(|e| e.data["type"] == "metric" && e.data["name"] == name)
+            .filter_map(|e| e.data["value"].as_f64())
+            .next_back()
+    };
+    for name in [
+        "stage1/loss_nats",
+        "stage1/held_out_loss_nats",
+        "stage1/trajectory_emd_m",
+        "stage2/bc_loss",
+        "eval/success_rate",
+        "eval/emd_m",
+        "oracle/success_rate",
+        "baseline/success_rate",
+    ] {
+        assert!(metric(name).is_some_and(f64::is_finite), "no metric {name}");
+    }
+    let result = events
+        .iter()
+        .find(|e| e.data["type"] == "result")
+        .expect("a result event");
+    assert!(result.data["report"]["eval"]["success_rate"].is_number());
+
+    // Both stages' checkpoints download and load; Stage 1 carries its vocabulary.
+    let cks = server
+        .request("GET", "/v1/jobs/pvn2-toy/checkpoints", None)
+        .json();
+    let names: Vec<&str> = cks
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|c| c["name"].as_str())
+        .collect();
+    let stage1 = names
+        .iter()
+        .rev()
+        .find(|n| n.starts_with("stage1-step-"))
+        .unwrap_or_else(|| panic!("no stage1 checkpoint in {names:?}"));
+    assert!(names.contains(&"stage2"), "{names:?}");
+    let device = burn::tensor::Device::flex();
+    for name in [*stage1, "stage2"] {
+        let local = dir.join("download").join(name);
+        std::fs::create_dir_all(&local).unwrap();
+        let info = cks
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == name)
+            .unwrap();
+        for f in info["files"].as_array().unwrap() {
+            let f = f.as_str().unwrap();
+            let r = server.request(
+                "GET",
+                &format!("/v1/jobs/pvn2-toy/checkpoints/{name}?file={f}"),
+                None,
+            );
+            assert_eq!(r.status, 200, "{name}/{f}");
+            std::fs::write(local.join(f), &r.body).unwrap();
+        }
+        if name == "stage2" {
+            load_control(&local, &device).unwrap();
+        } else {
+            let (_, _, vocab, step) = load_stage1(&local, &device).unwrap();
+            assert!(
+                vocab.len() > 10 && step > 0,
+                "{} words, step {step}",
+                vocab.len()
+            );
+        }
+    }
+
+    // An episode log carries the predicted distributions as map layers, one per step.
+    let ep = server.request("GET", "/v1/jobs/pvn2-toy/episodes/0", None);
+    assert_eq!(ep.status, 200);
+    let file = dir.join("episode-0.mcap");
+    std::fs::write(&file, &ep.body).unwrap();
+    let log = aviary_server::episode_log::read_mcap(&file).unwrap();
+    aviary_tests::episode_log::check_episode_log(&log, "arena-cage");
+    let actions = log.channels["/actions"].messages;
+    for topic in ["/pvn/visitation", "/pvn/goal"] {
+        let c = &log.channels[topic];
+        assert_eq!(c.schema, "foxglove.Grid", "{topic}");
+        assert_eq!(c.messages, actions, "{topic}: one map per action step");
+    }
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
