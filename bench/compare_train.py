@@ -25,6 +25,8 @@ KEYS = [
     "resnet8_64x64_latency_batch1_ms",
     "resnet8_128x96_latency_batch1_ms",
     "unet_64x64_latency_batch1_ms",
+    "lingunet_64x64_batch10_maps_per_s",
+    "pvn2_stage1_frames_per_s",
 ]
 
 

@@ -3,7 +3,7 @@
 "use strict";
 
 import { drawChart } from "/ui/chart.js";
-import { decodeEpisode } from "/ui/mcap.js";
+import { MAP_LAYERS, decodeEpisode } from "/ui/mcap.js";
 
 const TOKEN_KEY = "aviary-token";
 const main = document.getElementById("main");
@@ -349,6 +349,9 @@ async function episodePage(id, n) {
   const img = el("img", { id: "frame-img", alt: "first-person view" });
   const mask = el("img", { id: "mask-img", alt: "mask" });
   const map = el("canvas", { id: "top-down", width: 384, height: 384 });
+  // One canvas per map layer the log has (PVN2's predicted distributions), same bounds.
+  const layerViews = Object.keys(MAP_LAYERS).filter((k) => ep.layers[k]?.length)
+    .map((topic) => ({ topic, frames: ep.layers[topic], canvas: el("canvas", { class: "layer", "data-topic": topic, width: 256, height: 256 }) }));
   const scrub = el("input", { id: "scrub", type: "range", min: 0, max: Math.max(0, ep.images.length - 1), value: 0, style: "width: 520px" });
   const label = el("span", { id: "frame-label" });
   const play = el("button", { id: "play" }, "Play");
@@ -359,11 +362,25 @@ async function episodePage(id, n) {
   const pts = [...ep.path.map((p) => [p.x, p.y]), ...objs.map((o) => [o.centre[0], o.centre[1]])];
   const xs = pts.map((p) => p[0]), ys = pts.map((p) => p[1]);
   const [x0, x1, y0, y1] = [Math.min(...xs) - 1, Math.max(...xs) + 1, Math.min(...ys) - 1, Math.max(...ys) + 1];
-  const scale = Math.min(map.width / (x1 - x0), map.height / (y1 - y0));
-  const X = (x) => (x - x0) * scale, Y = (y) => map.height - (y - y0) * scale;
-  const drawMap = (t) => {
-    const g = map.getContext("2d");
-    g.clearRect(0, 0, map.width, map.height);
+  // Draws the scene top down on `canvas` at time t: an optional map layer (RGBA cells), the
+  // objects, the ground truth and the flown path so far.
+  const drawTopDown = (canvas, t, layer) => {
+    const scale = Math.min(canvas.width / (x1 - x0), canvas.height / (y1 - y0));
+    const X = (x) => (x - x0) * scale, Y = (y) => canvas.height - (y - y0) * scale;
+    const g = canvas.getContext("2d");
+    g.clearRect(0, 0, canvas.width, canvas.height);
+    if (layer) {
+      const [cx, cy] = layer.cellSize;
+      for (let r = 0; r < layer.rows; r++) {
+        for (let c = 0; c < layer.cols; c++) {
+          const o = r * layer.stride + c * layer.cell, d = layer.data;
+          if (!d[o + 3]) continue;
+          g.fillStyle = `rgba(${d[o]},${d[o + 1]},${d[o + 2]},${d[o + 3] / 255})`;
+          const wx = layer.origin[0] + c * cx, wy = layer.origin[1] + r * cy;
+          g.fillRect(X(wx), Y(wy + cy), cx * scale + 0.5, cy * scale + 0.5);
+        }
+      }
+    }
     for (const o of objs) {
       g.fillStyle = o.colour;
       g.beginPath(); g.arc(X(o.centre[0]), Y(o.centre[1]), Math.max(2, (o.size[0] / 2) * scale), 0, 7); g.fill();
@@ -377,6 +394,20 @@ async function episodePage(id, n) {
     g.beginPath(); flown.forEach((p, i) => (i ? g.lineTo(X(p.x), Y(p.y)) : g.moveTo(X(p.x), Y(p.y)))); g.stroke();
     const cur = flown[flown.length - 1];
     if (cur) { g.fillStyle = "#000"; g.beginPath(); g.arc(X(cur.x), Y(cur.y), 4, 0, 7); g.fill(); }
+  };
+  // The layer frame in effect at time t: the last one at or before it.
+  const layerAt = (frames, t) => {
+    let best = null;
+    for (const f of frames) if (f.t <= t + 1e-9) best = f;
+    return best;
+  };
+  const drawMap = (t) => {
+    drawTopDown(map, t, null);
+    for (const v of layerViews) {
+      const f = layerAt(v.frames, t);
+      v.canvas.setAttribute("data-step", f ? String(v.frames.indexOf(f)) : "");
+      drawTopDown(v.canvas, t, f);
+    }
   };
   const show = (i) => {
     if (!urls.length) { drawMap(Infinity); label.textContent = "no frames in this log"; return; }
@@ -408,7 +439,8 @@ async function episodePage(id, n) {
     el("div", { class: "viewer" },
       el("div", {}, el("div", { class: "muted" }, "first person"), img),
       el("div", {}, el("div", { class: "muted" }, "mask"), mask),
-      el("div", {}, el("div", { class: "muted" }, "top down: objects, flown path (red)", ep.lines.some((l) => l.id === "ground-truth-path") ? ", ground truth (green)" : ""), map)),
+      el("div", {}, el("div", { class: "muted" }, "top down: objects, flown path (red)", ep.lines.some((l) => l.id === "ground-truth-path") ? ", ground truth (green)" : ""), map),
+      ...layerViews.map((v) => el("div", {}, el("div", { class: "muted" }, `${MAP_LAYERS[v.topic]} (${v.topic})`), v.canvas))),
     el("p", {}, play, " ", scrub, label),
     el("p", { class: "muted" }, `channels: ${ep.channels.map((c) => c.topic).join(", ")}`));
   show(0);

@@ -92,10 +92,26 @@ const colour = (b) => {
   return `rgba(${255 * one(m, 1, 0)},${255 * one(m, 2, 0)},${255 * one(m, 3, 0)},${one(m, 4, 0)})`;
 };
 
+// A foxglove.Grid of RGBA UINT8 cells (aviary's map layers): where it lies and its pixels.
+function grid(bytes) {
+  const g = pb(bytes);
+  const p = one(g, 3, null);
+  const origin = p ? vec3(one(pb(p), 1, null)) : [0, 0, 0];
+  const cs = one(g, 5, null);
+  const cm = cs ? pb(cs) : new Map();
+  const cols = one(g, 4, 0), stride = one(g, 6, 4 * cols), cell = one(g, 7, 4);
+  const data = one(g, 9, new Uint8Array());
+  return { origin, cols, rows: cols ? Math.floor(data.length / stride) : 0, cellSize: [one(cm, 1, 0), one(cm, 2, 0)], stride, cell, data };
+}
+
+// Map layers of the viewer (topic -> label), drawn over the top-down map.
+export const MAP_LAYERS = { "/pvn/visitation": "predicted trajectory", "/pvn/goal": "predicted goal" };
+
 // The viewer's model of an episode log.
 export function decodeEpisode(buffer) {
   const { channels, messages } = readMcap(buffer);
   const images = [], masks = [], path = [], objects = [], lines = [];
+  const layers = {};
   let summary = null, instruction = null;
   const text = new TextDecoder();
   for (const m of messages) {
@@ -121,11 +137,13 @@ export function decodeEpisode(buffer) {
           lines.push({ id, points: (l.get(5) ?? []).map(vec3), colour: colour(one(l, 6, null)) });
         }
       }
+    } else if (m.topic in MAP_LAYERS) {
+      (layers[m.topic] ??= []).push({ t: m.logTime / 1e9, ...grid(m.data) });
     } else if (m.topic === "/summary") {
       summary = JSON.parse(text.decode(m.data));
     } else if (m.topic === "/instruction") {
       instruction = JSON.parse(text.decode(m.data)).text;
     }
   }
-  return { channels: [...channels.values()], images, masks, path, objects, lines, summary, instruction };
+  return { channels: [...channels.values()], images, masks, path, objects, lines, layers, summary, instruction };
 }

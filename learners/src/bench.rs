@@ -1,5 +1,6 @@
 //! Training throughput behind `aviary bench train`: forward + loss + backward + Adam, on
-//! random inputs drawn once, the same protocol as `bench/pytorch_peer.py`.
+//! random inputs drawn once, the same protocol as `bench/pytorch_peer.py` (ResNet8, U-Net,
+//! LingUNet and PVN2's whole Stage 1 step).
 
 use std::time::Instant;
 
@@ -10,9 +11,15 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 use crate::checkpoint::trainable_parameters;
+use crate::lingunet::LingUNetConfig;
 use crate::losses::{bce_with_logits, binned_cross_entropy};
+use crate::pvn::oracle_data::{OracleEpisode, OracleStep};
+use crate::pvn::stage1::{Stage1Config, Stage1Example, Stage1Trainer};
+use crate::pvn::text::Vocabulary;
+use crate::pvn::visitation::soft_cross_entropy;
 use crate::resnet8::ResNet8Config;
 use crate::unet::UNetConfig;
+use aviary_sim::episode::vision::VisionConfig;
 
 /// Results, as printed by `aviary bench train --json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -39,6 +46,95 @@ pub struct TrainBenchReport {
     pub unet_params: usize,
     /// Threads available to the CPU backend.
     pub threads: usize,
+    /// LingUNet at drif's sizes (35 x 64 x 64 maps, 5 levels of 48 channels), batch 10 (one
+    /// flight's steps), soft cross-entropy of both outputs: maps per second.
+    pub lingunet_64x64_batch10_maps_per_s: f64,
+    /// PVN2's whole Stage 1 training step at drif's sizes on a 10-frame 128x96 flight (feature
+    /// net, projection onto the 32x32 global map, leaky integrator, egocentric 64x64 maps,
+    /// instruction LSTM, LingUNet, both losses, backward, Adam): frames per second.
+    pub pvn2_stage1_frames_per_s: f64,
+    /// Trainable parameters of the LingUNet.
+    pub lingunet_params: usize,
+    /// Trainable parameters of Stage 1 (feature net, text encoder, LingUNet).
+    pub pvn2_stage1_params: usize,
+}
+
+/// Frames of the synthetic flight of the Stage 1 benchmark.
+pub const STAGE1_FLIGHT_FRAMES: usize = 10;
+
+fn lingunet_train(device: &Device, seconds: f64) -> f64 {
+    let ad = device.clone().autodiff();
+    let cfg = LingUNetConfig::default();
+    let mut model = cfg.init(&ad);
+    let mut optim = AdamConfig::new().init();
+    let (b, n) = (STAGE1_FLIGHT_FRAMES, cfg.size);
+    let x = Tensor::<4>::from_data(
+        TensorData::new(
+            noise(b * cfg.input_channels * n * n, 7),
+            [b, cfg.input_channels, n, n],
+        ),
+        &ad,
+    );
+    let t = Tensor::<2>::from_data(TensorData::new(noise(b * cfg.text, 8), [b, cfg.text]), &ad);
+    let target = |seed| {
+        let v = noise(b * (n * n + 1), seed);
+        let y = Tensor::<2>::from_data(TensorData::new(v, [b, n * n + 1]), &ad);
+        let s = y.clone().sum_dim(1);
+        y.div(s)
+    };
+    let (yt, yg) = (target(9), target(10));
+    rate(seconds, || {
+        let out = model.forward(x.clone(), t.clone());
+        let loss = soft_cross_entropy(out.trajectory, yt.clone())
+            + soft_cross_entropy(out.goal, yg.clone());
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(1e-3, model.clone(), grads);
+        b
+    })
+}
+
+/// A synthetic 10-step flight across the 4.7 m arena (noise frames, a straight path).
+pub fn synthetic_flight() -> OracleEpisode {
+    let rgb = noise(STAGE1_FLIGHT_FRAMES * 128 * 96 * 3, 11);
+    let steps = (0..STAGE1_FLIGHT_FRAMES)
+        .map(|k| {
+            let d = 0.2 * k as f32;
+            OracleStep {
+                rgb: rgb[k * 128 * 96 * 3..(k + 1) * 128 * 96 * 3]
+                    .iter()
+                    .map(|v| (v * 255.0) as u8)
+                    .collect(),
+                pose: [1.0 + d, 1.0 + d, 1.0, std::f32::consts::FRAC_PI_4, 0.0, 0.0],
+                action: [0.5, 0.0, 0.0],
+            }
+        })
+        .collect();
+    OracleEpisode {
+        seed: 0,
+        instruction: "go straight towards the tree and stop before reaching it".into(),
+        segments: 1,
+        path: vec![[1.0, 1.0], [3.5, 3.5]],
+        success: true,
+        bounds_min: [0.0, 0.0],
+        bounds_max: [4.7, 4.7],
+        steps,
+    }
+}
+
+fn stage1_train(device: &Device, seconds: f64) -> (f64, usize) {
+    let cfg = Stage1Config::default();
+    let ep = synthetic_flight();
+    let vocab = Vocabulary::build([ep.instruction.as_str()], 1);
+    let mut trainer = Stage1Trainer::new(&cfg, vocab.len(), 1, device);
+    let vision = VisionConfig::default();
+    let ad = device.clone().autodiff();
+    let ex = Stage1Example::new(&cfg, &ep, &vocab, &vision, &ad);
+    let params = trainable_parameters(&trainer.inference());
+    let r = rate(seconds, || {
+        let _ = trainer.train_step(&ex, 1e-3);
+        STAGE1_FLIGHT_FRAMES
+    });
+    (r, params)
 }
 
 /// Deterministic pseudo-random floats in [0, 1) (benchmark inputs only).
@@ -153,6 +249,7 @@ pub fn bench_train(
     let unet_lat = latency(seconds / 3.0, || {
         let _ = unet.forward(ux.clone()).into_data();
     });
+    let (stage1, stage1_params) = stage1_train(device, seconds);
     Ok(TrainBenchReport {
         resnet8_64x64_batch32_samples_per_s: r64,
         resnet8_128x96_batch32_samples_per_s: r128,
@@ -165,5 +262,9 @@ pub fn bench_train(
         resnet8_128x96_params: trainable_parameters(&large.init(device)),
         unet_params: trainable_parameters(&unet.clone().no_grad()),
         threads: rayon::current_num_threads(),
+        lingunet_64x64_batch10_maps_per_s: lingunet_train(device, seconds),
+        pvn2_stage1_frames_per_s: stage1,
+        lingunet_params: trainable_parameters(&LingUNetConfig::default().init(device)),
+        pvn2_stage1_params: stage1_params,
     })
 }

@@ -15,6 +15,7 @@ pub mod orchard;
 pub mod pipeline;
 pub mod pvn;
 pub mod resnet8;
+pub mod seeded_init;
 pub mod unet;
 
 /// The process-wide allocator (see the dependency's note in `Cargo.toml`): measured 1.5-2x

@@ -245,6 +245,74 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
     assert_eq!(drawn, 128, "the frame image did not decode");
     shot(&b, "web-episode");
 
+    // The PVN2 toy preset from the submit page; its episodes show the predicted maps beside
+    // the frame and the top-down path, scrubbed together.
+    b.goto(&format!("{base}/#/submit"));
+    b.wait_for(
+        "the presets",
+        Duration::from_secs(20),
+        "return document.querySelector(\"#preset option[value='pvn2-toy']\") !== null",
+    );
+    b.eval(
+        "const p = document.getElementById('preset'); p.value = 'pvn2-toy'; p.dispatchEvent(new Event('change'));",
+        json!([]),
+    );
+    let spec_text = b.wait_for(
+        "the pvn2 spec",
+        Duration::from_secs(10),
+        "const s = document.getElementById('spec'); return s.value.includes('pvn2-supervised') && s.value",
+    );
+    let mut spec: serde_json::Value = serde_json::from_str(spec_text.as_str().unwrap()).unwrap();
+    spec["job_id"] = "web-ui-pvn2".into();
+    submit(&b, &spec);
+    b.wait_for(
+        "the pvn2 job page",
+        Duration::from_secs(20),
+        "return location.hash === '#/job/web-ui-pvn2'",
+    );
+    b.wait_for(
+        "pvn2 succeeded",
+        Duration::from_secs(600),
+        "const s = document.querySelector('#job-state [data-state]'); return s && s.dataset.state === 'succeeded'",
+    );
+    b.wait_for(
+        "the pvn2 episode list",
+        Duration::from_secs(20),
+        "return document.querySelectorAll('#episodes .episode-link').length",
+    );
+    b.click("#episodes .episode-link");
+    let layers = b.wait_for(
+        "the map layers",
+        Duration::from_secs(60),
+        "const c = [...document.querySelectorAll('canvas.layer')]; return c.length === 2 && document.getElementById('frame-img').src.startsWith('blob:') && c.map(x => x.dataset.topic)",
+    );
+    assert_eq!(layers, json!(["/pvn/visitation", "/pvn/goal"]));
+    let last = b.eval(
+        "const s = document.getElementById('scrub'); s.value = s.max; s.dispatchEvent(new Event('input')); return [...document.querySelectorAll('canvas.layer')].map(c => Number(c.dataset.step))",
+        json!([]),
+    );
+    let first = b.eval(
+        "const s = document.getElementById('scrub'); s.value = 0; s.dispatchEvent(new Event('input')); return [...document.querySelectorAll('canvas.layer')].map(c => Number(c.dataset.step))",
+        json!([]),
+    );
+    assert_eq!(
+        first,
+        json!([0, 0]),
+        "at the first frame the first maps show"
+    );
+    assert!(
+        last.as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s.as_f64().unwrap() > 0.0),
+        "scrubbing to the end moves the maps on: {last}"
+    );
+    b.eval(
+        "const s = document.getElementById('scrub'); s.value = Math.round(s.max / 2); s.dispatchEvent(new Event('input'));",
+        json!([]),
+    );
+    shot(&b, "web-episode-pvn2");
+
     b.goto(&format!("{base}/#/jobs"));
     b.wait_for(
         "the job row",

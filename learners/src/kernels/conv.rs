@@ -338,10 +338,13 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
     if g.batch == 0 {
         return (vec![0f32; cout * k], vec![0f32; cout]);
     }
-    let (dwt, db) = x
+    // Per-sample partial sums in parallel, added in sample order: the result does not depend
+    // on how the work was split between threads (a parallel fold's would).
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = x
         .par_chunks(g.input_len())
         .zip(grad.par_chunks(g.output_len()))
-        .fold(zero, |(mut dwt, mut db), (xb, gb)| {
+        .map(|(xb, gb)| {
+            let (mut dwt, mut db) = zero();
             with_scratch(k * n, |cols| {
                 let lhs = if g.pointwise() {
                     Mat::rows(xb, k, n)
@@ -349,18 +352,19 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
                     im2col(xb, g, cols);
                     Mat::rows(cols, k, n)
                 };
-                matmul(&mut dwt, lhs, Mat::transposed(gb, n, cout), true);
+                matmul(&mut dwt, lhs, Mat::transposed(gb, n, cout), false);
             });
             for (d, row) in db.iter_mut().zip(gb.chunks_exact(n)) {
-                *d += row.iter().sum::<f32>();
+                *d = row.iter().sum::<f32>();
             }
             (dwt, db)
         })
-        .reduce(zero, |(mut a, mut b), (c, d)| {
-            a.iter_mut().zip(&c).for_each(|(x, y)| *x += y);
-            b.iter_mut().zip(&d).for_each(|(x, y)| *x += y);
-            (a, b)
-        });
+        .collect();
+    let (dwt, db) = parts.into_iter().fold(zero(), |(mut a, mut b), (c, d)| {
+        a.iter_mut().zip(&c).for_each(|(x, y)| *x += y);
+        b.iter_mut().zip(&d).for_each(|(x, y)| *x += y);
+        (a, b)
+    });
     let mut dw = vec![0f32; cout * k];
     for (kk, row) in dwt.chunks_exact(cout).enumerate() {
         for (co, v) in row.iter().enumerate() {

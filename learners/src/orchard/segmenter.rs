@@ -30,8 +30,7 @@ pub fn train_segmenter(
         ));
     }
     let ad = device.clone().autodiff();
-    ad.seed(seed);
-    let mut model = cfg.model.init(&ad);
+    let mut model = crate::seeded_init::seeded(&ad, seed, |d| cfg.model.init(d));
     let mut optim = AdamConfig::new().init();
     let mut last = f32::NAN;
     for step in 0..cfg.steps {

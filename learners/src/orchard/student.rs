@@ -44,9 +44,8 @@ impl StudentTrainer {
         device: &Device,
     ) -> Self {
         let ad = device.clone().autodiff();
-        ad.seed(seed ^ 0x5eed);
         Self {
-            model: cfg.model.init(&ad),
+            model: crate::seeded_init::seeded(&ad, seed ^ 0x5eed, |d| cfg.model.init(d)),
             optim: AdamConfig::new().init(),
             step: 0,
             cfg: cfg.clone(),

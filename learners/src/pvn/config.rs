@@ -79,7 +79,7 @@ pub struct OracleDataConfig {
 impl Default for OracleDataConfig {
     fn default() -> Self {
         Self {
-            episodes: 1200,
+            episodes: 2000,
             held_out: 48,
             batch: 32,
             instructions: None,
@@ -108,10 +108,10 @@ pub struct Stage1TrainConfig {
 impl Default for Stage1TrainConfig {
     fn default() -> Self {
         Self {
-            steps: 2400,
+            steps: 2000,
             learning_rate: 1e-3,
             checkpoint_every: 200,
-            validate_every: 400,
+            validate_every: 500,
         }
     }
 }

@@ -772,8 +772,7 @@ pub fn train_pvn2(
                     ControlRows::predicted(&stage1, &cfg.stage1, &held, &vocab, &cfg.vision)?,
                 ),
             };
-            ad.seed(cfg.seed ^ 0xc0a7);
-            let mut net = ControlNet::new(&ad);
+            let mut net = crate::seeded_init::seeded(&ad, cfg.seed ^ 0xc0a7, ControlNet::new);
             let before = held_rows.loss(&net.valid(), &plain)?;
             let mut optim: ModuleOptimizer = AdamConfig::new().init();
             let mut rng = cfg.seed ^ 0x5eed_c0a7;

@@ -444,9 +444,8 @@ impl Stage1Trainer {
     /// Fresh networks for a vocabulary of `vocabulary` ids, seeded by `seed`.
     pub fn new(cfg: &Stage1Config, vocabulary: usize, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
-        ad.seed(seed ^ 0x57a9e1);
         Self {
-            model: cfg.init(vocabulary, &ad),
+            model: crate::seeded_init::seeded(&ad, seed ^ 0x57a9e1, |d| cfg.init(vocabulary, d)),
             optim: AdamConfig::new().init(),
             step: 0,
             cfg: cfg.clone(),

@@ -28,7 +28,8 @@ enum BenchWhat {
         #[arg(long)]
         threads: Option<usize>,
     },
-    /// Training samples per second (forward + backward + Adam) of ResNet8 and the U-Net.
+    /// Training samples per second (forward + backward + Adam) of ResNet8, the U-Net, the
+    /// LingUNet and PVN2's whole Stage 1 step.
     Train {
         /// Print one JSON object.
         #[arg(long)]
@@ -146,6 +147,14 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                     r.resnet8_64x64_latency_batch1_ms,
                     r.resnet8_128x96_latency_batch1_ms,
                     r.unet_64x64_latency_batch1_ms
+                );
+                println!(
+                    "LingUNet 64x64 batch 10          {:>8.1} maps/s",
+                    r.lingunet_64x64_batch10_maps_per_s
+                );
+                println!(
+                    "PVN2 Stage 1 (10-frame flight)   {:>8.1} frames/s",
+                    r.pvn2_stage1_frames_per_s
                 );
             }
             Ok(())
