@@ -36,22 +36,22 @@ const SLOPE: f64 = 0.01;
 #[schema(default)]
 pub struct LingUNetConfig {
     /// Input channels of the map (drif: 32 features + 3 others).
-    #[schema(minimum = 1)]
+    #[schema(minimum = 1, maximum = 1027)]
     pub input_channels: usize,
     /// Side of the square input map, cells (a multiple of 2^levels; drif: 64).
-    #[schema(minimum = 8)]
+    #[schema(minimum = 8, maximum = 512)]
     pub size: usize,
     /// Encoder and decoder levels (drif: 5).
     #[schema(minimum = 3, maximum = 8)]
     pub levels: usize,
     /// Channels of every encoder level (drif: 48).
-    #[schema(minimum = 1)]
+    #[schema(minimum = 1, maximum = 1024)]
     pub channels: usize,
     /// Sentence embedding size (drif: 50).
-    #[schema(minimum = 1)]
+    #[schema(minimum = 1, maximum = 4096)]
     pub text: usize,
     /// Output channels of each level's instruction-conditioned 1x1 kernel (drif: 24).
-    #[schema(minimum = 1)]
+    #[schema(minimum = 1, maximum = 1024)]
     pub text_kernels: usize,
 }
 
@@ -90,14 +90,17 @@ impl LingUNetConfig {
                 ),
             ));
         }
-        for (f, v) in [
-            ("input_channels", self.input_channels),
-            ("channels", self.channels),
-            ("text", self.text),
-            ("text_kernels", self.text_kernels),
+        if self.size > 512 {
+            return Err(FieldError::new("size", "must be at most 512"));
+        }
+        for (f, v, max) in [
+            ("input_channels", self.input_channels, 1027),
+            ("channels", self.channels, 1024),
+            ("text", self.text, 4096),
+            ("text_kernels", self.text_kernels, 1024),
         ] {
-            if v == 0 {
-                return Err(FieldError::new(f, "must be at least 1"));
+            if v == 0 || v > max {
+                return Err(FieldError::new(f, format!("must be between 1 and {max}")));
             }
         }
         Ok(())

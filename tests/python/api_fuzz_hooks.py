@@ -24,6 +24,12 @@ CROSS_FIELD = (
     "config.student.bins",
     "config.teacher.scenarios",
     "config.dagger.scenarios",
+    # pvn2-supervised: Stage 1's sizes must agree (LingUNet input = features + 3, its size =
+    # ego_cells, a multiple of 2^levels, its text = embedding); frames must be multiples of
+    # the feature net's 4; jobs refuse client paths (data.instructions).
+    "config.stage1",
+    "config.vision.intrinsics",
+    "config.data.instructions",
 )
 
 # What a valid request may get besides success: wrong token, forbidden, no such resource, an

@@ -19,6 +19,7 @@ pub struct Pvn2TrainConfig {
     pub seed: u64,
     /// The arena family the oracle flies and the evaluation uses (`arena-cage` or
     /// `arena-large`).
+    #[schema(schema_with = arena_world_schema)]
     pub world: WorldKind,
     /// Camera and scene randomisation (drif's 128x96 at 84 degrees by default).
     pub vision: VisionConfig,
@@ -50,6 +51,19 @@ impl Default for Pvn2TrainConfig {
             eval: Pvn2EvalConfig::default(),
         }
     }
+}
+
+/// `world`'s schema: the arena families only.
+fn arena_world_schema() -> utoipa::openapi::schema::Object {
+    use utoipa::openapi::schema::{ObjectBuilder, Type};
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .enum_values(Some(["arena-cage", "arena-large"]))
+        .default(Some(serde_json::json!("arena-cage")))
+        .description(Some(
+            "The arena family the oracle flies and the evaluation uses.",
+        ))
+        .build()
 }
 
 /// Oracle flights recorded for training.
@@ -262,6 +276,18 @@ impl Pvn2TrainConfig {
             return Err(FieldError::new(
                 "vision.intrinsics.width",
                 format!("image width and height must be multiples of {d}"),
+            ));
+        }
+        if !(d..=2048).contains(&v.width) || !(d..=2048).contains(&v.height) {
+            return Err(FieldError::new(
+                "vision.intrinsics.width",
+                format!("image width and height must be between {d} and 2048 pixels"),
+            ));
+        }
+        if !(v.hfov_rad > 0.0 && v.hfov_rad < std::f64::consts::PI) {
+            return Err(FieldError::new(
+                "vision.intrinsics.hfov_rad",
+                "must be between 0 and pi",
             ));
         }
         Ok(())

@@ -35,13 +35,13 @@ use super::visitation::{label_batch, soft_cross_entropy};
 #[schema(default)]
 pub struct Stage1Config {
     /// Feature channels per frame (drif: 32).
-    #[schema(minimum = 1)]
+    #[schema(minimum = 1, maximum = 1024)]
     pub feature_channels: usize,
     /// Cells across the global map (drif: 32 over the 4.7 m arena).
-    #[schema(minimum = 1)]
+    #[schema(minimum = 1, maximum = 512)]
     pub global_cells: usize,
     /// Cells across the egocentric map, at the global map's scale (drif: 64).
-    #[schema(minimum = 8)]
+    #[schema(minimum = 8, maximum = 512)]
     pub ego_cells: usize,
     /// The leaky integrator's rate (drif: 0.2).
     #[schema(exclusive_minimum = 0, maximum = 1)]
@@ -49,7 +49,7 @@ pub struct Stage1Config {
     /// The LingUNet; its input is the features plus 3 maps (coverage, inside the world, start).
     pub lingunet: LingUNetConfig,
     /// Word embedding and sentence embedding sizes (drif: 50, 50).
-    #[schema(minimum = 1)]
+    #[schema(minimum = 1, maximum = 4096)]
     pub embedding: usize,
 }
 
@@ -84,8 +84,15 @@ impl Stage1Config {
         if self.lingunet.text != self.embedding {
             return Err(FieldError::new("lingunet.text", "must equal embedding"));
         }
-        if self.global_cells == 0 || self.feature_channels == 0 || self.embedding == 0 {
-            return Err(FieldError::new("global_cells", "sizes must be at least 1"));
+        for (f, v, max) in [
+            ("feature_channels", self.feature_channels, 1024),
+            ("global_cells", self.global_cells, 512),
+            ("ego_cells", self.ego_cells, 512),
+            ("embedding", self.embedding, 4096),
+        ] {
+            if v == 0 || v > max {
+                return Err(FieldError::new(f, format!("must be between 1 and {max}")));
+            }
         }
         if !(self.lambda > 0.0 && self.lambda <= 1.0) {
             return Err(FieldError::new("lambda", "must be in (0, 1]"));

@@ -1,5 +1,5 @@
 //! `aviary eval pvn2 --checkpoint DIR [--instructions FILE.json] [--episodes N]
-//! [--policy student|oracle|baseline] [--json]`: flies a trained PVN2 (or the carrot oracle,
+//! [--policy student|oracle|baseline] [--stop-threshold P] [--json]`: flies a trained PVN2 (or the carrot oracle,
 //! or the instruction-blind average baseline of the run) in rendered episodes and scores them
 //! with drif's metrics. Without `--instructions` it flies the run's held-out generated
 //! evaluation episodes; with it, exactly the instructions of that file (layouts, texts and
@@ -45,6 +45,9 @@ pub struct Pvn2EvalArgs {
     /// Which policy flies.
     #[arg(long, value_enum, default_value = "student")]
     policy: Which,
+    /// Stop when P(stop) exceeds this (default: the run's `policy.stop_threshold`).
+    #[arg(long)]
+    stop_threshold: Option<f64>,
     /// Print one JSON object instead of Markdown.
     #[arg(long)]
     json: bool,
@@ -53,7 +56,13 @@ pub struct Pvn2EvalArgs {
 /// Runs `aviary eval pvn2`.
 pub fn run(a: Pvn2EvalArgs) -> anyhow::Result<()> {
     let checkpoint = |e: aviary_learners::LearnError| UsageError(format!("--checkpoint: {e}"));
-    let cfg = read_config(&a.checkpoint).map_err(checkpoint)?;
+    let mut cfg = read_config(&a.checkpoint).map_err(checkpoint)?;
+    if let Some(t) = a.stop_threshold {
+        if !(0.0..=1.0).contains(&t) {
+            return Err(UsageError("--stop-threshold: must be between 0 and 1".into()).into());
+        }
+        cfg.policy.stop_threshold = t;
+    }
     let set = match &a.instructions {
         Some(p) => {
             let set = InstructionSet::load(p)
