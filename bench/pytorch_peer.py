@@ -170,7 +170,7 @@ class FeatureNet(nn.Module):
 
 
 class TextEncoder(nn.Module):
-    def __init__(self, vocab=16, dim=50):
+    def __init__(self, vocab=11, dim=50):
         super().__init__()
         self.emb = nn.Embedding(vocab, dim)
         self.lstm = nn.LSTM(dim, dim, batch_first=True)
@@ -192,7 +192,8 @@ class Stage1(nn.Module):
     global map and blended by the leaky integrator (lambda 0.2, unseen cells kept), resampled
     into the 64x64 egocentric map with 3 planes (coverage, inside, start), LingUNet under the
     instruction. The projection and resampling taps are fixed random ones of the same sizes
-    (the arithmetic, not the geometry, is what is timed)."""
+    (the arithmetic, not the geometry, is what is timed); the vocabulary is the benchmark
+    instruction's 10 words and the unknown word, as aviary's."""
 
     def __init__(self, frames, g=torch.Generator().manual_seed(1)):
         super().__init__()
@@ -303,7 +304,7 @@ def main():
     out["lingunet_params"] = params(lu)
     s1 = Stage1(frames)
     rgb = torch.rand(frames, 3, 96, 128, generator=g)
-    words = torch.randint(0, 16, (1, 10), generator=g)
+    words = torch.randint(0, 11, (1, 10), generator=g)
     out["pvn2_stage1_frames_per_s"] = train_rate(
         lambda inp: s1(inp, words), rgb, lambda o, y: soft_ce(o[0], y[0]) + soft_ce(o[1], y[1]), (yt, yg), a.seconds, params_of=s1)
     out["pvn2_stage1_params"] = params(s1)
