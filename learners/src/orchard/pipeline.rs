@@ -199,6 +199,274 @@ fn split(samples: Vec<Sample>, fraction: f64) -> (Vec<Sample>, Vec<Sample>) {
         .partition(|s| !held_out_seed(s.seed, fraction))
 }
 
+/// Step 1: teacher demonstrations into `dataset`, one shard per rendered batch (a rerun
+/// records only the missing batches). Returns the teacher's episodes and successes.
+fn record_demonstrations(
+    cfg: &OrchardTrainConfig,
+    dataset: &mut Dataset,
+    renderer: &mut Renderer,
+    progress: &mut dyn Progress,
+) -> Result<(usize, usize), LearnError> {
+    let teacher_shards = |d: &Dataset| {
+        d.index()
+            .shards
+            .iter()
+            .filter(|s| s.source == "teacher")
+            .count()
+    };
+    let batch = cfg.teacher.batch;
+    let total_batches = cfg.teacher.episodes.div_ceil(batch);
+    progress.stage("teacher demonstrations", cfg.teacher.episodes as u64);
+    while teacher_shards(dataset) < total_batches {
+        check_cancelled(progress)?;
+        let b = teacher_shards(dataset);
+        let range = b * batch..((b + 1) * batch).min(cfg.teacher.episodes);
+        let specs: Vec<_> = range
+            .map(|i| orchard_spec(cfg.teacher.scenarios.scenario(i), teacher_seed(cfg, i)))
+            .collect();
+        let r = record_teacher(
+            renderer,
+            &specs,
+            &cfg.vision,
+            &cfg.teacher.teacher,
+            cfg.teacher.record_every,
+        )?;
+        dataset.append(&r.samples, "teacher", r.episodes, r.successes)?;
+        progress.update(
+            ((b + 1) * batch).min(cfg.teacher.episodes) as u64,
+            &format!("{} samples", dataset.index().samples()),
+        );
+    }
+    let (episodes, successes) = dataset
+        .index()
+        .shards
+        .iter()
+        .filter(|s| s.source == "teacher")
+        .fold((0, 0), |(e, s), x| (e + x.episodes, s + x.successes));
+    progress.log(&format!(
+        "teacher: {successes}/{episodes} episodes reached the fruit, {} samples",
+        dataset.index().samples()
+    ));
+    Ok((episodes, successes))
+}
+
+/// Step 2: the segmenter (loaded when a previous run trained it), with its held-out IoU.
+fn segmenter_stage(
+    run: &RunDir,
+    cfg: &OrchardTrainConfig,
+    train: &[Sample],
+    val: &[Sample],
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<(UNet, Option<f64>), LearnError> {
+    let size = cfg.render_size();
+    run.stage(
+        "segmenter",
+        cfg.segmenter.steps as u64,
+        progress,
+        |dir| {
+            let ck = checkpoint::load_config(dir)?;
+            let iou = ck.metadata.get("held_out_iou").and_then(|v| v.as_f64());
+            Ok((load_segmenter(dir, cfg, device)?, iou))
+        },
+        |dir, progress| {
+            let (model, loss) = train_segmenter(
+                &cfg.segmenter,
+                train,
+                size,
+                cfg.seed,
+                device,
+                &mut |s, l| progress.update(s as u64, &format!("loss {l:.4}")),
+            )?;
+            let model = model.valid();
+            let v = iou(&model, val, size, device)?;
+            let mut ck = CheckpointConfig::new(
+                Architecture::Unet(cfg.segmenter.model.clone()),
+                cfg.segmenter.steps as u64,
+            );
+            ck.metadata = serde_json::json!({"held_out_iou": v, "final_loss": loss, "held_out_frames": val.len()});
+            checkpoint::save(dir, &ck, &model, None)?;
+            progress.log(&match v {
+                Some(iou) => format!("segmenter: held-out IoU {iou:.3} on {} frames", val.len()),
+                None => "segmenter: held-out IoU not measured (no held-out frames)".to_string(),
+            });
+            Ok((model, v))
+        },
+    )
+}
+
+/// Saves a student step checkpoint (with its held-out numbers once known).
+type SaveStudent<'a> = dyn Fn(&StudentTrainer, Option<&HeldOut>) -> Result<(), LearnError> + 'a;
+
+/// Step 3: imitation of the teacher up to `cfg.student.steps`.
+fn imitate(
+    cfg: &OrchardTrainConfig,
+    trainer: &mut StudentTrainer,
+    student_train: &[Sample],
+    save: &SaveStudent<'_>,
+    progress: &mut dyn Progress,
+) -> Result<(), LearnError> {
+    let imitation_end = cfg.student.steps as u64;
+    if trainer.step < imitation_end {
+        progress.stage("student imitation", imitation_end);
+        while trainer.step < imitation_end {
+            if progress.cancelled() {
+                save(trainer, None)?;
+                return Err(LearnError::Cancelled);
+            }
+            let report = trainer.step.is_multiple_of(100);
+            if let Some(l) = trainer.train_step(student_train, report)? {
+                progress.update(trainer.step, &format!("cross-entropy {l:.3}"));
+                progress.metric("train/cross_entropy", trainer.step, f64::from(l));
+            }
+            if trainer
+                .step
+                .is_multiple_of(cfg.student.checkpoint_every as u64)
+                || trainer.step == imitation_end
+            {
+                save(trainer, None)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What DAgger adds to: the dataset, the aggregate of relevant DAgger samples and the count
+/// of rounds so far (restored from the dataset on a rerun).
+struct Aggregate<'a> {
+    dataset: &'a mut Dataset,
+    samples: Vec<Sample>,
+    rounds: usize,
+}
+
+/// Step 4: asynchronous DAgger up to `cfg.student.steps + cfg.dagger.learner_steps`: a
+/// rollout worker flies the newest published student while this thread trains on the
+/// teacher's frames mixed with the aggregate.
+fn dagger(
+    cfg: &OrchardTrainConfig,
+    trainer: &mut StudentTrainer,
+    segmenter: &UNet,
+    student_train: &[Sample],
+    agg: &mut Aggregate<'_>,
+    save: &SaveStudent<'_>,
+    progress: &mut dyn Progress,
+) -> Result<(), LearnError> {
+    let size = cfg.render_size();
+    let end = cfg.student.steps as u64 + cfg.dagger.learner_steps as u64;
+    if trainer.step < end {
+        progress.stage("dagger", end);
+        let bus = Arc::new(LocalBus::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let seg_bytes = Arc::new(weights_to_bytes(segmenter)?);
+        let mut version = 0u64;
+        let publish = |t: &StudentTrainer, version: u64| -> Result<(), LearnError> {
+            bus.publish(WeightsMessage {
+                version,
+                step: t.step,
+                segmenter: seg_bytes.clone(),
+                student: Arc::new(weights_to_bytes(&t.inference())?),
+            });
+            Ok(())
+        };
+        publish(trainer, version)?;
+        // A detached thread, not a scoped one: a cancelled run returns at once while the
+        // worker finishes its round in the background and drops it.
+        let (wbus, sbus, wstop, wcfg) = (bus.clone(), bus.clone(), stop.clone(), cfg.clone());
+        let first_round = agg.rounds as u64;
+        let handle = std::thread::spawn(move || {
+            run_worker(&wcfg, wbus.as_ref(), sbus.as_ref(), &wstop, first_round)
+        });
+        let worker_result = (|| -> Result<(), LearnError> {
+            let mut result = Ok(());
+            while trainer.step < end {
+                for m in SampleBus::drain(bus.as_ref()) {
+                    let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
+                    progress.log(&format!(
+                        "dagger round {}: weights v{}, {}/{} successes, {} of {} states beyond epsilon {:.3} m",
+                        m.round, m.weights_version, m.successes, m.episodes, kept.len(), m.visited, m.epsilon_m
+                    ));
+                    agg.dataset.append(
+                        &kept,
+                        &format!("dagger-{}", m.round),
+                        m.episodes,
+                        m.successes,
+                    )?;
+                    progress.metric(
+                        "dagger/success_rate",
+                        trainer.step,
+                        m.successes as f64 / m.episodes.max(1) as f64,
+                    );
+                    agg.samples.extend(kept);
+                    agg.rounds += 1;
+                }
+                if handle.is_finished() || progress.cancelled() {
+                    break;
+                }
+                let report = trainer.step.is_multiple_of(100);
+                match trainer.train_step_mixed(
+                    student_train,
+                    &agg.samples,
+                    cfg.dagger.aggregate_fraction,
+                    cfg.dagger.learning_rate,
+                    report,
+                ) {
+                    Ok(Some(l)) => {
+                        progress.update(
+                            trainer.step,
+                            &format!(
+                                "cross-entropy {l:.3}, {} aggregated samples",
+                                agg.samples.len()
+                            ),
+                        );
+                        progress.metric("train/cross_entropy", trainer.step, f64::from(l));
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        result = Err(e);
+                        break;
+                    }
+                }
+                if trainer.step.is_multiple_of(cfg.dagger.publish_every as u64) {
+                    version += 1;
+                    publish(trainer, version)?;
+                }
+                if trainer
+                    .step
+                    .is_multiple_of(cfg.student.checkpoint_every as u64)
+                    || trainer.step == end
+                {
+                    save(trainer, None)?;
+                }
+            }
+            stop.store(true, Ordering::Relaxed);
+            result
+        })();
+        stop.store(true, Ordering::Relaxed);
+        if progress.cancelled() {
+            save(trainer, None)?;
+            return Err(LearnError::Cancelled);
+        }
+        let worker = handle
+            .join()
+            .map_err(|_| LearnError::Sim("the rollout worker panicked".into()))?;
+        worker_result.and(worker)?;
+        // Samples of the round that was in flight when the learner finished.
+        for m in SampleBus::drain(bus.as_ref()) {
+            let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
+            agg.dataset.append(
+                &kept,
+                &format!("dagger-{}", m.round),
+                m.episodes,
+                m.successes,
+            )?;
+            agg.rounds += 1;
+        }
+        save(trainer, None)?;
+    }
+
+    Ok(())
+}
+
 /// Runs (or resumes) a whole training run into `out`.
 pub fn train_orchard(
     cfg: &OrchardTrainConfig,
@@ -213,48 +481,10 @@ pub fn train_orchard(
     let factor = cfg.downsample;
     let mut renderer = Renderer::new().map_err(sim_err)?;
 
-    // 1. Teacher demonstrations, one shard per rendered batch.
+    // 1. Teacher demonstrations.
     let mut dataset = Dataset::open_or_create(&run.path("dataset"), size)?;
-    let teacher_shards = |d: &Dataset| {
-        d.index()
-            .shards
-            .iter()
-            .filter(|s| s.source == "teacher")
-            .count()
-    };
-    let batch = cfg.teacher.batch;
-    let total_batches = cfg.teacher.episodes.div_ceil(batch);
-    progress.stage("teacher demonstrations", cfg.teacher.episodes as u64);
-    while teacher_shards(&dataset) < total_batches {
-        check_cancelled(progress)?;
-        let b = teacher_shards(&dataset);
-        let range = b * batch..((b + 1) * batch).min(cfg.teacher.episodes);
-        let specs: Vec<_> = range
-            .map(|i| orchard_spec(cfg.teacher.scenarios.scenario(i), teacher_seed(cfg, i)))
-            .collect();
-        let r = record_teacher(
-            &mut renderer,
-            &specs,
-            &cfg.vision,
-            &cfg.teacher.teacher,
-            cfg.teacher.record_every,
-        )?;
-        dataset.append(&r.samples, "teacher", r.episodes, r.successes)?;
-        progress.update(
-            ((b + 1) * batch).min(cfg.teacher.episodes) as u64,
-            &format!("{} samples", dataset.index().samples()),
-        );
-    }
-    let (teacher_episodes, teacher_successes) = dataset
-        .index()
-        .shards
-        .iter()
-        .filter(|s| s.source == "teacher")
-        .fold((0, 0), |(e, s), x| (e + x.episodes, s + x.successes));
-    progress.log(&format!(
-        "teacher: {teacher_successes}/{teacher_episodes} episodes reached the fruit, {} samples",
-        dataset.index().samples()
-    ));
+    let (teacher_episodes, teacher_successes) =
+        record_demonstrations(cfg, &mut dataset, &mut renderer, progress)?;
     let frac = cfg.student.held_out_fraction;
     let mut teacher = Vec::new();
     for (i, s) in dataset.index().shards.clone().iter().enumerate() {
@@ -274,39 +504,7 @@ pub fn train_orchard(
 
     // 2. Segmenter.
     let plain = device.clone();
-    let (segmenter, seg_iou) = run.stage(
-        "segmenter",
-        cfg.segmenter.steps as u64,
-        progress,
-        |dir| {
-            let ck = checkpoint::load_config(dir)?;
-            let iou = ck.metadata.get("held_out_iou").and_then(|v| v.as_f64());
-            Ok((load_segmenter(dir, cfg, &plain)?, iou))
-        },
-        |dir, progress| {
-            let (model, loss) = train_segmenter(
-                &cfg.segmenter,
-                &train,
-                size,
-                cfg.seed,
-                device,
-                &mut |s, l| progress.update(s as u64, &format!("loss {l:.4}")),
-            )?;
-            let model = model.valid();
-            let v = iou(&model, &val, size, &plain)?;
-            let mut ck = CheckpointConfig::new(
-                Architecture::Unet(cfg.segmenter.model.clone()),
-                cfg.segmenter.steps as u64,
-            );
-            ck.metadata = serde_json::json!({"held_out_iou": v, "final_loss": loss, "held_out_frames": val.len()});
-            checkpoint::save(dir, &ck, &model, None)?;
-            progress.log(&match v {
-                Some(iou) => format!("segmenter: held-out IoU {iou:.3} on {} frames", val.len()),
-                None => "segmenter: held-out IoU not measured (no held-out frames)".to_string(),
-            });
-            Ok((model, v))
-        },
-    )?;
+    let (segmenter, seg_iou) = segmenter_stage(&run, cfg, &train, &val, device, progress)?;
     let val_masks = predict_masks(&segmenter, &val, size, &plain)?;
 
     // 3. Imitation, then 4. DAgger, on one resumable student.
@@ -320,152 +518,38 @@ pub fn train_orchard(
         None => StudentTrainer::new(&cfg.student, size, factor, cfg.seed, device),
     };
     // DAgger samples recorded before a restart join the aggregate again.
-    let mut dagger_rounds = 0usize;
-    let mut aggregate: Vec<Sample> = Vec::new();
-    for (i, s) in dataset.index().shards.clone().iter().enumerate() {
+    let mut agg = Aggregate {
+        dataset: &mut dataset,
+        samples: Vec::new(),
+        rounds: 0,
+    };
+    for (i, s) in agg.dataset.index().shards.clone().iter().enumerate() {
         if s.source.starts_with("dagger") {
-            aggregate.extend(dataset.read_shard(i)?.into_iter().filter(|s| relevant(s)));
-            dagger_rounds += 1;
+            let kept = agg
+                .dataset
+                .read_shard(i)?
+                .into_iter()
+                .filter(|s| relevant(s));
+            agg.samples.extend(kept);
+            agg.rounds += 1;
         }
     }
-    let imitation_end = cfg.student.steps as u64;
-    let end = imitation_end + cfg.dagger.learner_steps as u64;
     let save = |t: &StudentTrainer, ho: Option<&HeldOut>| -> Result<(), LearnError> {
         steps.save(t.step, |dir| {
             t.save(dir, serde_json::json!({"held_out": ho}))
         })
     };
-    if trainer.step < imitation_end {
-        progress.stage("student imitation", imitation_end);
-        while trainer.step < imitation_end {
-            if progress.cancelled() {
-                save(&trainer, None)?;
-                return Err(LearnError::Cancelled);
-            }
-            let report = trainer.step.is_multiple_of(100);
-            if let Some(l) = trainer.train_step(&student_train, report)? {
-                progress.update(trainer.step, &format!("cross-entropy {l:.3}"));
-                progress.metric("train/cross_entropy", trainer.step, f64::from(l));
-            }
-            if trainer
-                .step
-                .is_multiple_of(cfg.student.checkpoint_every as u64)
-                || trainer.step == imitation_end
-            {
-                save(&trainer, None)?;
-            }
-        }
-    }
-    if trainer.step < end {
-        progress.stage("dagger", end);
-        let bus = Arc::new(LocalBus::default());
-        let stop = Arc::new(AtomicBool::new(false));
-        let seg_bytes = Arc::new(weights_to_bytes(&segmenter)?);
-        let mut version = 0u64;
-        let publish = |t: &StudentTrainer, version: u64| -> Result<(), LearnError> {
-            bus.publish(WeightsMessage {
-                version,
-                step: t.step,
-                segmenter: seg_bytes.clone(),
-                student: Arc::new(weights_to_bytes(&t.inference())?),
-            });
-            Ok(())
-        };
-        publish(&trainer, version)?;
-        // A detached thread, not a scoped one: a cancelled run returns at once while the
-        // worker finishes its round in the background and drops it.
-        let (wbus, sbus, wstop, wcfg) = (bus.clone(), bus.clone(), stop.clone(), cfg.clone());
-        let first_round = dagger_rounds as u64;
-        let handle = std::thread::spawn(move || {
-            run_worker(&wcfg, wbus.as_ref(), sbus.as_ref(), &wstop, first_round)
-        });
-        let worker_result = (|| -> Result<(), LearnError> {
-            let mut result = Ok(());
-            while trainer.step < end {
-                for m in SampleBus::drain(bus.as_ref()) {
-                    let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
-                    progress.log(&format!(
-                        "dagger round {}: weights v{}, {}/{} successes, {} of {} states beyond epsilon {:.3} m",
-                        m.round, m.weights_version, m.successes, m.episodes, kept.len(), m.visited, m.epsilon_m
-                    ));
-                    dataset.append(
-                        &kept,
-                        &format!("dagger-{}", m.round),
-                        m.episodes,
-                        m.successes,
-                    )?;
-                    progress.metric(
-                        "dagger/success_rate",
-                        trainer.step,
-                        m.successes as f64 / m.episodes.max(1) as f64,
-                    );
-                    aggregate.extend(kept);
-                    dagger_rounds += 1;
-                }
-                if handle.is_finished() || progress.cancelled() {
-                    break;
-                }
-                let report = trainer.step.is_multiple_of(100);
-                match trainer.train_step_mixed(
-                    &student_train,
-                    &aggregate,
-                    cfg.dagger.aggregate_fraction,
-                    cfg.dagger.learning_rate,
-                    report,
-                ) {
-                    Ok(Some(l)) => {
-                        progress.update(
-                            trainer.step,
-                            &format!(
-                                "cross-entropy {l:.3}, {} aggregated samples",
-                                aggregate.len()
-                            ),
-                        );
-                        progress.metric("train/cross_entropy", trainer.step, f64::from(l));
-                    }
-                    Ok(None) => {}
-                    Err(e) => {
-                        result = Err(e);
-                        break;
-                    }
-                }
-                if trainer.step.is_multiple_of(cfg.dagger.publish_every as u64) {
-                    version += 1;
-                    publish(&trainer, version)?;
-                }
-                if trainer
-                    .step
-                    .is_multiple_of(cfg.student.checkpoint_every as u64)
-                    || trainer.step == end
-                {
-                    save(&trainer, None)?;
-                }
-            }
-            stop.store(true, Ordering::Relaxed);
-            result
-        })();
-        stop.store(true, Ordering::Relaxed);
-        if progress.cancelled() {
-            save(&trainer, None)?;
-            return Err(LearnError::Cancelled);
-        }
-        let worker = handle
-            .join()
-            .map_err(|_| LearnError::Sim("the rollout worker panicked".into()))?;
-        worker_result.and(worker)?;
-        // Samples of the round that was in flight when the learner finished.
-        for m in SampleBus::drain(bus.as_ref()) {
-            let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
-            dataset.append(
-                &kept,
-                &format!("dagger-{}", m.round),
-                m.episodes,
-                m.successes,
-            )?;
-            dagger_rounds += 1;
-        }
-        save(&trainer, None)?;
-    }
+    imitate(cfg, &mut trainer, &student_train, &save, progress)?;
+    dagger(
+        cfg,
+        &mut trainer,
+        &segmenter,
+        &student_train,
+        &mut agg,
+        &save,
+        progress,
+    )?;
+    let dagger_rounds = agg.rounds;
 
     // 5. Evaluation.
     let student = trainer.inference();

@@ -359,20 +359,23 @@ impl ControlRows {
             outside: vec![],
             actions: vec![],
         };
-        for ep in eps {
-            if ep.steps.is_empty() {
-                continue;
-            }
+        for ep in eps.iter().filter(|e| !e.steps.is_empty()) {
             let geo = EpisodeGeometry::new(cfg, ep, vision);
             let (t, g) = geo.labels(ep, &device);
             let (c, i) = geo.ego_structure(&device);
             let x = ControlInput::from_distributions(t, g, c, i, cfg.ego_cells);
-            rows.visitation.extend(to_vec(x.visitation)?);
-            rows.structure.extend(to_vec(x.structure)?);
-            rows.outside.extend(to_vec(x.outside)?);
-            rows.actions.extend(ep.steps.iter().map(|s| s.action));
+            rows.push(x, ep)?;
         }
         Ok(rows)
+    }
+
+    /// Appends one flight's inputs and the oracle's actions.
+    fn push(&mut self, x: ControlInput, ep: &OracleEpisode) -> Result<(), LearnError> {
+        self.visitation.extend(to_vec(x.visitation)?);
+        self.structure.extend(to_vec(x.structure)?);
+        self.outside.extend(to_vec(x.outside)?);
+        self.actions.extend(ep.steps.iter().map(|s| s.action));
+        Ok(())
     }
 
     /// Rows from Stage 1's predictions on the flights instead of the labels.
@@ -390,18 +393,11 @@ impl ControlRows {
             outside: vec![],
             actions: vec![],
         };
-        for ep in eps {
-            if ep.steps.is_empty() {
-                continue;
-            }
+        for ep in eps.iter().filter(|e| !e.steps.is_empty()) {
             let ex = Stage1Example::new(cfg, ep, vocab, vision, &device);
             let logits = model.forward(cfg, ex.frames, &ex.geometry, ex.start_pose, &ex.words);
             let (c, i) = ex.geometry.ego_structure(&device);
-            let x = ControlInput::from_stage1(&logits, c, i, cfg.ego_cells);
-            rows.visitation.extend(to_vec(x.visitation)?);
-            rows.structure.extend(to_vec(x.structure)?);
-            rows.outside.extend(to_vec(x.outside)?);
-            rows.actions.extend(ep.steps.iter().map(|s| s.action));
+            rows.push(ControlInput::from_stage1(&logits, c, i, cfg.ego_cells), ep)?;
         }
         Ok(rows)
     }
@@ -591,17 +587,23 @@ pub fn record_student_episodes(
         .collect())
 }
 
-/// Runs (or resumes) a whole PVN2 training run into `out`.
-pub fn train_pvn2(
+/// The recorded flights of a run.
+struct Flights {
+    /// Training flights with at least one step.
+    train: Vec<OracleEpisode>,
+    /// Held-out flights.
+    held: Vec<OracleEpisode>,
+    /// Training flights where the oracle stopped at the goal (all recorded ones).
+    oracle_successes: usize,
+}
+
+/// Step 1: the oracle flights (recorded once, read back on a rerun).
+fn record_flights(
+    run: &RunDir,
     cfg: &Pvn2TrainConfig,
-    out: &Path,
-    device: &Device,
+    renderer: &mut Renderer,
     progress: &mut dyn Progress,
-) -> Result<Pvn2Report, LearnError> {
-    cfg.validate()?;
-    let t0 = Instant::now();
-    let run = RunDir::open(out, cfg)?;
-    let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+) -> Result<Flights, LearnError> {
     let file = match &cfg.data.instructions {
         Some(p) => Some(InstructionSet::load(p).map_err(|e| {
             LearnError::Invalid(aviary_proto::FieldError::new(
@@ -611,55 +613,68 @@ pub fn train_pvn2(
         })?),
         None => None,
     };
-
-    // 1. Oracle flights.
     progress.stage(
         "oracle flights",
         (cfg.data.episodes + cfg.data.held_out) as u64,
     );
-    let train = oracle_split(
-        &run,
-        cfg,
-        file.as_ref(),
-        Split::Train,
-        &mut renderer,
-        progress,
-    )?;
-    let held = oracle_split(
-        &run,
-        cfg,
-        file.as_ref(),
-        Split::HeldOut,
-        &mut renderer,
-        progress,
-    )?;
-    let oracle_train_successes = train.iter().filter(|e| e.success).count();
+    let mut split = |s| oracle_split(run, cfg, file.as_ref(), s, renderer, progress);
+    let (train, held) = (split(Split::Train)?, split(Split::HeldOut)?);
+    let oracle_successes = train.iter().filter(|e| e.success).count();
     progress.log(&format!(
-        "oracle: {oracle_train_successes}/{} training flights stopped at the goal, {} steps; {} held out",
+        "oracle: {oracle_successes}/{} training flights stopped at the goal, {} steps; {} held out",
         train.len(),
         train.iter().map(|e| e.steps.len()).sum::<usize>(),
         held.len()
     ));
-    let train: Vec<OracleEpisode> = train.into_iter().filter(|e| !e.steps.is_empty()).collect();
+    Ok(Flights {
+        train: train.into_iter().filter(|e| !e.steps.is_empty()).collect(),
+        held,
+        oracle_successes,
+    })
+}
 
-    // 2. Vocabulary and the average baseline (cheap, deterministic from the data).
+/// Step 2: the vocabulary and the average baseline (cheap, deterministic from the data),
+/// written beside the checkpoints.
+fn vocabulary_and_baseline(
+    run: &RunDir,
+    cfg: &Pvn2TrainConfig,
+    train: &[OracleEpisode],
+) -> Result<(Vocabulary, AverageBaseline), LearnError> {
     let vocab = Vocabulary::build(
         train.iter().map(|e| e.instruction.as_str()),
         cfg.data.min_word_count,
     );
-    let vocab_json = serde_json::to_string_pretty(&vocab.words).map_err(|e| data_err(out, e))?;
-    write_atomic(&run.path("vocabulary.json"), vocab_json.as_bytes())?;
-    let baseline = AverageBaseline::fit(&train);
-    let baseline_json = serde_json::to_string_pretty(&baseline).map_err(|e| data_err(out, e))?;
-    write_atomic(&run.path("baseline.json"), baseline_json.as_bytes())?;
+    let baseline = AverageBaseline::fit(train);
+    for (name, json) in [
+        (
+            "vocabulary.json",
+            serde_json::to_string_pretty(&vocab.words),
+        ),
+        ("baseline.json", serde_json::to_string_pretty(&baseline)),
+    ] {
+        let path = run.path(name);
+        let json = json.map_err(|e| data_err(&path, e))?;
+        write_atomic(&path, json.as_bytes())?;
+    }
+    Ok((vocab, baseline))
+}
 
-    // 3. Stage 1, resumable step by step.
-    let plain = device.clone();
+/// Step 3: Stage 1, resumable step by step, and its quality on the held-out flights.
+fn train_stage1(
+    run: &RunDir,
+    cfg: &Pvn2TrainConfig,
+    flights: &Flights,
+    vocab: &Vocabulary,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<(Stage1, Stage1Quality), LearnError> {
     let ad = device.clone().autodiff();
-    let held_examples: Vec<Stage1Example> = held
+    let train = &flights.train;
+    let held: Vec<Stage1Example> = flights
+        .held
         .iter()
         .filter(|e| !e.steps.is_empty())
-        .map(|e| Stage1Example::new(&cfg.stage1, e, &vocab, &cfg.vision, &plain))
+        .map(|e| Stage1Example::new(&cfg.stage1, e, vocab, &cfg.vision, device))
         .collect();
     let checkpoints = StepCheckpoints::new(&run.path("stage1"));
     let mut trainer = match checkpoints.latest() {
@@ -673,7 +688,7 @@ pub fn train_pvn2(
     let total = cfg.stage1_training.steps as u64;
     let save = |t: &Stage1Trainer, q: Option<&Stage1Quality>| {
         checkpoints.save(t.step, |dir| {
-            t.save(dir, &vocab, serde_json::json!({"quality": q}))
+            t.save(dir, vocab, serde_json::json!({"quality": q}))
         })
     };
     if trainer.step < total && !train.is_empty() {
@@ -690,7 +705,7 @@ pub fn train_pvn2(
             if i == 0 || order.len() != n {
                 order = epoch_order(cfg.seed, epoch, n);
             }
-            let ex = Stage1Example::new(&cfg.stage1, &train[order[i]], &vocab, &cfg.vision, &ad);
+            let ex = Stage1Example::new(&cfg.stage1, &train[order[i]], vocab, &cfg.vision, &ad);
             let loss = trainer.train_step(&ex, cfg.stage1_training.learning_rate)?;
             window.push(f64::from(loss));
             if trainer.step.is_multiple_of(20) || trainer.step == total {
@@ -701,7 +716,7 @@ pub fn train_pvn2(
             }
             let v = cfg.stage1_training.validate_every as u64;
             if v > 0 && trainer.step.is_multiple_of(v) && trainer.step < total {
-                let l = held_out_loss(&trainer.inference(), &cfg.stage1, &held_examples)?;
+                let l = held_out_loss(&trainer.inference(), &cfg.stage1, &held)?;
                 progress.metric("stage1/held_out_loss_nats", trainer.step, l);
             }
             if trainer
@@ -714,41 +729,49 @@ pub fn train_pvn2(
         }
     }
     let stage1 = trainer.inference();
-    let latest_quality = checkpoints
+    // The final checkpoint carries the quality; a rerun reads it instead of measuring again.
+    let stored = checkpoints
         .latest()
         .and_then(|d| checkpoint::load_config(&d).ok())
         .filter(|c| c.step == trainer.step)
-        .and_then(|c| {
-            serde_json::from_value::<Stage1Quality>(c.metadata.get("quality")?.clone()).ok()
-        });
-    let quality = match latest_quality {
+        .and_then(|c| serde_json::from_value(c.metadata.get("quality")?.clone()).ok());
+    let quality = match stored {
         Some(q) => q,
         None => {
-            let q = stage1_quality(&stage1, &cfg.stage1, &held_examples, trainer.step)?;
+            let q = stage1_quality(&stage1, &cfg.stage1, &held, trainer.step)?;
             save(&trainer, Some(&q))?;
             q
         }
     };
     progress.log(&format!(
         "stage 1: held-out loss {:.3} nats (uniform {:.3}), trajectory EMD {:.3} m, goal EMD {:.3} m",
-        quality.held_out_loss_nats, quality.uniform_loss_nats, quality.trajectory_emd_m, quality.goal_emd_m
-    ));
-    progress.metric(
-        "stage1/held_out_loss_nats",
-        trainer.step,
         quality.held_out_loss_nats,
-    );
-    progress.metric(
-        "stage1/trajectory_emd_m",
-        trainer.step,
+        quality.uniform_loss_nats,
         quality.trajectory_emd_m,
-    );
-    progress.metric("stage1/goal_emd_m", trainer.step, quality.goal_emd_m);
-    drop(held_examples);
+        quality.goal_emd_m
+    ));
+    for (name, v) in [
+        ("stage1/held_out_loss_nats", quality.held_out_loss_nats),
+        ("stage1/trajectory_emd_m", quality.trajectory_emd_m),
+        ("stage1/goal_emd_m", quality.goal_emd_m),
+    ] {
+        progress.metric(name, trainer.step, v);
+    }
+    Ok((stage1, quality))
+}
 
-    // 4. Stage 2 by behaviour cloning on the oracle's distributions.
+/// Step 4: Stage 2 by behaviour cloning (on the oracle's distributions, or Stage 1's).
+fn train_stage2(
+    run: &RunDir,
+    cfg: &Pvn2TrainConfig,
+    flights: &Flights,
+    stage1: &Stage1,
+    vocab: &Vocabulary,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<(ControlNet, Stage2Quality), LearnError> {
     let s2 = &cfg.stage2_training;
-    let (control, stage2) = run.stage(
+    run.stage(
         "stage2",
         s2.steps as u64,
         progress,
@@ -759,21 +782,19 @@ pub fn train_pvn2(
                 .get("quality")
                 .and_then(|v| serde_json::from_value(v.clone()).ok())
                 .unwrap_or_default();
-            Ok((load_control(dir, &plain)?, q))
+            Ok((load_control(dir, device)?, q))
         },
         |dir, progress| {
-            let (rows, held_rows) = match s2.inputs {
-                Stage2Inputs::Oracle => (
-                    ControlRows::new(&cfg.stage1, &train, &cfg.vision)?,
-                    ControlRows::new(&cfg.stage1, &held, &cfg.vision)?,
-                ),
-                Stage2Inputs::Predicted => (
-                    ControlRows::predicted(&stage1, &cfg.stage1, &train, &vocab, &cfg.vision)?,
-                    ControlRows::predicted(&stage1, &cfg.stage1, &held, &vocab, &cfg.vision)?,
-                ),
+            let rows = |eps: &[OracleEpisode]| match s2.inputs {
+                Stage2Inputs::Oracle => ControlRows::new(&cfg.stage1, eps, &cfg.vision),
+                Stage2Inputs::Predicted => {
+                    ControlRows::predicted(stage1, &cfg.stage1, eps, vocab, &cfg.vision)
+                }
             };
+            let (rows, held_rows) = (rows(&flights.train)?, rows(&flights.held)?);
+            let ad = device.clone().autodiff();
             let mut net = crate::seeded_init::seeded(&ad, cfg.seed ^ 0xc0a7, ControlNet::new);
-            let before = held_rows.loss(&net.valid(), &plain)?;
+            let before = held_rows.loss(&net.valid(), device)?;
             let mut optim: ModuleOptimizer = AdamConfig::new().init();
             let mut rng = cfg.seed ^ 0x5eed_c0a7;
             for step in 1..=s2.steps {
@@ -804,7 +825,7 @@ pub fn train_pvn2(
                 steps: s2.steps as u64,
                 samples: rows.len(),
                 held_out_loss_before: before,
-                held_out_loss: held_rows.loss(&net, &plain)?,
+                held_out_loss: held_rows.loss(&net, device)?,
             };
             let mut ck = CheckpointConfig::new(Architecture::Pvn2Control, q.steps);
             ck.metadata = serde_json::json!({ "quality": q });
@@ -815,26 +836,35 @@ pub fn train_pvn2(
             ));
             Ok((net, q))
         },
-    )?;
+    )
+}
 
-    // 5. Closed-loop evaluation.
-    let nets = Pvn2Networks {
-        cfg: cfg.stage1.clone(),
-        stage1,
-        control,
-        vocab: vocab.clone(),
-    };
+/// The closed-loop reports of a run: the student's, and the oracle's and the baseline's.
+type Evaluations = (EvalReport, Option<EvalReport>, Option<EvalReport>);
+
+/// Step 5: the closed-loop evaluation of the student (and the references) on the run's
+/// held-out generated instructions.
+fn evaluate_all(
+    cfg: &Pvn2TrainConfig,
+    nets: &Pvn2Networks,
+    baseline: &AverageBaseline,
+    renderer: &mut Renderer,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<Evaluations, LearnError> {
     let set = eval_set(cfg, cfg.eval.episodes);
-    let refs = if cfg.eval.references { 3 } else { 1 };
-    progress.stage("evaluation", (refs * set.len()) as u64);
-    let mut done = 0u64;
-    let mut fly = |policy: Pvn2EvalPolicy<'_>, progress: &mut dyn Progress| {
+    let mut policies = vec![Pvn2EvalPolicy::Student(nets)];
+    if cfg.eval.references {
+        policies.extend([Pvn2EvalPolicy::Oracle, Pvn2EvalPolicy::Baseline(baseline)]);
+    }
+    progress.stage("evaluation", (policies.len() * set.len()) as u64);
+    let mut reports = Vec::with_capacity(policies.len());
+    for (i, policy) in policies.into_iter().enumerate() {
         check_cancelled(progress)?;
-        let base = done;
-        let r = evaluate_policy(cfg, &mut renderer, &set, policy, &plain, &mut |k| {
+        let base = (i * set.len()) as u64;
+        let r = evaluate_policy(cfg, renderer, &set, policy, device, &mut |k| {
             progress.update(base + k as u64, policy.label());
         })?;
-        done += set.len() as u64;
         progress.log(&format!(
             "{}: success {:.1}% on {} episodes, EMD {:.3} m",
             r.policy,
@@ -842,22 +872,43 @@ pub fn train_pvn2(
             r.all.episodes,
             r.all.emd_m
         ));
-        Ok::<_, LearnError>(r)
+        reports.push(r);
+    }
+    let mut reports = reports.into_iter();
+    let student = reports
+        .next()
+        .ok_or_else(|| LearnError::Sim("no evaluation was flown".into()))?;
+    Ok((student, reports.next(), reports.next()))
+}
+
+/// Runs (or resumes) a whole PVN2 training run into `out`.
+pub fn train_pvn2(
+    cfg: &Pvn2TrainConfig,
+    out: &Path,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<Pvn2Report, LearnError> {
+    cfg.validate()?;
+    let t0 = Instant::now();
+    let run = RunDir::open(out, cfg)?;
+    let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+    let flights = record_flights(&run, cfg, &mut renderer, progress)?;
+    let (vocab, baseline) = vocabulary_and_baseline(&run, cfg, &flights.train)?;
+    let (stage1, quality) = train_stage1(&run, cfg, &flights, &vocab, device, progress)?;
+    let (control, stage2) = train_stage2(&run, cfg, &flights, &stage1, &vocab, device, progress)?;
+    let nets = Pvn2Networks {
+        cfg: cfg.stage1.clone(),
+        stage1,
+        control,
+        vocab,
     };
-    let eval = fly(Pvn2EvalPolicy::Student(&nets), progress)?;
-    let (oracle, baseline_report) = if cfg.eval.references {
-        (
-            Some(fly(Pvn2EvalPolicy::Oracle, progress)?),
-            Some(fly(Pvn2EvalPolicy::Baseline(&baseline), progress)?),
-        )
-    } else {
-        (None, None)
-    };
+    let (eval, oracle, baseline_report) =
+        evaluate_all(cfg, &nets, &baseline, &mut renderer, device, progress)?;
     let report = Pvn2Report {
-        train_episodes: train.len(),
-        oracle_train_successes,
-        held_out_episodes: held.len(),
-        vocabulary: vocab.len(),
+        train_episodes: flights.train.len(),
+        oracle_train_successes: flights.oracle_successes,
+        held_out_episodes: flights.held.len(),
+        vocabulary: nets.vocab.len(),
         stage1: quality,
         stage2,
         eval,

@@ -136,19 +136,34 @@ fn device(a: &TaskArgs) -> Result<aviary_learners::device::Device, UsageError> {
         .map_err(|e| UsageError(format!("--device: {e}")))
 }
 
-fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
-    let cfg: Pvn2TrainConfig = read_config(a.config.as_ref())?;
-    cfg.validate().map_err(UsageError::from)?;
+/// What every task's training needs: its config (validated), the output directory and the
+/// device; `None` when `--print-config` printed the config instead.
+fn prepare<C>(
+    a: &TaskArgs,
+    validate: impl Fn(&C) -> Result<(), aviary_proto::FieldError>,
+) -> anyhow::Result<Option<(C, PathBuf, aviary_learners::device::Device)>>
+where
+    C: DeserializeOwned + Default + serde::Serialize,
+{
+    let cfg: C = read_config(a.config.as_ref())?;
+    validate(&cfg).map_err(UsageError::from)?;
     if a.print_config {
         println!("{}", serde_json::to_string_pretty(&cfg).context("config")?);
-        return Ok(());
+        return Ok(None);
     }
     let out = a
         .out
         .clone()
         .ok_or_else(|| UsageError("--out: required".into()))?;
-    let device = device(&a)?;
-    tracing::info!(out = %out.display(), "training pvn2");
+    let device = device(a)?;
+    tracing::info!(out = %out.display(), "training");
+    Ok(Some((cfg, out, device)))
+}
+
+fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
+    let Some((cfg, out, device)) = prepare(&a, Pvn2TrainConfig::validate)? else {
+        return Ok(());
+    };
     let mut bars = Bars::new();
     let report = train_pvn2(&cfg, &out, &device, &mut bars).map_err(super::learn_error)?;
     bars.finish();
@@ -158,29 +173,15 @@ fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
             serde_json::to_string_pretty(&report).context("report")?
         );
     } else {
-        println!(
-            "{}
-{:.0} s",
-            report.markdown(),
-            report.seconds
-        );
+        println!("{}\n{:.0} s", report.markdown(), report.seconds);
     }
     Ok(())
 }
 
 fn orchard(a: TaskArgs) -> anyhow::Result<()> {
-    let cfg: OrchardTrainConfig = read_config(a.config.as_ref())?;
-    cfg.validate().map_err(UsageError::from)?;
-    if a.print_config {
-        println!("{}", serde_json::to_string_pretty(&cfg).context("config")?);
+    let Some((cfg, out, device)) = prepare(&a, OrchardTrainConfig::validate)? else {
         return Ok(());
-    }
-    let out = a
-        .out
-        .clone()
-        .ok_or_else(|| UsageError("--out: required".into()))?;
-    let device = device(&a)?;
-    tracing::info!(out = %out.display(), "training orchard");
+    };
     let mut bars = Bars::new();
     let report = train_orchard(&cfg, &out, &device, &mut bars).map_err(super::learn_error)?;
     bars.finish();
