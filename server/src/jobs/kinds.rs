@@ -190,15 +190,28 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
         aviary_learners::orchard::pipeline::load_networks(&ctx.dir.join("run"), &device)?;
     let records =
         aviary_learners::orchard::pipeline::record_student_episodes(&cfg, &nets, 1, &device)?;
+    let logged: Vec<_> = records.into_iter().map(|r| (r, Vec::new())).collect();
+    finish_training_job(ctx, &logged, &cfg.vision, &report)
+}
+
+/// The end of a training job: logs its final episodes (`(record, map layers)`, numbered in
+/// order) as MCAP with an `episode` event each, then emits the report as the `result` event.
+pub(super) fn finish_training_job<R: serde::Serialize>(
+    ctx: &JobContext,
+    episodes: &[(aviary_proto::EpisodeRecord, Vec<MapLayer>)],
+    vision: &VisionConfig,
+    report: &R,
+) -> Result<(), JobError> {
     let dir = ctx.dir.join("episodes");
     std::fs::create_dir_all(&dir)
         .map_err(|e| JobError::Failed(format!("{}: {e}", dir.display())))?;
     let mut renderer = Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?;
-    for (i, rec) in records.iter().enumerate() {
-        log_episode(
+    for (i, (rec, layers)) in episodes.iter().enumerate() {
+        log_episode_with_layers(
             &mut renderer,
             rec,
-            &cfg.vision,
+            vision,
+            layers,
             &dir.join(format!("{i:06}.mcap")),
         )?;
         ctx.emit(&JobEvent::Episode {
@@ -207,7 +220,7 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
             time: now(),
         });
     }
-    let report_json = serde_json::to_value(&report).map_err(|e| JobError::Failed(e.to_string()))?;
+    let report_json = serde_json::to_value(report).map_err(|e| JobError::Failed(e.to_string()))?;
     ctx.emit(&JobEvent::Result {
         report: report_json,
         time: now(),
@@ -229,7 +242,7 @@ fn log_episode(
 }
 
 /// [`log_episode`] with map layers (PVN2's predicted distributions).
-pub(super) fn log_episode_with_layers(
+fn log_episode_with_layers(
     renderer: &mut Renderer,
     rec: &aviary_proto::EpisodeRecord,
     vision: &VisionConfig,

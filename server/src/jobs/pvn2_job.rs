@@ -9,14 +9,11 @@ use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::eval::EvalReport;
 use aviary_learners::pvn::pipeline::{load_networks, record_student_episodes, train_pvn2};
 use aviary_learners::pvn::policy::VisitationTrace;
-use aviary_proto::events::JobEvent;
-use aviary_sim::render::Renderer;
 
-use super::kinds::{JobError, log_episode_with_layers, pvn2_config};
+use super::kinds::{JobError, finish_training_job, pvn2_config};
 use super::progress::JobProgress;
 use super::scheduler::JobContext;
 use crate::episode_log::MapLayer;
-use crate::storage::now;
 
 /// Evaluation episodes logged with their maps at the end of a job.
 const LOGGED_EPISODES: usize = 4;
@@ -84,28 +81,12 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     let plain = aviary_learners::device::Device::flex();
     let (_, nets) = load_networks(&run_dir, &plain)?;
     let flown = record_student_episodes(&cfg, &nets, LOGGED_EPISODES, &plain)?;
-    let dir = ctx.dir.join("episodes");
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| JobError::Failed(format!("{}: {e}", dir.display())))?;
-    let mut renderer = Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?;
-    for (i, (rec, trace)) in flown.iter().enumerate() {
-        log_episode_with_layers(
-            &mut renderer,
-            rec,
-            &cfg.vision,
-            &layers(trace),
-            &dir.join(format!("{i:06}.mcap")),
-        )?;
-        ctx.emit(&JobEvent::Episode {
-            index: i as u64,
-            summary: Box::new(rec.summary.clone()),
-            time: now(),
-        });
-    }
-    let report_json = serde_json::to_value(&report).map_err(|e| JobError::Failed(e.to_string()))?;
-    ctx.emit(&JobEvent::Result {
-        report: report_json,
-        time: now(),
-    });
-    Ok(())
+    let logged: Vec<_> = flown
+        .into_iter()
+        .map(|(rec, trace)| {
+            let layers = layers(&trace).to_vec();
+            (rec, layers)
+        })
+        .collect();
+    finish_training_job(ctx, &logged, &cfg.vision, &report)
 }
