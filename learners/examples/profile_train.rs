@@ -2,7 +2,8 @@
 //! minimum and median step time, for profiling
 //! (`perf record -g target/release/examples/profile_train unet 20`).
 //!
-//! Usage: `profile_train [resnet8|resnet8-128x96|unet] [steps]`.
+//! Usage: `profile_train [resnet8|resnet8-128x96|unet] [steps]` or
+//! `profile_train [lingunet|stage1] [seconds]`.
 
 use std::time::Instant;
 
@@ -70,6 +71,21 @@ fn main() {
         .nth(2)
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
+    if which == "lingunet" || which == "stage1" {
+        // Whole-step throughput only (the bench's own loops), for `perf record`.
+        let seconds = steps as f64;
+        let flex = Device::flex();
+        if which == "lingunet" {
+            println!(
+                "{:.1} maps/s",
+                aviary_learners::bench::lingunet_train(&flex, seconds)
+            );
+        } else {
+            let (rate, _) = aviary_learners::bench::stage1_train(&flex, seconds);
+            println!("{rate:.1} frames/s");
+        }
+        return;
+    }
     let device = Device::flex().autodiff();
     let mut optim = AdamConfig::new().init();
     let mut timings = Timings::default();

@@ -62,7 +62,8 @@ pub struct TrainBenchReport {
 /// Frames of the synthetic flight of the Stage 1 benchmark.
 pub const STAGE1_FLIGHT_FRAMES: usize = 10;
 
-fn lingunet_train(device: &Device, seconds: f64) -> f64 {
+/// LingUNet training throughput (maps per second) on `device` over at least `seconds`.
+pub fn lingunet_train(device: &Device, seconds: f64) -> f64 {
     let ad = device.clone().autodiff();
     let cfg = LingUNetConfig::default();
     let mut model = cfg.init(&ad);
@@ -121,7 +122,9 @@ pub fn synthetic_flight() -> OracleEpisode {
     }
 }
 
-fn stage1_train(device: &Device, seconds: f64) -> (f64, usize) {
+/// Stage 1 training throughput (frames per second) on `device` over at least `seconds`, and
+/// Stage 1's trainable parameter count.
+pub fn stage1_train(device: &Device, seconds: f64) -> (f64, usize) {
     let cfg = Stage1Config::default();
     let ep = synthetic_flight();
     let vocab = Vocabulary::build([ep.instruction.as_str()], 1);

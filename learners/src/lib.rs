@@ -2,6 +2,7 @@
 //! checkpoints, and training-throughput benchmarks. Model code is backend-agnostic: tensors
 //! live on a runtime-chosen [`burn::tensor::Device`] ([`device`]).
 
+pub mod allocator;
 pub mod bench;
 pub mod bins;
 pub mod checkpoint;
@@ -17,11 +18,6 @@ pub mod pvn;
 pub mod resnet8;
 pub mod seeded_init;
 pub mod unet;
-
-/// The process-wide allocator (see the dependency's note in `Cargo.toml`): measured 1.5-2x
-/// faster training than glibc's allocator on burn's allocation pattern.
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Errors of the learners.
 #[derive(Debug, thiserror::Error)]

@@ -17,7 +17,6 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{InstanceNorm, InstanceNormConfig, Linear, LinearConfig, PaddingConfig2d};
-use burn::tensor::activation::leaky_relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
@@ -26,9 +25,10 @@ use serde::{Deserialize, Serialize};
 use aviary_proto::FieldError;
 
 use crate::layers::conv2d;
+use crate::ops::leaky_relu;
 
 /// Slope of the LeakyReLUs.
-const SLOPE: f64 = 0.01;
+const SLOPE: f32 = 0.01;
 
 /// Sizes of a LingUNet.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]

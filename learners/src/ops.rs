@@ -12,8 +12,12 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::{FloatTensor, IntTensor};
 use burn::backend::{Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions, MaxPoolOptions};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use burn::tensor::{Tensor, TensorData};
 
+use crate::kernels::activation;
 use crate::kernels::conv::{self, ConvGeometry};
 use crate::kernels::pool::{self, PoolGeometry};
 
@@ -76,6 +80,16 @@ pub trait AviaryBackend: Backend {
         shape: [usize; 4],
         params: PoolParams,
     ) -> FloatTensor<Self>;
+
+    /// Leaky ReLU with `slope` in `[0, 1]` (ReLU at 0), in place where `x` is not shared.
+    fn aviary_leaky_relu(x: FloatTensor<Self>, slope: f32) -> FloatTensor<Self>;
+
+    /// Gradient of [`AviaryBackend::aviary_leaky_relu`] from its output `y`.
+    fn aviary_leaky_relu_backward(
+        y: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        slope: f32,
+    ) -> FloatTensor<Self>;
 }
 
 fn dims4(t: &FlexTensor) -> [usize; 4] {
@@ -94,6 +108,24 @@ fn values(t: &FlexTensor) -> FlexTensor {
 fn slice(t: &FlexTensor) -> &[f32] {
     // Flex stores f32 tensors as f32; anything else is a caller error the kernels cannot serve.
     t.as_slice::<f32>().unwrap_or(&[])
+}
+
+/// `t` itself when this is its only handle and it covers its whole (contiguous) storage, so a
+/// kernel may overwrite it; otherwise a private contiguous copy.
+fn writable(t: FlexTensor) -> FlexTensor {
+    let whole = t.is_contiguous()
+        && t.is_unique()
+        && t.as_slice::<f32>().map(<[f32]>::len) == Some(t.storage::<f32>().len());
+    if whole {
+        t
+    } else {
+        tensor(slice(&values(&t)).to_vec(), t.shape().to_vec())
+    }
+}
+
+/// The elements of a tensor made by [`writable`].
+fn slice_mut(t: &mut FlexTensor) -> &mut [f32] {
+    t.try_storage_mut::<f32>().unwrap_or(&mut [])
 }
 
 fn tensor(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
@@ -244,6 +276,40 @@ impl AviaryBackend for Flex {
             .map(|a| *a as u32)
             .collect();
         tensor(pool::backward(slice(&grad), &arg, &g), shape.to_vec())
+    }
+
+    fn aviary_leaky_relu(x: FlexTensor, slope: f32) -> FlexTensor {
+        let mut x = writable(x);
+        activation::leaky_relu_in_place(slice_mut(&mut x), slope);
+        x
+    }
+
+    fn aviary_leaky_relu_backward(y: FlexTensor, grad: FlexTensor, slope: f32) -> FlexTensor {
+        let y = values(&y);
+        let mut grad = writable(grad);
+        activation::leaky_relu_backward_in_place(slice(&y), slice_mut(&mut grad), slope);
+        grad
+    }
+}
+
+#[derive(Debug)]
+struct LeakyReluBackward;
+
+impl<B: AviaryBackend> Backward<B, 1> for LeakyReluBackward {
+    type State = (FloatTensor<B>, f32);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (y, slope) = ops.state;
+        if let Some(n) = node_x {
+            grads.register::<B>(n.id, B::aviary_leaky_relu_backward(y, grad, slope));
+        }
     }
 }
 
@@ -458,14 +524,114 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
     ) -> FloatTensor<Self> {
         unimplemented!("second-order gradients of aviary_max_pool2d")
     }
+
+    fn aviary_leaky_relu(x: FloatTensor<Self>, slope: f32) -> FloatTensor<Self> {
+        // Compute-bound in burn's sense: the state keeps the output rather than recomputing it.
+        match LeakyReluBackward
+            .prepare::<C>([x.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let y = B::aviary_leaky_relu(x.into_primitive(), slope);
+                prep.finish((y.clone(), slope), y)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(B::aviary_leaky_relu(x.into_primitive(), slope))
+            }
+        }
+    }
+
+    fn aviary_leaky_relu_backward(
+        _y: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+        _slope: f32,
+    ) -> FloatTensor<Self> {
+        unimplemented!("second-order gradients of aviary_leaky_relu")
+    }
 }
 
-fn on_flex(t: &Tensor<4>) -> bool {
+/// One call of an aviary operation, as recorded by [`record_shapes`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum OpShape {
+    /// [`conv2d`] of input `x` with weight `w` (`[cout, cin, kh, kw]`).
+    Conv2d {
+        /// Input shape.
+        x: [usize; 4],
+        /// Weight shape.
+        w: [usize; 4],
+        /// Stride, padding, dilation.
+        params: ConvParams,
+    },
+    /// [`conv_transpose2d`] of input `x` with weight `w` (`[cin, cout, kh, kw]`).
+    ConvTranspose2d {
+        /// Input shape.
+        x: [usize; 4],
+        /// Weight shape.
+        w: [usize; 4],
+        /// Stride, padding, dilation.
+        params: ConvParams,
+        /// Extra output rows and columns.
+        padding_out: [usize; 2],
+    },
+    /// [`max_pool2d`] of input `x`.
+    MaxPool2d {
+        /// Input shape.
+        x: [usize; 4],
+        /// Kernel, stride, padding.
+        params: PoolParams,
+    },
+    /// [`leaky_relu`] (or [`relu`], slope 0) of a tensor of `shape`.
+    LeakyRelu {
+        /// Input shape.
+        shape: Vec<usize>,
+        /// Negative slope.
+        slope: f32,
+    },
+}
+
+static RECORDING: AtomicBool = AtomicBool::new(false);
+static RECORDED: Mutex<Vec<OpShape>> = Mutex::new(Vec::new());
+
+/// Runs `f` and returns, with its result, every distinct operation shape it sent through this
+/// module's functions (in first-seen order), so reference tests can check the kernels on
+/// exactly the shapes the models use. Calls from other threads during `f` are recorded too;
+/// recordings on several threads wait for each other.
+pub fn record_shapes<R>(f: impl FnOnce() -> R) -> (R, Vec<OpShape>) {
+    static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+    let _session = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut seen = RECORDED.lock().unwrap_or_else(|e| e.into_inner());
+    seen.clear();
+    drop(seen);
+    RECORDING.store(true, Ordering::SeqCst);
+    let r = f();
+    RECORDING.store(false, Ordering::SeqCst);
+    let seen = std::mem::take(&mut *RECORDED.lock().unwrap_or_else(|e| e.into_inner()));
+    (r, seen)
+}
+
+fn record(shape: impl FnOnce() -> OpShape) {
+    if RECORDING.load(Ordering::Relaxed) {
+        let shape = shape();
+        let mut seen = RECORDED.lock().unwrap_or_else(|e| e.into_inner());
+        if !seen.contains(&shape) {
+            seen.push(shape);
+        }
+    }
+}
+
+fn on_flex<const D: usize>(t: &Tensor<D>) -> bool {
+    crate::allocator::keep_freed_memory();
     matches!(t.device().inner().as_dispatch(), DispatchDevice::Flex(_))
 }
 
 /// `conv2d(x, weight) + bias` with aviary's kernels on the CPU backend, burn's elsewhere.
 pub fn conv2d(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>, params: ConvParams) -> Tensor<4> {
+    record(|| OpShape::Conv2d {
+        x: x.dims(),
+        w: weight.dims(),
+        params,
+    });
     if on_flex(&x) {
         Tensor::from_dispatch(Dispatch::aviary_conv2d(
             x.into_dispatch(),
@@ -493,6 +659,12 @@ pub fn conv_transpose2d(
     params: ConvParams,
     padding_out: [usize; 2],
 ) -> Tensor<4> {
+    record(|| OpShape::ConvTranspose2d {
+        x: x.dims(),
+        w: weight.dims(),
+        params,
+        padding_out,
+    });
     let [stride, padding, dilation] = params;
     if on_flex(&x) {
         let [_, _, h, w] = x.dims();
@@ -520,6 +692,10 @@ pub fn conv_transpose2d(
 
 /// Max pooling with aviary's kernel on the CPU backend, burn's elsewhere.
 pub fn max_pool2d(x: Tensor<4>, params: PoolParams) -> Tensor<4> {
+    record(|| OpShape::MaxPool2d {
+        x: x.dims(),
+        params,
+    });
     if on_flex(&x) {
         let (out, _) = Dispatch::aviary_max_pool2d(x.into_dispatch(), params);
         Tensor::from_dispatch(out)
@@ -532,4 +708,25 @@ pub fn max_pool2d(x: Tensor<4>, params: PoolParams) -> Tensor<4> {
                 .with_padding(padding),
         )
     }
+}
+
+/// Leaky ReLU (`max(x, slope x)`, `slope` in `[0, 1]`) with aviary's parallel in-place kernel on
+/// the CPU backend, burn's elsewhere.
+pub fn leaky_relu<const D: usize>(x: Tensor<D>, slope: f32) -> Tensor<D> {
+    record(|| OpShape::LeakyRelu {
+        shape: x.dims().to_vec(),
+        slope,
+    });
+    if on_flex(&x) {
+        Tensor::from_dispatch(Dispatch::aviary_leaky_relu(x.into_dispatch(), slope))
+    } else if slope == 0.0 {
+        burn::tensor::activation::relu(x)
+    } else {
+        burn::tensor::activation::leaky_relu(x, f64::from(slope))
+    }
+}
+
+/// ReLU: [`leaky_relu`] at slope 0.
+pub fn relu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    leaky_relu(x, 0.0)
 }

@@ -8,6 +8,7 @@
 //! weight gradients reduced from per-thread partial sums. [`crate::ops`] plugs them into burn
 //! as a backend extension with its own backward pass.
 
+pub mod activation;
 pub mod conv;
 mod gemm;
 pub mod pool;

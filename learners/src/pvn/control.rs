@@ -13,15 +13,16 @@ use aviary_proto::VelocityCommand;
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{InstanceNorm, InstanceNormConfig, Linear, LinearConfig, PaddingConfig2d};
-use burn::tensor::activation::{leaky_relu, log_sigmoid, sigmoid, softmax, softplus};
+use burn::tensor::activation::{log_sigmoid, sigmoid, softmax, softplus};
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::layers::conv2d;
 use crate::lingunet::VisitationLogits;
+use crate::ops::leaky_relu;
 use crate::orchard::tensors::to_vec;
 
-const SLOPE: f64 = 0.01;
+const SLOPE: f32 = 0.01;
 /// Side of the visitation crop and of the pooled structure map, cells.
 pub const CROP: usize = 16;
 /// Size of the observability context.
