@@ -28,6 +28,19 @@ unsafe extern "C" {
     fn mi_option_get(option: c_int) -> c_long;
 }
 
+/// Runs [`keep_freed_memory`] when the program is loaded, before `main`: set later (say at
+/// the first convolution), it did not reach the memory a PVN2 Stage 1 step reuses (still
+/// ~13,000 faults in 4 s), set first it did (~500).
+#[cfg(target_os = "linux")]
+#[used]
+#[unsafe(link_section = ".init_array")]
+static KEEP_FREED_MEMORY_AT_LOAD: extern "C" fn() = {
+    extern "C" fn at_load() {
+        keep_freed_memory();
+    }
+    at_load
+};
+
 /// Sets mimalloc's purge delay to [`PURGE_DELAY_MS`] once per process (cheap to call again).
 pub fn keep_freed_memory() {
     static ONCE: Once = Once::new();

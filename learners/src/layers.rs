@@ -1,9 +1,9 @@
 //! Forward passes of burn's convolution modules through aviary's [`ops`](crate::ops): the
 //! modules (and so their parameters and checkpoint names) stay burn's own.
 
-use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::nn::pool::MaxPool2d;
+use burn::nn::{InstanceNorm, PaddingConfig2d};
 use burn::tensor::Tensor;
 
 use crate::ops;
@@ -54,4 +54,19 @@ pub fn max_pool2d(pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
     }
     let padding = symmetric_padding(&pool.padding, pool.kernel_size);
     ops::max_pool2d(x, [pool.kernel_size, pool.stride, padding])
+}
+
+/// `norm.forward(x)`, computed by [`ops::instance_norm`].
+pub fn instance_norm(norm: &InstanceNorm, x: Tensor<4>) -> Tensor<4> {
+    let c = norm.num_channels;
+    let device = x.device();
+    let gamma = match &norm.gamma {
+        Some(g) => g.val(),
+        None => Tensor::ones([c], &device),
+    };
+    let beta = match &norm.beta {
+        Some(b) => b.val(),
+        None => Tensor::zeros([c], &device),
+    };
+    ops::instance_norm(x, gamma, beta, norm.epsilon as f32)
 }

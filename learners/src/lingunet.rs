@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use aviary_proto::FieldError;
 
-use crate::layers::conv2d;
+use crate::layers::{conv2d, instance_norm};
 use crate::ops::leaky_relu;
 
 /// Slope of the LeakyReLUs.
@@ -199,7 +199,7 @@ impl LingUNet {
         let mut skips = Vec::with_capacity(self.encoders.len());
         let mut level3 = None;
         for (l, (enc, norm)) in self.encoders.iter().zip(&self.norms).enumerate() {
-            x = leaky_relu(norm.forward(conv2d(enc, x)), SLOPE);
+            x = leaky_relu(instance_norm(norm, conv2d(enc, x)), SLOPE);
             if l == 2 {
                 level3 = Some(x.clone());
             }

@@ -3,6 +3,7 @@
 //! features) the same functions call burn's own convolutions, so model code stays
 //! backend-agnostic.
 
+use burn::backend::AutodiffBackend;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -12,13 +13,13 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::{FloatTensor, IntTensor};
 use burn::backend::{Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions, MaxPoolOptions};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::cell::RefCell;
 
 use burn::tensor::{Tensor, TensorData};
 
 use crate::kernels::activation;
 use crate::kernels::conv::{self, ConvGeometry};
+use crate::kernels::instance_norm::{self, NormGeometry};
 use crate::kernels::pool::{self, PoolGeometry};
 
 /// Convolution hyper-parameters: `[stride, padding, dilation]`, each `[y, x]`.
@@ -81,6 +82,24 @@ pub trait AviaryBackend: Backend {
         params: PoolParams,
     ) -> FloatTensor<Self>;
 
+    /// Instance normalisation of `x = [b, c, h, w]` with per-channel `gamma` and `beta`:
+    /// the output, the standardised input and each plane's `1 / sqrt(var + eps)` (`[b * c]`).
+    fn aviary_instance_norm(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f32,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
+    /// Gradients `(dx, dgamma, dbeta)` of [`AviaryBackend::aviary_instance_norm`] from what
+    /// its forward pass returned.
+    fn aviary_instance_norm_backward(
+        grad: FloatTensor<Self>,
+        normalised: FloatTensor<Self>,
+        inv_std: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
     /// Leaky ReLU with `slope` in `[0, 1]` (ReLU at 0), in place where `x` is not shared.
     fn aviary_leaky_relu(x: FloatTensor<Self>, slope: f32) -> FloatTensor<Self>;
 
@@ -130,6 +149,17 @@ fn slice_mut(t: &mut FlexTensor) -> &mut [f32] {
 
 fn tensor(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, shape))
+}
+
+fn norm_geometry(shape: &[usize]) -> NormGeometry {
+    match shape {
+        [b, c, rest @ ..] if !rest.is_empty() => NormGeometry {
+            batch: *b,
+            channels: *c,
+            pixels: rest.iter().product(),
+        },
+        _ => panic!("aviary instance_norm: input {shape:?} is not [b, c, ...]"),
+    }
 }
 
 fn pool_geometry(x: [usize; 4], params: PoolParams) -> PoolGeometry {
@@ -278,6 +308,45 @@ impl AviaryBackend for Flex {
         tensor(pool::backward(slice(&grad), &arg, &g), shape.to_vec())
     }
 
+    fn aviary_instance_norm(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        eps: f32,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let (x, gamma, beta) = (values(&x), values(&gamma), values(&beta));
+        let shape = x.shape().to_vec();
+        let g = norm_geometry(&shape);
+        let (y, saved) = instance_norm::forward(slice(&x), slice(&gamma), slice(&beta), eps, &g);
+        (
+            tensor(y, shape.clone()),
+            tensor(saved.normalised, shape),
+            tensor(saved.inv_std, vec![g.batch * g.channels]),
+        )
+    }
+
+    fn aviary_instance_norm_backward(
+        grad: FlexTensor,
+        normalised: FlexTensor,
+        inv_std: FlexTensor,
+        gamma: FlexTensor,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let (grad, normalised) = (values(&grad), values(&normalised));
+        let (inv_std, gamma) = (values(&inv_std), values(&gamma));
+        let shape = grad.shape().to_vec();
+        let g = norm_geometry(&shape);
+        let saved = instance_norm::NormSaved {
+            normalised: slice(&normalised).to_vec(),
+            inv_std: slice(&inv_std).to_vec(),
+        };
+        let (dx, dgamma, dbeta) = instance_norm::backward(slice(&grad), &saved, slice(&gamma), &g);
+        (
+            tensor(dx, shape),
+            tensor(dgamma, vec![g.channels]),
+            tensor(dbeta, vec![g.channels]),
+        )
+    }
+
     fn aviary_leaky_relu(x: FlexTensor, slope: f32) -> FlexTensor {
         let mut x = writable(x);
         activation::leaky_relu_in_place(slice_mut(&mut x), slope);
@@ -289,6 +358,36 @@ impl AviaryBackend for Flex {
         let mut grad = writable(grad);
         activation::leaky_relu_backward_in_place(slice(&y), slice_mut(&mut grad), slope);
         grad
+    }
+}
+
+#[derive(Debug)]
+struct InstanceNormBackward;
+
+impl<B: AviaryBackend> Backward<B, 3> for InstanceNormBackward {
+    /// The standardised input, the planes' inverse deviations and gamma.
+    type State = (FloatTensor<B>, FloatTensor<B>, FloatTensor<B>);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (normalised, inv_std, gamma) = ops.state;
+        let (dx, dgamma, dbeta) =
+            B::aviary_instance_norm_backward(grad, normalised, inv_std, gamma);
+        if let Some(n) = node_x {
+            grads.register::<B>(n.id, dx);
+        }
+        if let Some(n) = node_gamma {
+            grads.register::<B>(n.id, dgamma);
+        }
+        if let Some(n) = node_beta {
+            grads.register::<B>(n.id, dbeta);
+        }
     }
 }
 
@@ -525,6 +624,53 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         unimplemented!("second-order gradients of aviary_max_pool2d")
     }
 
+    fn aviary_instance_norm(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f32,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        let gamma_values = gamma.primitive().clone();
+        match InstanceNormBackward
+            .prepare::<C>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (y, normalised, inv_std) = B::aviary_instance_norm(
+                    x.into_primitive(),
+                    gamma.into_primitive(),
+                    beta.into_primitive(),
+                    eps,
+                );
+                let out = prep.finish((normalised.clone(), inv_std.clone(), gamma_values), y);
+                (out, Self::from_inner(normalised), Self::from_inner(inv_std))
+            }
+            OpsKind::UnTracked(prep) => {
+                let (y, normalised, inv_std) = B::aviary_instance_norm(
+                    x.into_primitive(),
+                    gamma.into_primitive(),
+                    beta.into_primitive(),
+                    eps,
+                );
+                (
+                    prep.finish(y),
+                    Self::from_inner(normalised),
+                    Self::from_inner(inv_std),
+                )
+            }
+        }
+    }
+
+    fn aviary_instance_norm_backward(
+        _grad: FloatTensor<Self>,
+        _normalised: FloatTensor<Self>,
+        _inv_std: FloatTensor<Self>,
+        _gamma: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        unimplemented!("second-order gradients of aviary_instance_norm")
+    }
+
     fn aviary_leaky_relu(x: FloatTensor<Self>, slope: f32) -> FloatTensor<Self> {
         // Compute-bound in burn's sense: the state keeps the output rather than recomputing it.
         match LeakyReluBackward
@@ -581,6 +727,11 @@ pub enum OpShape {
         /// Kernel, stride, padding.
         params: PoolParams,
     },
+    /// [`instance_norm`] of input `x`.
+    InstanceNorm {
+        /// Input shape.
+        x: [usize; 4],
+    },
     /// [`leaky_relu`] (or [`relu`], slope 0) of a tensor of `shape`.
     LeakyRelu {
         /// Input shape.
@@ -590,34 +741,30 @@ pub enum OpShape {
     },
 }
 
-static RECORDING: AtomicBool = AtomicBool::new(false);
-static RECORDED: Mutex<Vec<OpShape>> = Mutex::new(Vec::new());
+thread_local! {
+    /// The shapes seen on this thread while [`record_shapes`] runs on it.
+    static RECORDED: RefCell<Option<Vec<OpShape>>> = const { RefCell::new(None) };
+}
 
 /// Runs `f` and returns, with its result, every distinct operation shape it sent through this
-/// module's functions (in first-seen order), so reference tests can check the kernels on
-/// exactly the shapes the models use. Calls from other threads during `f` are recorded too;
-/// recordings on several threads wait for each other.
+/// module's functions on this thread (in first-seen order), so reference tests can check the
+/// kernels on exactly the shapes the models use. Other threads are not recorded.
 pub fn record_shapes<R>(f: impl FnOnce() -> R) -> (R, Vec<OpShape>) {
-    static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-    let _session = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let mut seen = RECORDED.lock().unwrap_or_else(|e| e.into_inner());
-    seen.clear();
-    drop(seen);
-    RECORDING.store(true, Ordering::SeqCst);
-    let r = f();
-    RECORDING.store(false, Ordering::SeqCst);
-    let seen = std::mem::take(&mut *RECORDED.lock().unwrap_or_else(|e| e.into_inner()));
-    (r, seen)
+    RECORDED.with(|r| *r.borrow_mut() = Some(Vec::new()));
+    let out = f();
+    let seen = RECORDED.with(|r| r.borrow_mut().take()).unwrap_or_default();
+    (out, seen)
 }
 
 fn record(shape: impl FnOnce() -> OpShape) {
-    if RECORDING.load(Ordering::Relaxed) {
-        let shape = shape();
-        let mut seen = RECORDED.lock().unwrap_or_else(|e| e.into_inner());
-        if !seen.contains(&shape) {
-            seen.push(shape);
+    RECORDED.with(|r| {
+        if let Some(seen) = r.borrow_mut().as_mut() {
+            let shape = shape();
+            if !seen.contains(&shape) {
+                seen.push(shape);
+            }
         }
-    }
+    });
 }
 
 fn on_flex<const D: usize>(t: &Tensor<D>) -> bool {
@@ -729,4 +876,29 @@ pub fn leaky_relu<const D: usize>(x: Tensor<D>, slope: f32) -> Tensor<D> {
 /// ReLU: [`leaky_relu`] at slope 0.
 pub fn relu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     leaky_relu(x, 0.0)
+}
+
+/// Instance normalisation of `x = [b, c, h, w]`: each plane standardised with its own mean
+/// and biased variance, then `gamma[c] * . + beta[c]` (burn's `InstanceNorm`), with aviary's
+/// kernel on the CPU backend and burn's tensor operations elsewhere.
+pub fn instance_norm(x: Tensor<4>, gamma: Tensor<1>, beta: Tensor<1>, eps: f32) -> Tensor<4> {
+    record(|| OpShape::InstanceNorm { x: x.dims() });
+    if on_flex(&x) {
+        let (y, _, _) = Dispatch::aviary_instance_norm(
+            x.into_dispatch(),
+            gamma.into_dispatch(),
+            beta.into_dispatch(),
+            eps,
+        );
+        Tensor::from_dispatch(y)
+    } else {
+        let [b, c, h, w] = x.dims();
+        let flat = x.reshape([b, c, h * w]);
+        let centred = flat.clone() - flat.mean_dim(2);
+        let var = centred.clone().powi_scalar(2).mean_dim(2);
+        let normalised = centred
+            .div(var.add_scalar(eps).sqrt())
+            .reshape([b, c, h, w]);
+        normalised * gamma.reshape([1, c, 1, 1]) + beta.reshape([1, c, 1, 1])
+    }
 }

@@ -4,6 +4,7 @@
 //! must agree within 1e-4 of the reference's largest magnitude.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use burn::nn::InstanceNormConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::module::{conv_transpose2d, conv2d, max_pool2d};
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions, MaxPoolOptions};
@@ -145,6 +146,37 @@ fn check(shape: &OpShape) {
             let (a, b) = (run(true), run(false));
             assert_close("output", shape, a.0, b.0);
             assert_close("input gradient", shape, a.1, b.1);
+        }
+        OpShape::InstanceNorm { x } => {
+            let c = x[1];
+            let run = |ours: bool| {
+                let xt = random(*x, 13, &device).require_grad();
+                let gamma = random([c], 14, &device).require_grad();
+                let beta = random([c], 15, &device).require_grad();
+                let y = if ours {
+                    ops::instance_norm(xt.clone(), gamma.clone(), beta.clone(), 1e-5)
+                } else {
+                    // burn's module (unit scale, no shift), then the per-channel affine.
+                    InstanceNormConfig::new(c)
+                        .init(&device)
+                        .forward(xt.clone())
+                        .mul(gamma.clone().reshape([1, c, 1, 1]))
+                        .add(beta.clone().reshape([1, c, 1, 1]))
+                };
+                let r = random(y.dims(), 16, &device);
+                let g = (y.clone() * r).sum().backward();
+                (
+                    y,
+                    xt.grad(&g).unwrap(),
+                    gamma.grad(&g).unwrap(),
+                    beta.grad(&g).unwrap(),
+                )
+            };
+            let (a, b) = (run(true), run(false));
+            assert_close("output", shape, a.0, b.0);
+            assert_close("input gradient", shape, a.1, b.1);
+            assert_close("gamma gradient", shape, a.2, b.2);
+            assert_close("beta gradient", shape, a.3, b.3);
         }
         OpShape::LeakyRelu { shape: dims, slope } => {
             // The activations the networks use are on 2-D and 4-D tensors.

@@ -11,4 +11,5 @@
 pub mod activation;
 pub mod conv;
 mod gemm;
+pub mod instance_norm;
 pub mod pool;

@@ -12,7 +12,7 @@ use burn::tensor::module::avg_pool2d;
 use burn::tensor::ops::AvgPoolOptions;
 use burn::tensor::{Device, Tensor};
 
-use crate::layers::conv2d;
+use crate::layers::{conv2d, instance_norm};
 use crate::ops::leaky_relu;
 
 const SLOPE: f32 = 0.01;
@@ -47,8 +47,11 @@ impl ResidualBlock {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = leaky_relu(conv2d(&self.conv_a, self.norm_a.forward(x.clone())), SLOPE);
-        let y = leaky_relu(conv2d(&self.conv_b, self.norm_b.forward(y)), SLOPE);
+        let y = leaky_relu(
+            conv2d(&self.conv_a, instance_norm(&self.norm_a, x.clone())),
+            SLOPE,
+        );
+        let y = leaky_relu(conv2d(&self.conv_b, instance_norm(&self.norm_b, y)), SLOPE);
         let skip = if self.stride > 1 {
             let s = self.stride;
             let options = AvgPoolOptions {
