@@ -15,10 +15,11 @@ use burn::backend::{Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, bac
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions, MaxPoolOptions};
 use std::cell::RefCell;
 
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::{Int, Tensor, TensorData};
 
 use crate::kernels::activation;
 use crate::kernels::conv::{self, ConvGeometry};
+use crate::kernels::gather;
 use crate::kernels::instance_norm::{self, NormGeometry};
 use crate::kernels::pool::{self, PoolGeometry};
 
@@ -100,6 +101,22 @@ pub trait AviaryBackend: Backend {
         gamma: FloatTensor<Self>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 
+    /// Weighted gathers along rows: `out[c, i] = sum_k weights[k, i] * source[c, taps[k, i]]`
+    /// for `source` `[c, m]`, `taps` and `weights` `[k, n]`; `out` is `[c, n]`.
+    fn aviary_gather_weighted(
+        source: FloatTensor<Self>,
+        taps: IntTensor<Self>,
+        weights: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+
+    /// Gradient of [`AviaryBackend::aviary_gather_weighted`] for a source row of `m` elements.
+    fn aviary_gather_weighted_backward(
+        grad: FloatTensor<Self>,
+        taps: IntTensor<Self>,
+        weights: FloatTensor<Self>,
+        m: usize,
+    ) -> FloatTensor<Self>;
+
     /// Leaky ReLU with `slope` in `[0, 1]` (ReLU at 0), in place where `x` is not shared.
     fn aviary_leaky_relu(x: FloatTensor<Self>, slope: f32) -> FloatTensor<Self>;
 
@@ -149,6 +166,23 @@ fn slice_mut(t: &mut FlexTensor) -> &mut [f32] {
 
 fn tensor(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, shape))
+}
+
+/// The rows of `taps` (`[k, n]`, any integer type; negative entries as 0) and `weights`.
+fn tap_rows(taps: &FlexTensor, weights: &FlexTensor) -> (Vec<Vec<usize>>, Vec<Vec<f32>>) {
+    let taps = values(taps);
+    let weights = values(weights);
+    let n = taps.shape().last().copied().unwrap_or(0).max(1);
+    let flat: Vec<usize> = if let Some(v) = taps.as_slice::<i64>() {
+        v.iter().map(|t| (*t).max(0) as usize).collect()
+    } else if let Some(v) = taps.as_slice::<i32>() {
+        v.iter().map(|t| (*t).max(0) as usize).collect()
+    } else {
+        panic!("aviary gather: taps must be an integer tensor")
+    };
+    let rows = flat.chunks(n).map(<[usize]>::to_vec).collect();
+    let w = slice(&weights).chunks(n).map(<[f32]>::to_vec).collect();
+    (rows, w)
 }
 
 fn norm_geometry(shape: &[usize]) -> NormGeometry {
@@ -335,15 +369,48 @@ impl AviaryBackend for Flex {
         let (inv_std, gamma) = (values(&inv_std), values(&gamma));
         let shape = grad.shape().to_vec();
         let g = norm_geometry(&shape);
-        let saved = instance_norm::NormSaved {
-            normalised: slice(&normalised).to_vec(),
-            inv_std: slice(&inv_std).to_vec(),
-        };
-        let (dx, dgamma, dbeta) = instance_norm::backward(slice(&grad), &saved, slice(&gamma), &g);
+        let (dx, dgamma, dbeta) = instance_norm::backward(
+            slice(&grad),
+            slice(&normalised),
+            slice(&inv_std),
+            slice(&gamma),
+            &g,
+        );
         (
             tensor(dx, shape),
             tensor(dgamma, vec![g.channels]),
             tensor(dbeta, vec![g.channels]),
+        )
+    }
+
+    fn aviary_gather_weighted(
+        source: FlexTensor,
+        taps: FlexTensor,
+        weights: FlexTensor,
+    ) -> FlexTensor {
+        let source = values(&source);
+        let shape = source.shape().to_vec();
+        let (c, m) = (shape[0], shape[1]);
+        let (taps, weights) = tap_rows(&taps, &weights);
+        let n = taps.first().map_or(0, Vec::len);
+        tensor(
+            gather::forward(slice(&source), m, &taps, &weights),
+            vec![c, n],
+        )
+    }
+
+    fn aviary_gather_weighted_backward(
+        grad: FlexTensor,
+        taps: FlexTensor,
+        weights: FlexTensor,
+        m: usize,
+    ) -> FlexTensor {
+        let grad = values(&grad);
+        let c = grad.shape()[0];
+        let (taps, weights) = tap_rows(&taps, &weights);
+        tensor(
+            gather::backward(slice(&grad), m, &taps, &weights),
+            vec![c, m],
         )
     }
 
@@ -387,6 +454,31 @@ impl<B: AviaryBackend> Backward<B, 3> for InstanceNormBackward {
         }
         if let Some(n) = node_beta {
             grads.register::<B>(n.id, dbeta);
+        }
+    }
+}
+
+#[derive(Debug)]
+struct GatherWeightedBackward;
+
+impl<B: AviaryBackend> Backward<B, 1> for GatherWeightedBackward {
+    /// Taps, weights and the source row length.
+    type State = (IntTensor<B>, FloatTensor<B>, usize);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_source] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (taps, weights, m) = ops.state;
+        if let Some(n) = node_source {
+            grads.register::<B>(
+                n.id,
+                B::aviary_gather_weighted_backward(grad, taps, weights, m),
+            );
         }
     }
 }
@@ -671,6 +763,44 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         unimplemented!("second-order gradients of aviary_instance_norm")
     }
 
+    fn aviary_gather_weighted(
+        source: FloatTensor<Self>,
+        taps: IntTensor<Self>,
+        weights: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let m = source.primitive().shape()[1];
+        // The weights are constants of the sampling, not trained.
+        let weights = weights.into_primitive();
+        match GatherWeightedBackward
+            .prepare::<C>([source.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let out = B::aviary_gather_weighted(
+                    source.into_primitive(),
+                    taps.clone(),
+                    weights.clone(),
+                );
+                prep.finish((taps, weights, m), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::aviary_gather_weighted(
+                source.into_primitive(),
+                taps,
+                weights,
+            )),
+        }
+    }
+
+    fn aviary_gather_weighted_backward(
+        _grad: FloatTensor<Self>,
+        _taps: IntTensor<Self>,
+        _weights: FloatTensor<Self>,
+        _m: usize,
+    ) -> FloatTensor<Self> {
+        unimplemented!("second-order gradients of aviary_gather_weighted")
+    }
+
     fn aviary_leaky_relu(x: FloatTensor<Self>, slope: f32) -> FloatTensor<Self> {
         // Compute-bound in burn's sense: the state keeps the output rather than recomputing it.
         match LeakyReluBackward
@@ -726,6 +856,13 @@ pub enum OpShape {
         x: [usize; 4],
         /// Kernel, stride, padding.
         params: PoolParams,
+    },
+    /// [`gather_weighted`] from a `[c, m]` source with `[k, n]` taps.
+    GatherWeighted {
+        /// Source shape.
+        source: [usize; 2],
+        /// Tap shape.
+        taps: [usize; 2],
     },
     /// [`instance_norm`] of input `x`.
     InstanceNorm {
@@ -900,5 +1037,36 @@ pub fn instance_norm(x: Tensor<4>, gamma: Tensor<1>, beta: Tensor<1>, eps: f32) 
             .div(var.add_scalar(eps).sqrt())
             .reshape([b, c, h, w]);
         normalised * gamma.reshape([1, c, 1, 1]) + beta.reshape([1, c, 1, 1])
+    }
+}
+
+/// Weighted gathers along rows, `out[c, i] = sum_k weights[k, i] * source[c, taps[k, i]]`
+/// (`source` `[c, m]`, `taps` and `weights` `[k, n]`, taps in `0..m`): aviary's kernel on the
+/// CPU backend (gradients flow to `source` only), burn's selects elsewhere.
+pub fn gather_weighted(source: Tensor<2>, taps: Tensor<2, Int>, weights: Tensor<2>) -> Tensor<2> {
+    record(|| OpShape::GatherWeighted {
+        source: source.dims(),
+        taps: taps.dims(),
+    });
+    if on_flex(&source) {
+        Tensor::from_dispatch(Dispatch::aviary_gather_weighted(
+            source.into_dispatch(),
+            taps.into_dispatch(),
+            weights.detach().into_dispatch(),
+        ))
+    } else {
+        let [k, n] = taps.dims();
+        let mut out: Option<Tensor<2>> = None;
+        for r in 0..k {
+            let idx = taps.clone().slice([r..r + 1, 0..n]).reshape([n]);
+            let w = weights.clone().slice([r..r + 1, 0..n]);
+            let part = source.clone().select(1, idx).mul(w);
+            out = Some(match out {
+                Some(o) => o + part,
+                None => part,
+            });
+        }
+        let [c, _] = source.dims();
+        out.unwrap_or_else(|| Tensor::zeros([c, n], &source.device()))
     }
 }

@@ -147,6 +147,35 @@ fn check(shape: &OpShape) {
             assert_close("output", shape, a.0, b.0);
             assert_close("input gradient", shape, a.1, b.1);
         }
+        OpShape::GatherWeighted { source, taps } => {
+            let ([c, m], [k, n]) = (*source, *taps);
+            // Taps anywhere in the row (repeats included), weights as bilinear ones: in [0, 1].
+            let idx: Vec<i64> = (0..k * n).map(|i| ((i * 7919 + 13) % m) as i64).collect();
+            let idx = Tensor::<2, Int>::from_data(TensorData::new(idx, [k, n]), &device);
+            let w = random([k, n], 17, &device).abs();
+            let run = |ours: bool| {
+                let st = random([c, m], 18, &device).require_grad();
+                let y = if ours {
+                    ops::gather_weighted(st.clone(), idx.clone(), w.clone())
+                } else {
+                    (0..k)
+                        .map(|r| {
+                            let rows = idx.clone().slice([r..r + 1, 0..n]).reshape([n]);
+                            st.clone()
+                                .select(1, rows)
+                                .mul(w.clone().slice([r..r + 1, 0..n]))
+                        })
+                        .reduce(|a, b| a + b)
+                        .unwrap()
+                };
+                let r = random(y.dims(), 19, &device);
+                let g = (y.clone() * r).sum().backward();
+                (y, st.grad(&g).unwrap())
+            };
+            let (a, b) = (run(true), run(false));
+            assert_close("output", shape, a.0, b.0);
+            assert_close("source gradient", shape, a.1, b.1);
+        }
         OpShape::InstanceNorm { x } => {
             let c = x[1];
             let run = |ours: bool| {

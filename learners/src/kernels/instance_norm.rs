@@ -91,20 +91,25 @@ pub fn forward(
 /// added over the images in order, so the result does not depend on the thread split.
 pub fn backward(
     grad: &[f32],
-    saved: &NormSaved,
+    normalised: &[f32],
+    inv_std: &[f32],
     gamma: &[f32],
     g: &NormGeometry,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let n = g.pixels;
     let planes = g.batch * g.channels;
     assert_eq!(grad.len(), planes * n, "gradient size");
+    assert!(
+        normalised.len() == grad.len() && inv_std.len() == planes,
+        "saved sizes"
+    );
     let mut dx = vec![0f32; grad.len()];
     // Per plane: sum(g) and sum(g * x_hat).
     let mut sums = vec![(0f64, 0f64); planes];
     if n > 0 {
         dx.par_chunks_mut(n)
             .zip(sums.par_iter_mut())
-            .zip(grad.par_chunks(n).zip(saved.normalised.par_chunks(n)))
+            .zip(grad.par_chunks(n).zip(normalised.par_chunks(n)))
             .enumerate()
             .for_each(|(plane, ((dx, s), (gr, xh)))| {
                 let c = plane % g.channels;
@@ -114,7 +119,7 @@ pub fn backward(
                 *s = (sg, sgx);
                 // dx = inv_std * gamma * (g - mean(g) - x_hat * mean(g * x_hat)).
                 let ga = gamma[c];
-                let scale = saved.inv_std[plane] * ga;
+                let scale = inv_std[plane] * ga;
                 let (mg, mgx) = ((sg / n as f64) as f32, (sgx / n as f64) as f32);
                 for ((d, gv), h) in dx.iter_mut().zip(gr).zip(xh) {
                     *d = scale * (gv - mg - h * mgx);
@@ -194,7 +199,7 @@ mod tests {
         };
         let xf: Vec<f32> = x.iter().map(|v| *v as f32).collect();
         let (_, saved) = forward(&xf, &gamma, &beta, 1e-5, &g);
-        let (dx, dgamma, dbeta) = backward(&r, &saved, &gamma, &g);
+        let (dx, dgamma, dbeta) = backward(&r, &saved.normalised, &saved.inv_std, &gamma, &g);
         let h = 1e-6;
         for i in 0..36 {
             let (mut a, mut b) = (x.clone(), x.clone());

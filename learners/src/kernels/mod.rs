@@ -10,6 +10,7 @@
 
 pub mod activation;
 pub mod conv;
+pub mod gather;
 mod gemm;
 pub mod instance_norm;
 pub mod pool;

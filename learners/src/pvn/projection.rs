@@ -13,6 +13,7 @@ use aviary_sim::render::Camera;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use super::map::MapGrid;
+use crate::ops;
 
 /// A fixed bilinear resampling from a `[c, h, w]` source onto a list of points: four taps and
 /// weights per point, applied with tensor gathers (so differentiable in the source). Points
@@ -95,21 +96,12 @@ impl BilinearSampler {
     pub fn sample(&self, source: Tensor<3>) -> Tensor<2> {
         let [c, h, w] = source.dims();
         let device = source.device();
-        let flat = source.reshape([c, h * w]);
         let n = self.points();
-        let mut out: Option<Tensor<2>> = None;
-        for k in 0..4 {
-            let idx =
-                Tensor::<1, Int>::from_data(TensorData::new(self.taps[k].clone(), [n]), &device);
-            let wts =
-                Tensor::<2>::from_data(TensorData::new(self.weights[k].clone(), [1, n]), &device);
-            let part = flat.clone().select(1, idx).mul(wts);
-            out = Some(match out {
-                Some(o) => o + part,
-                None => part,
-            });
-        }
-        out.unwrap_or_else(|| Tensor::zeros([c, n], &device))
+        let taps: Vec<i64> = self.taps.concat();
+        let weights: Vec<f32> = self.weights.concat();
+        let taps = Tensor::<2, Int>::from_data(TensorData::new(taps, [4, n]), &device);
+        let weights = Tensor::<2>::from_data(TensorData::new(weights, [4, n]), &device);
+        ops::gather_weighted(source.reshape([c, h * w]), taps, weights)
     }
 }
 
