@@ -27,6 +27,8 @@ KEYS = [
     "unet_64x64_latency_batch1_ms",
     "lingunet_64x64_batch10_maps_per_s",
     "pvn2_stage1_frames_per_s",
+    "lingunet_64x64_latency_batch1_ms",
+    "pvn2_stage1_latency_batch1_ms",
 ]
 
 

@@ -254,8 +254,8 @@ def train_rate(model, x, loss_fn, target, seconds, params_of=None):
     return n * x.shape[0] / (time.perf_counter() - t0)
 
 
-def latency_ms(model, x, seconds):
-    model.eval()
+def latency_ms(model, x, seconds, module=None):
+    (module if module is not None else model).eval()
     with torch.no_grad():
         for _ in range(3):
             model(x)
@@ -308,6 +308,9 @@ def main():
     out["pvn2_stage1_frames_per_s"] = train_rate(
         lambda inp: s1(inp, words), rgb, lambda o, y: soft_ce(o[0], y[0]) + soft_ce(o[1], y[1]), (yt, yg), a.seconds, params_of=s1)
     out["pvn2_stage1_params"] = params(s1)
+    out["lingunet_64x64_latency_batch1_ms"] = latency_ms(lambda inp: lu(inp, text[:1]), x[:1], a.seconds / 3, module=lu)
+    s1_one = Stage1(1)
+    out["pvn2_stage1_latency_batch1_ms"] = latency_ms(lambda inp: s1_one(inp, words), rgb[:1], a.seconds / 3, module=s1_one)
 
     if a.json:
         print(json.dumps(out))

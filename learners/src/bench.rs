@@ -55,6 +55,11 @@ pub struct TrainBenchReport {
     pub pvn2_stage1_frames_per_s: f64,
     /// Trainable parameters of the LingUNet.
     pub lingunet_params: usize,
+    /// LingUNet inference latency on one 35 x 64 x 64 map and its sentence embedding, ms.
+    pub lingunet_64x64_latency_batch1_ms: f64,
+    /// Stage 1 inference latency on a one-frame flight (feature net on a 128x96 frame,
+    /// projection, integrator, egocentric map, instruction LSTM, LingUNet), ms.
+    pub pvn2_stage1_latency_batch1_ms: f64,
     /// Trainable parameters of Stage 1 (feature net, text encoder, LingUNet).
     pub pvn2_stage1_params: usize,
 }
@@ -91,6 +96,43 @@ pub fn lingunet_train(device: &Device, seconds: f64) -> f64 {
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(1e-3, model.clone(), grads);
         b
+    })
+}
+
+fn lingunet_latency(device: &Device, seconds: f64) -> f64 {
+    let cfg = LingUNetConfig::default();
+    let model = cfg.init(device);
+    let n = cfg.size;
+    let x = Tensor::<4>::from_data(
+        TensorData::new(
+            noise(cfg.input_channels * n * n, 12),
+            [1, cfg.input_channels, n, n],
+        ),
+        device,
+    );
+    let t = Tensor::<2>::from_data(TensorData::new(noise(cfg.text, 13), [1, cfg.text]), device);
+    latency(seconds, || {
+        let out = model.forward(x.clone(), t.clone());
+        let _ = (out.trajectory.into_data(), out.goal.into_data());
+    })
+}
+
+fn stage1_latency(device: &Device, seconds: f64) -> f64 {
+    let cfg = Stage1Config::default();
+    let mut ep = synthetic_flight();
+    ep.steps.truncate(1);
+    let vocab = Vocabulary::build([ep.instruction.as_str()], 1);
+    let model = Stage1Trainer::new(&cfg, vocab.len(), 1, device).inference();
+    let ex = Stage1Example::new(&cfg, &ep, &vocab, &VisionConfig::default(), device);
+    latency(seconds, || {
+        let out = model.forward(
+            &cfg,
+            ex.frames.clone(),
+            &ex.geometry,
+            ex.start_pose,
+            &ex.words,
+        );
+        let _ = (out.trajectory.into_data(), out.goal.into_data());
     })
 }
 
@@ -269,5 +311,7 @@ pub fn bench_train(
         pvn2_stage1_frames_per_s: stage1,
         lingunet_params: trainable_parameters(&LingUNetConfig::default().init(device)),
         pvn2_stage1_params: stage1_params,
+        lingunet_64x64_latency_batch1_ms: lingunet_latency(device, seconds / 3.0),
+        pvn2_stage1_latency_batch1_ms: stage1_latency(device, seconds / 3.0),
     })
 }

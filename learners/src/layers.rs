@@ -29,6 +29,30 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     ops::conv2d(x, weight, bias, [conv.stride, padding, conv.dilation])
 }
 
+/// `leaky_relu(conv.forward(x), slope)` (slope 0: ReLU), computed by
+/// [`ops::conv2d_leaky_relu`] as one operation.
+pub fn conv2d_leaky_relu(conv: &Conv2d, x: Tensor<4>, slope: f32) -> Tensor<4> {
+    let weight = conv.weight.val();
+    let [cout, ..] = weight.dims();
+    let bias = match &conv.bias {
+        Some(b) => b.val(),
+        None => Tensor::zeros([cout], &weight.device()),
+    };
+    let padding = symmetric_padding(&conv.padding, conv.kernel_size);
+    ops::conv2d_leaky_relu(
+        x,
+        weight,
+        bias,
+        [conv.stride, padding, conv.dilation],
+        slope,
+    )
+}
+
+/// `relu(conv.forward(x))`: [`conv2d_leaky_relu`] at slope 0.
+pub fn conv2d_relu(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    conv2d_leaky_relu(conv, x, 0.0)
+}
+
 /// `conv.forward(x)` of a transposed convolution, computed by [`ops::conv_transpose2d`].
 pub fn conv_transpose2d(conv: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
     let weight = conv.weight.val();

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use aviary_proto::FieldError;
 
-use crate::layers::{conv2d, instance_norm};
+use crate::layers::{conv2d, conv2d_leaky_relu, instance_norm};
 use crate::ops::leaky_relu;
 
 /// Slope of the LeakyReLUs.
@@ -220,18 +220,21 @@ impl LingUNet {
             };
             let [_, _, h, w] = input.dims();
             let dec = &self.decoders[l];
-            let y = leaky_relu(conv2d(&dec.a, input), SLOPE);
+            let y = conv2d_leaky_relu(&dec.a, input, SLOPE);
             let y = interpolate(
                 y,
                 InterpolateOptions::new(InterpolateMode::Nearest).with_output_size([2 * h, 2 * w]),
             );
-            let y = conv2d(&dec.b, y);
-            up = Some(if l == 0 { y } else { leaky_relu(y, SLOPE) });
+            up = Some(if l == 0 {
+                conv2d(&dec.b, y)
+            } else {
+                conv2d_leaky_relu(&dec.b, y, SLOPE)
+            });
         }
         let cells = up.unwrap_or_else(|| Tensor::zeros([b, 2, n, n], &text.device()));
         let outside = match level3 {
             Some(e) => {
-                let y = leaky_relu(conv2d(&self.outside_a, e), SLOPE);
+                let y = conv2d_leaky_relu(&self.outside_a, e, SLOPE);
                 conv2d(&self.outside_b, y)
                     .mean_dim(3)
                     .mean_dim(2)

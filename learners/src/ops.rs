@@ -50,6 +50,28 @@ pub trait AviaryBackend: Backend {
         need: [bool; 2],
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 
+    /// `leaky_relu(conv2d(x, weight) + bias, slope)` in one pass (slope 0: ReLU).
+    fn aviary_conv2d_act(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        params: ConvParams,
+        slope: f32,
+    ) -> FloatTensor<Self>;
+
+    /// Gradients of [`AviaryBackend::aviary_conv2d_act`] from its output `y`, as
+    /// [`AviaryBackend::aviary_conv2d_backward`]'s.
+    #[allow(clippy::too_many_arguments)]
+    fn aviary_conv2d_act_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        params: ConvParams,
+        slope: f32,
+        need: [bool; 2],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
     /// Transposed convolution with weight `[cin, cout, kh, kw]` plus bias, output `out_hw`.
     fn aviary_conv_transpose2d(
         x: FloatTensor<Self>,
@@ -250,6 +272,38 @@ impl AviaryBackend for Flex {
             tensor(dw, vec![g.cout, g.cin, g.kh, g.kw]),
             tensor(db, vec![g.cout]),
         )
+    }
+
+    fn aviary_conv2d_act(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        params: ConvParams,
+        slope: f32,
+    ) -> FlexTensor {
+        let (x, weight, bias) = (values(&x), values(&weight), values(&bias));
+        let g = geometry(dims4(&x), dims4(&weight), params);
+        let out = conv::forward_activated(
+            slice(&x),
+            slice(&weight),
+            Some(slice(&bias)),
+            Some(slope),
+            &g,
+        );
+        tensor(out, vec![g.batch, g.cout, g.oh, g.ow])
+    }
+
+    fn aviary_conv2d_act_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        y: FlexTensor,
+        grad: FlexTensor,
+        params: ConvParams,
+        slope: f32,
+        need: [bool; 2],
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let grad = Self::aviary_leaky_relu_backward(y, grad, slope);
+        Self::aviary_conv2d_backward(x, weight, grad, params, need)
     }
 
     fn aviary_conv_transpose2d(
@@ -536,6 +590,38 @@ impl<B: AviaryBackend> Backward<B, 3> for Conv2dBackward {
 }
 
 #[derive(Debug)]
+struct Conv2dActBackward;
+
+impl<B: AviaryBackend> Backward<B, 3> for Conv2dActBackward {
+    /// Input and weight checkpoints, the output, stride/padding/dilation, the slope.
+    type State = (NodeId, NodeId, FloatTensor<B>, ConvParams, f32);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (xs, ws, y, params, slope) = ops.state;
+        let x: FloatTensor<B> = checkpointer.retrieve_node_output(xs);
+        let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
+        let need = [node_x.is_some(), node_w.is_some()];
+        let (dx, dw, db) = B::aviary_conv2d_act_backward(x, w, y, grad, params, slope, need);
+        if let Some(n) = node_x {
+            grads.register::<B>(n.id, dx);
+        }
+        if let Some(n) = node_w {
+            grads.register::<B>(n.id, dw);
+        }
+        if let Some(n) = node_b {
+            grads.register::<B>(n.id, db);
+        }
+    }
+}
+
+#[derive(Debug)]
 struct ConvTranspose2dBackward;
 
 impl<B: AviaryBackend> Backward<B, 3> for ConvTranspose2dBackward {
@@ -637,6 +723,52 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         // Reached only through the backward node, which calls the inner backend; second-order
         // gradients are not supported.
         unimplemented!("second-order gradients of aviary_conv2d")
+    }
+
+    fn aviary_conv2d_act(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        params: ConvParams,
+        slope: f32,
+    ) -> FloatTensor<Self> {
+        match Conv2dActBackward
+            .prepare::<C>([x.node(), weight.node(), bias.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let xs = prep.checkpoint(&x);
+                let ws = prep.checkpoint(&weight);
+                let y = B::aviary_conv2d_act(
+                    x.into_primitive(),
+                    weight.into_primitive(),
+                    bias.into_primitive(),
+                    params,
+                    slope,
+                );
+                prep.finish((xs, ws, y.clone(), params, slope), y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::aviary_conv2d_act(
+                x.into_primitive(),
+                weight.into_primitive(),
+                bias.into_primitive(),
+                params,
+                slope,
+            )),
+        }
+    }
+
+    fn aviary_conv2d_act_backward(
+        _x: FloatTensor<Self>,
+        _weight: FloatTensor<Self>,
+        _y: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+        _params: ConvParams,
+        _slope: f32,
+        _need: [bool; 2],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        unimplemented!("second-order gradients of aviary_conv2d_act")
     }
 
     fn aviary_conv_transpose2d(
@@ -839,6 +971,17 @@ pub enum OpShape {
         /// Stride, padding, dilation.
         params: ConvParams,
     },
+    /// [`conv2d_leaky_relu`] of input `x` with weight `w`.
+    Conv2dAct {
+        /// Input shape.
+        x: [usize; 4],
+        /// Weight shape.
+        w: [usize; 4],
+        /// Stride, padding, dilation.
+        params: ConvParams,
+        /// Negative slope (0: ReLU).
+        slope: f32,
+    },
     /// [`conv_transpose2d`] of input `x` with weight `w` (`[cin, cout, kh, kw]`).
     ConvTranspose2d {
         /// Input shape.
@@ -931,6 +1074,35 @@ pub fn conv2d(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>, params: ConvPara
             Some(bias),
             ConvOptions::new(stride, padding, dilation, 1),
         )
+    }
+}
+
+/// `leaky_relu(conv2d(x, weight) + bias, slope)` (slope in `[0, 1]`; 0 is ReLU) as one
+/// operation with aviary's kernels on the CPU backend (the bias and activation in the same
+/// pass, the activation's gradient folded into the convolution's), burn's elsewhere.
+pub fn conv2d_leaky_relu(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Tensor<1>,
+    params: ConvParams,
+    slope: f32,
+) -> Tensor<4> {
+    if on_flex(&x) {
+        record(|| OpShape::Conv2dAct {
+            x: x.dims(),
+            w: weight.dims(),
+            params,
+            slope,
+        });
+        Tensor::from_dispatch(Dispatch::aviary_conv2d_act(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            bias.into_dispatch(),
+            params,
+            slope,
+        ))
+    } else {
+        leaky_relu(conv2d(x, weight, bias, params), slope)
     }
 }
 

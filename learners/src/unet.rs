@@ -19,8 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use aviary_proto::FieldError;
 
-use crate::layers::{conv_transpose2d, conv2d, max_pool2d};
-use crate::ops::relu;
+use crate::layers::{conv_transpose2d, conv2d, conv2d_relu, max_pool2d};
 
 /// Architecture parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -71,7 +70,7 @@ impl DoubleConv {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(conv2d(&self.b, relu(conv2d(&self.a, x))))
+        conv2d_relu(&self.b, conv2d_relu(&self.a, x))
     }
 }
 

@@ -89,6 +89,47 @@ fn check(shape: &OpShape) {
             assert_close("weight gradient", shape, a.2, b.2);
             assert_close("bias gradient", shape, a.3, b.3);
         }
+        OpShape::Conv2dAct {
+            x,
+            w,
+            params,
+            slope,
+        } => {
+            let [stride, padding, dilation] = *params;
+            let run = |ours: bool| {
+                let xt = random(*x, 26, &device).require_grad();
+                let wt = random(*w, 27, &device).require_grad();
+                let bt = random([w[0]], 28, &device).require_grad();
+                let y = if ours {
+                    ops::conv2d_leaky_relu(xt.clone(), wt.clone(), bt.clone(), *params, *slope)
+                } else {
+                    let z = conv2d(
+                        xt.clone(),
+                        wt.clone(),
+                        Some(bt.clone()),
+                        ConvOptions::new(stride, padding, dilation, 1),
+                    );
+                    if *slope == 0.0 {
+                        burn::tensor::activation::relu(z)
+                    } else {
+                        burn::tensor::activation::leaky_relu(z, f64::from(*slope))
+                    }
+                };
+                let r = random(y.dims(), 29, &device);
+                let g = (y.clone() * r).sum().backward();
+                (
+                    y,
+                    xt.grad(&g).unwrap(),
+                    wt.grad(&g).unwrap(),
+                    bt.grad(&g).unwrap(),
+                )
+            };
+            let (a, b) = (run(true), run(false));
+            assert_close("output", shape, a.0, b.0);
+            assert_close("input gradient", shape, a.1, b.1);
+            assert_close("weight gradient", shape, a.2, b.2);
+            assert_close("bias gradient", shape, a.3, b.3);
+        }
         OpShape::ConvTranspose2d {
             x,
             w,

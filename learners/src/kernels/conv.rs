@@ -104,6 +104,20 @@ impl ConvGeometry {
         self.cout * self.n()
     }
 
+    /// Threads each image's matrix product gets: all of the pool's when there are fewer
+    /// images than threads (batch-1 inference would otherwise run on one core) and the
+    /// product is large enough to pay for the split (at 3M multiply-adds, ResNet8's first
+    /// layer, splitting made batch-1 ResNet8 slower), else one.
+    fn intra_image_threads(&self) -> usize {
+        const SPLIT_MACS: usize = 8 << 20;
+        let threads = rayon::current_num_threads();
+        if self.batch < threads && self.cout * self.k() * self.n() >= SPLIT_MACS {
+            threads
+        } else {
+            1
+        }
+    }
+
     /// A 1x1 convolution with stride 1 and no padding: the input is its own im2col matrix.
     fn pointwise(&self) -> bool {
         self.kh == 1 && self.kw == 1 && self.stride == [1, 1] && self.padding == [0, 0]
@@ -271,29 +285,55 @@ fn col2im(cols: &[f32], g: &ConvGeometry, dx: &mut [f32]) {
 
 /// `conv(x, weight) + bias`: `[b, cout, oh, ow]`, row-major.
 pub fn forward(x: &[f32], weight: &[f32], bias: Option<&[f32]>, g: &ConvGeometry) -> Vec<f32> {
+    forward_activated(x, weight, bias, None, g)
+}
+
+/// `leaky_relu(conv(x, weight) + bias, slope)` with the bias and the activation applied in
+/// the same pass over each image's output (`slope` `None`: no activation; 0: ReLU).
+pub fn forward_activated(
+    x: &[f32],
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    slope: Option<f32>,
+    g: &ConvGeometry,
+) -> Vec<f32> {
     let (k, n) = (g.k(), g.n());
     assert_eq!(x.len(), g.batch * g.input_len(), "input size");
     assert_eq!(weight.len(), g.cout * k, "weight size");
-    let mut out = vec![0f32; g.batch * g.output_len()];
+    let mut out = super::zeroed(g.batch * g.output_len());
     if out.is_empty() {
         return out;
     }
     let w = Mat::rows(weight, g.cout, k);
+    let intra = g.intra_image_threads();
     out.par_chunks_mut(g.output_len())
         .zip(x.par_chunks(g.input_len()))
         .for_each(|(o, xb)| {
             if g.pointwise() {
-                matmul(o, w, Mat::rows(xb, k, n), false);
+                matmul(o, w, Mat::rows(xb, k, n), false, intra);
             } else {
                 with_scratch(k * n, |cols| {
                     im2col(xb, g, cols);
-                    matmul(o, w, Mat::rows(cols, k, n), false);
+                    matmul(o, w, Mat::rows(cols, k, n), false, intra);
                 });
             }
-            if let Some(b) = bias {
-                for (row, bv) in o.chunks_exact_mut(n).zip(b) {
-                    row.iter_mut().for_each(|v| *v += bv);
+            let zero = vec![0f32; g.cout];
+            let b = bias.unwrap_or(&zero);
+            match slope {
+                Some(s) => {
+                    for (row, bv) in o.chunks_exact_mut(n).zip(b) {
+                        for v in row {
+                            let t = *v + bv;
+                            *v = if t < 0.0 { t * s } else { t };
+                        }
+                    }
                 }
+                None if bias.is_some() => {
+                    for (row, bv) in o.chunks_exact_mut(n).zip(b) {
+                        row.iter_mut().for_each(|v| *v += bv);
+                    }
+                }
+                None => {}
             }
         });
     out
@@ -304,20 +344,21 @@ pub fn backward_data(grad: &[f32], weight: &[f32], g: &ConvGeometry) -> Vec<f32>
     let (k, n) = (g.k(), g.n());
     assert_eq!(grad.len(), g.batch * g.output_len(), "gradient size");
     assert_eq!(weight.len(), g.cout * k, "weight size");
-    let mut dx = vec![0f32; g.batch * g.input_len()];
+    let mut dx = super::zeroed(g.batch * g.input_len());
     if dx.is_empty() {
         return dx;
     }
     let wt = Mat::transposed(weight, k, g.cout);
+    let intra = g.intra_image_threads();
     dx.par_chunks_mut(g.input_len())
         .zip(grad.par_chunks(g.output_len()))
         .for_each(|(dxb, gb)| {
             let gm = Mat::rows(gb, g.cout, n);
             if g.pointwise() {
-                matmul(dxb, wt, gm, false);
+                matmul(dxb, wt, gm, false, intra);
             } else {
                 with_scratch(k * n, |dcols| {
-                    matmul(dcols, wt, gm, false);
+                    matmul(dcols, wt, gm, false, intra);
                     col2im(dcols, g, dxb);
                 });
             }
@@ -338,6 +379,7 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
     if g.batch == 0 {
         return (vec![0f32; cout * k], vec![0f32; cout]);
     }
+    let intra = g.intra_image_threads();
     // Per-sample partial sums in parallel, added in sample order: the result does not depend
     // on how the work was split between threads (a parallel fold's would).
     let parts: Vec<(Vec<f32>, Vec<f32>)> = x
@@ -352,7 +394,7 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
                     im2col(xb, g, cols);
                     Mat::rows(cols, k, n)
                 };
-                matmul(&mut dwt, lhs, Mat::transposed(gb, n, cout), false);
+                matmul(&mut dwt, lhs, Mat::transposed(gb, n, cout), false, intra);
             });
             for (d, row) in db.iter_mut().zip(gb.chunks_exact(n)) {
                 *d = row.iter().sum::<f32>();

@@ -15,7 +15,7 @@ use rayon::prelude::*;
 pub fn forward(source: &[f32], m: usize, taps: &[Vec<usize>], weights: &[Vec<f32>]) -> Vec<f32> {
     let n = check(m, taps, weights);
     let channels = source.len().checked_div(m).unwrap_or(0);
-    let mut out = vec![0f32; channels * n];
+    let mut out = super::zeroed(channels * n);
     if n == 0 || m == 0 {
         return out;
     }
@@ -35,7 +35,7 @@ pub fn forward(source: &[f32], m: usize, taps: &[Vec<usize>], weights: &[Vec<f32
 pub fn backward(grad: &[f32], m: usize, taps: &[Vec<usize>], weights: &[Vec<f32>]) -> Vec<f32> {
     let n = check(m, taps, weights);
     let channels = grad.len().checked_div(n).unwrap_or(0);
-    let mut ds = vec![0f32; channels * m];
+    let mut ds = super::zeroed(channels * m);
     if n == 0 || m == 0 {
         return ds;
     }

@@ -43,11 +43,18 @@ impl<'a> Mat<'a> {
     }
 }
 
-/// `dst (m x n, row-major) = lhs x rhs`, or `dst += lhs x rhs` with `accumulate`.
+/// `dst (m x n, row-major) = lhs x rhs`, or `dst += lhs x rhs` with `accumulate`, on
+/// `threads` threads of the rayon pool (1: the calling thread only).
 ///
 /// # Panics
 /// If the shapes disagree or a view reaches outside its slice.
-pub(crate) fn matmul(dst: &mut [f32], lhs: Mat<'_>, rhs: Mat<'_>, accumulate: bool) {
+pub(crate) fn matmul(
+    dst: &mut [f32],
+    lhs: Mat<'_>,
+    rhs: Mat<'_>,
+    accumulate: bool,
+    threads: usize,
+) {
     let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
     assert_eq!(rhs.rows, k, "inner dimensions differ");
     assert!(dst.len() >= m * n, "destination too small");
@@ -85,7 +92,11 @@ pub(crate) fn matmul(dst: &mut [f32], lhs: Mat<'_>, rhs: Mat<'_>, accumulate: bo
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            if threads > 1 {
+                gemm::Parallelism::Rayon(threads)
+            } else {
+                gemm::Parallelism::None
+            },
         );
     }
 }
@@ -105,6 +116,7 @@ mod tests {
             Mat::rows(&a, m, k),
             Mat::transposed(&bt, k, n),
             true,
+            1,
         );
         for r in 0..m {
             for c in 0..n {

@@ -42,8 +42,8 @@ pub fn forward(
         gamma.len() == g.channels && beta.len() == g.channels,
         "affine sizes"
     );
-    let mut y = vec![0f32; x.len()];
-    let mut normalised = vec![0f32; x.len()];
+    let mut y = super::zeroed(x.len());
+    let mut normalised = super::zeroed(x.len());
     let mut inv_std = vec![0f32; g.batch * g.channels];
     if n == 0 {
         return (
@@ -103,7 +103,7 @@ pub fn backward(
         normalised.len() == grad.len() && inv_std.len() == planes,
         "saved sizes"
     );
-    let mut dx = vec![0f32; grad.len()];
+    let mut dx = super::zeroed(grad.len());
     // Per plane: sum(g) and sum(g * x_hat).
     let mut sums = vec![(0f64, 0f64); planes];
     if n > 0 {

@@ -14,3 +14,13 @@ pub mod gather;
 mod gemm;
 pub mod instance_norm;
 pub mod pool;
+
+/// A zeroed vector of `len` floats, zeroed by the rayon pool: kernel outputs are allocated on
+/// the calling thread, and `vec![0.0; len]` clearing (reused) multi-megabyte blocks there was
+/// a third of the main thread's time in U-Net training while the pool's threads waited.
+pub(crate) fn zeroed(len: usize) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut v = Vec::with_capacity(len);
+    v.par_extend(rayon::iter::repeat_n(0f32, len));
+    v
+}

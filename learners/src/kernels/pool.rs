@@ -66,7 +66,7 @@ impl PoolGeometry {
 pub fn forward(x: &[f32], g: &PoolGeometry) -> (Vec<f32>, Vec<u32>) {
     let (plane_in, plane_out) = (g.h * g.w, g.oh * g.ow);
     assert_eq!(x.len(), g.planes * plane_in, "input size");
-    let mut out = vec![0f32; g.planes * plane_out];
+    let mut out = super::zeroed(g.planes * plane_out);
     let mut arg = vec![0u32; g.planes * plane_out];
     out.par_chunks_mut(plane_out)
         .zip(arg.par_chunks_mut(plane_out))
@@ -184,7 +184,7 @@ pub fn backward(grad: &[f32], arg: &[u32], g: &PoolGeometry) -> Vec<f32> {
     let (plane_in, plane_out) = (g.h * g.w, g.oh * g.ow);
     assert_eq!(grad.len(), g.planes * plane_out, "gradient size");
     assert_eq!(arg.len(), grad.len(), "argmax size");
-    let mut dx = vec![0f32; g.planes * plane_in];
+    let mut dx = super::zeroed(g.planes * plane_in);
     dx.par_chunks_mut(plane_in)
         .zip(grad.par_chunks(plane_out))
         .zip(arg.par_chunks(plane_out))

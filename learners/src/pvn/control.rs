@@ -17,7 +17,7 @@ use burn::tensor::activation::{log_sigmoid, sigmoid, softmax, softplus};
 use burn::tensor::module::adaptive_avg_pool2d;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::layers::{conv2d, instance_norm};
+use crate::layers::{conv2d_leaky_relu, instance_norm};
 use crate::lingunet::VisitationLogits;
 use crate::ops::leaky_relu;
 use crate::orchard::tensors::to_vec;
@@ -141,7 +141,7 @@ impl ControlBody {
         let b = x.visitation.dims()[0];
         let device = x.visitation.device();
         let branch = |conv: &Conv2d, norm: &InstanceNorm, m: Tensor<4>| {
-            instance_norm(norm, leaky_relu(conv2d(conv, m), SLOPE))
+            instance_norm(norm, conv2d_leaky_relu(conv, m, SLOPE))
                 .reshape([b, 4 * (CROP / 2) * (CROP / 2)])
         };
         let v = branch(&self.visit_conv, &self.visit_norm, x.visitation.clone());

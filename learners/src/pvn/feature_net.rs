@@ -12,8 +12,7 @@ use burn::tensor::module::avg_pool2d;
 use burn::tensor::ops::AvgPoolOptions;
 use burn::tensor::{Device, Tensor};
 
-use crate::layers::{conv2d, instance_norm};
-use crate::ops::leaky_relu;
+use crate::layers::{conv2d_leaky_relu, instance_norm};
 
 const SLOPE: f32 = 0.01;
 
@@ -47,11 +46,8 @@ impl ResidualBlock {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = leaky_relu(
-            conv2d(&self.conv_a, instance_norm(&self.norm_a, x.clone())),
-            SLOPE,
-        );
-        let y = leaky_relu(conv2d(&self.conv_b, instance_norm(&self.norm_b, y)), SLOPE);
+        let y = conv2d_leaky_relu(&self.conv_a, instance_norm(&self.norm_a, x.clone()), SLOPE);
+        let y = conv2d_leaky_relu(&self.conv_b, instance_norm(&self.norm_b, y), SLOPE);
         let skip = if self.stride > 1 {
             let s = self.stride;
             let options = AvgPoolOptions {
@@ -107,7 +103,7 @@ impl FeatureNet {
             .sqrt()
             .clamp_min(1e-5);
         let x = centred.div(std).reshape([b, c, h, w]);
-        let mut x = leaky_relu(conv2d(&self.stem, x), SLOPE);
+        let mut x = conv2d_leaky_relu(&self.stem, x, SLOPE);
         for block in &self.blocks {
             x = block.forward(x);
         }

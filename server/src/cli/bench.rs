@@ -156,6 +156,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                     "PVN2 Stage 1 (10-frame flight)   {:>8.1} frames/s",
                     r.pvn2_stage1_frames_per_s
                 );
+                println!(
+                    "latency batch 1 (ms)             LingUNet {:.2}, Stage 1 one frame {:.2}",
+                    r.lingunet_64x64_latency_batch1_ms, r.pvn2_stage1_latency_batch1_ms
+                );
             }
             Ok(())
         }
