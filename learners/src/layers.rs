@@ -3,7 +3,7 @@
 
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::nn::pool::MaxPool2d;
-use burn::nn::{InstanceNorm, PaddingConfig2d};
+use burn::nn::{BatchNorm, InstanceNorm, PaddingConfig2d};
 use burn::tensor::Tensor;
 
 use crate::ops;
@@ -93,4 +93,38 @@ pub fn instance_norm(norm: &InstanceNorm, x: Tensor<4>) -> Tensor<4> {
         None => Tensor::zeros([c], &device),
     };
     ops::instance_norm(x, gamma, beta, norm.epsilon as f32)
+}
+
+/// `relu(bn.forward(x))`. In training (an autodiff device and the layer not frozen, as burn
+/// decides) the normalisation and the ReLU are one [`ops::batch_norm_train`] and the running
+/// statistics are updated as burn's module does; in inference burn's module runs, then
+/// [`ops::relu`].
+pub fn batch_norm_relu(bn: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
+    let device = x.device();
+    if !(device.is_autodiff() && bn.training.is_enabled()) {
+        return ops::relu(bn.forward(x));
+    }
+    let (y, mean, var) = ops::batch_norm_train(
+        x,
+        bn.gamma.val(),
+        bn.beta.val(),
+        bn.epsilon as f32,
+        Some(0.0),
+    );
+    let m = bn.momentum;
+    let running_mean = bn.running_mean.value_sync().to_device(&device);
+    let running_var = bn.running_var.value_sync().to_device(&device);
+    bn.running_mean.update(
+        running_mean
+            .mul_scalar(1.0 - m)
+            .add(mean.detach().mul_scalar(m))
+            .detach(),
+    );
+    bn.running_var.update(
+        running_var
+            .mul_scalar(1.0 - m)
+            .add(var.detach().mul_scalar(m))
+            .detach(),
+    );
+    y
 }

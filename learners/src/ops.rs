@@ -18,6 +18,7 @@ use std::cell::RefCell;
 use burn::tensor::{Int, Tensor, TensorData};
 
 use crate::kernels::activation;
+use crate::kernels::batch_norm::{self, BnGeometry};
 use crate::kernels::conv::{self, ConvGeometry};
 use crate::kernels::gather;
 use crate::kernels::instance_norm::{self, NormGeometry};
@@ -123,6 +124,34 @@ pub trait AviaryBackend: Backend {
         gamma: FloatTensor<Self>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 
+    /// Batch normalisation with the batch's statistics, then a leaky ReLU with `slope` if
+    /// any: the output, the standardised input, and the per-channel mean, biased variance and
+    /// `1 / sqrt(var + eps)`.
+    #[allow(clippy::type_complexity)]
+    fn aviary_batch_norm_train(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f32,
+        slope: Option<f32>,
+    ) -> (
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+    );
+
+    /// Gradients `(dx, dgamma, dbeta)` of [`AviaryBackend::aviary_batch_norm_train`].
+    fn aviary_batch_norm_train_backward(
+        grad: FloatTensor<Self>,
+        output: FloatTensor<Self>,
+        normalised: FloatTensor<Self>,
+        inv_std: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        slope: Option<f32>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
     /// Weighted gathers along rows: `out[c, i] = sum_k weights[k, i] * source[c, taps[k, i]]`
     /// for `source` `[c, m]`, `taps` and `weights` `[k, n]`; `out` is `[c, n]`.
     fn aviary_gather_weighted(
@@ -205,6 +234,17 @@ fn tap_rows(taps: &FlexTensor, weights: &FlexTensor) -> (Vec<Vec<usize>>, Vec<Ve
     let rows = flat.chunks(n).map(<[usize]>::to_vec).collect();
     let w = slice(&weights).chunks(n).map(<[f32]>::to_vec).collect();
     (rows, w)
+}
+
+fn bn_geometry(shape: &[usize]) -> BnGeometry {
+    match shape {
+        [b, c, rest @ ..] if !rest.is_empty() => BnGeometry {
+            batch: *b,
+            channels: *c,
+            pixels: rest.iter().product(),
+        },
+        _ => panic!("aviary batch_norm: input {shape:?} is not [b, c, ...]"),
+    }
 }
 
 fn norm_geometry(shape: &[usize]) -> NormGeometry {
@@ -437,6 +477,55 @@ impl AviaryBackend for Flex {
         )
     }
 
+    fn aviary_batch_norm_train(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        eps: f32,
+        slope: Option<f32>,
+    ) -> (FlexTensor, FlexTensor, FlexTensor, FlexTensor, FlexTensor) {
+        let (x, gamma, beta) = (values(&x), values(&gamma), values(&beta));
+        let shape = x.shape().to_vec();
+        let g = bn_geometry(&shape);
+        let f = batch_norm::forward_train(slice(&x), slice(&gamma), slice(&beta), eps, slope, &g);
+        let c = g.channels;
+        (
+            tensor(f.output, shape.clone()),
+            tensor(f.normalised, shape),
+            tensor(f.mean, vec![c]),
+            tensor(f.variance, vec![c]),
+            tensor(f.inv_std, vec![c]),
+        )
+    }
+
+    fn aviary_batch_norm_train_backward(
+        grad: FlexTensor,
+        output: FlexTensor,
+        normalised: FlexTensor,
+        inv_std: FlexTensor,
+        gamma: FlexTensor,
+        slope: Option<f32>,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let (grad, output, normalised) = (values(&grad), values(&output), values(&normalised));
+        let (inv_std, gamma) = (values(&inv_std), values(&gamma));
+        let shape = grad.shape().to_vec();
+        let g = bn_geometry(&shape);
+        let (dx, dgamma, dbeta) = batch_norm::backward(
+            slice(&grad),
+            slice(&output),
+            slice(&normalised),
+            slice(&inv_std),
+            slice(&gamma),
+            slope,
+            &g,
+        );
+        (
+            tensor(dx, shape),
+            tensor(dgamma, vec![g.channels]),
+            tensor(dbeta, vec![g.channels]),
+        )
+    }
+
     fn aviary_gather_weighted(
         source: FlexTensor,
         taps: FlexTensor,
@@ -500,6 +589,42 @@ impl<B: AviaryBackend> Backward<B, 3> for InstanceNormBackward {
         let (normalised, inv_std, gamma) = ops.state;
         let (dx, dgamma, dbeta) =
             B::aviary_instance_norm_backward(grad, normalised, inv_std, gamma);
+        if let Some(n) = node_x {
+            grads.register::<B>(n.id, dx);
+        }
+        if let Some(n) = node_gamma {
+            grads.register::<B>(n.id, dgamma);
+        }
+        if let Some(n) = node_beta {
+            grads.register::<B>(n.id, dbeta);
+        }
+    }
+}
+
+#[derive(Debug)]
+struct BatchNormTrainBackward;
+
+impl<B: AviaryBackend> Backward<B, 3> for BatchNormTrainBackward {
+    /// The output, the standardised input, `1 / sqrt(var + eps)`, gamma, the slope.
+    type State = (
+        FloatTensor<B>,
+        FloatTensor<B>,
+        FloatTensor<B>,
+        FloatTensor<B>,
+        Option<f32>,
+    );
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (output, normalised, inv_std, gamma, slope) = ops.state;
+        let (dx, dgamma, dbeta) =
+            B::aviary_batch_norm_train_backward(grad, output, normalised, inv_std, gamma, slope);
         if let Some(n) = node_x {
             grads.register::<B>(n.id, dx);
         }
@@ -895,6 +1020,64 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         unimplemented!("second-order gradients of aviary_instance_norm")
     }
 
+    fn aviary_batch_norm_train(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f32,
+        slope: Option<f32>,
+    ) -> (
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+    ) {
+        let gamma_values = gamma.primitive().clone();
+        let prep = BatchNormTrainBackward
+            .prepare::<C>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful();
+        let (y, normalised, mean, var, inv_std) = B::aviary_batch_norm_train(
+            x.into_primitive(),
+            gamma.into_primitive(),
+            beta.into_primitive(),
+            eps,
+            slope,
+        );
+        let out = match prep {
+            OpsKind::Tracked(prep) => prep.finish(
+                (
+                    y.clone(),
+                    normalised.clone(),
+                    inv_std.clone(),
+                    gamma_values,
+                    slope,
+                ),
+                y,
+            ),
+            OpsKind::UnTracked(prep) => prep.finish(y),
+        };
+        (
+            out,
+            Self::from_inner(normalised),
+            Self::from_inner(mean),
+            Self::from_inner(var),
+            Self::from_inner(inv_std),
+        )
+    }
+
+    fn aviary_batch_norm_train_backward(
+        _grad: FloatTensor<Self>,
+        _output: FloatTensor<Self>,
+        _normalised: FloatTensor<Self>,
+        _inv_std: FloatTensor<Self>,
+        _gamma: FloatTensor<Self>,
+        _slope: Option<f32>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        unimplemented!("second-order gradients of aviary_batch_norm_train")
+    }
+
     fn aviary_gather_weighted(
         source: FloatTensor<Self>,
         taps: IntTensor<Self>,
@@ -999,6 +1182,13 @@ pub enum OpShape {
         x: [usize; 4],
         /// Kernel, stride, padding.
         params: PoolParams,
+    },
+    /// [`batch_norm_train`] of input `x`, then a leaky ReLU with `slope` if any.
+    BatchNormTrain {
+        /// Input shape.
+        x: [usize; 4],
+        /// Negative slope of the activation.
+        slope: Option<f32>,
     },
     /// [`gather_weighted`] from a `[c, m]` source with `[k, n]` taps.
     GatherWeighted {
@@ -1240,5 +1430,40 @@ pub fn gather_weighted(source: Tensor<2>, taps: Tensor<2, Int>, weights: Tensor<
         }
         let [c, _] = source.dims();
         out.unwrap_or_else(|| Tensor::zeros([c, n], &source.device()))
+    }
+}
+
+/// Batch normalisation of `x = [b, c, h, w]` with the batch's statistics (what burn's
+/// `BatchNorm` does in training), then `leaky_relu(., slope)` if `slope` is given: the output
+/// and the per-channel mean and biased variance (for the running statistics). aviary's kernel
+/// on the CPU backend, burn's `batch_norm_train` elsewhere.
+pub fn batch_norm_train(
+    x: Tensor<4>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    eps: f32,
+    slope: Option<f32>,
+) -> (Tensor<4>, Tensor<1>, Tensor<1>) {
+    record(|| OpShape::BatchNormTrain { x: x.dims(), slope });
+    if on_flex(&x) {
+        let (y, _, mean, var, _) = Dispatch::aviary_batch_norm_train(
+            x.into_dispatch(),
+            gamma.into_dispatch(),
+            beta.into_dispatch(),
+            eps,
+            slope,
+        );
+        (
+            Tensor::from_dispatch(y),
+            Tensor::from_dispatch(mean),
+            Tensor::from_dispatch(var),
+        )
+    } else {
+        let r = burn::tensor::module::batch_norm_train(x, gamma, beta, f64::from(eps));
+        let y = match slope {
+            Some(s) => leaky_relu(r.output, s),
+            None => r.output,
+        };
+        (y, r.mean, r.variance)
     }
 }

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use aviary_proto::FieldError;
 
 use crate::bins::LOGITS;
-use crate::layers::{conv2d, max_pool2d};
+use crate::layers::{batch_norm_relu, conv2d, max_pool2d};
 use crate::ops::relu;
 
 /// Architecture parameters.
@@ -148,8 +148,8 @@ impl ResBlock {
 
     /// `[B, cin, H, W]` to `[B, cout, H/2, W/2]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = conv2d(&self.conv1, relu(self.bn1.forward(x.clone())));
-        let y = conv2d(&self.conv2, relu(self.bn2.forward(y)));
+        let y = conv2d(&self.conv1, batch_norm_relu(&self.bn1, x.clone()));
+        let y = conv2d(&self.conv2, batch_norm_relu(&self.bn2, y));
         y + conv2d(&self.shortcut, x)
     }
 }

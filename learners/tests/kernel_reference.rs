@@ -188,6 +188,47 @@ fn check(shape: &OpShape) {
             assert_close("output", shape, a.0, b.0);
             assert_close("input gradient", shape, a.1, b.1);
         }
+        OpShape::BatchNormTrain { x, slope } => {
+            let c = x[1];
+            let run = |ours: bool| {
+                let xt = random(*x, 30, &device).require_grad();
+                let gamma = random([c], 31, &device).require_grad();
+                let beta = random([c], 32, &device).require_grad();
+                let (y, mean, var) = if ours {
+                    ops::batch_norm_train(xt.clone(), gamma.clone(), beta.clone(), 1e-5, *slope)
+                } else {
+                    let r = burn::tensor::module::batch_norm_train(
+                        xt.clone(),
+                        gamma.clone(),
+                        beta.clone(),
+                        1e-5,
+                    );
+                    let y = match slope {
+                        Some(s) if *s == 0.0 => burn::tensor::activation::relu(r.output),
+                        Some(s) => burn::tensor::activation::leaky_relu(r.output, f64::from(*s)),
+                        None => r.output,
+                    };
+                    (y, r.mean, r.variance)
+                };
+                let r = random(y.dims(), 33, &device);
+                let g = (y.clone() * r).sum().backward();
+                (
+                    y,
+                    mean,
+                    var,
+                    xt.grad(&g).unwrap(),
+                    gamma.grad(&g).unwrap(),
+                    beta.grad(&g).unwrap(),
+                )
+            };
+            let (a, b) = (run(true), run(false));
+            assert_close("output", shape, a.0, b.0);
+            assert_close("batch mean", shape, a.1, b.1);
+            assert_close("batch variance", shape, a.2, b.2);
+            assert_close("input gradient", shape, a.3, b.3);
+            assert_close("gamma gradient", shape, a.4, b.4);
+            assert_close("beta gradient", shape, a.5, b.5);
+        }
         OpShape::GatherWeighted { source, taps } => {
             let ([c, m], [k, n]) = (*source, *taps);
             // Taps anywhere in the row (repeats included), weights as bilinear ones: in [0, 1].

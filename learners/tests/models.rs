@@ -233,3 +233,29 @@ fn aviary_max_pool_agrees_with_burn() {
         );
     }
 }
+
+/// In training, aviary's fused batch norm + ReLU updates the running statistics exactly as
+/// burn's `BatchNorm` does, and gives its output.
+#[test]
+fn fused_batch_norm_updates_running_statistics_like_burn() {
+    use aviary_learners::layers;
+    use burn::nn::BatchNormConfig;
+    let device = Device::flex().autodiff();
+    let ours = BatchNormConfig::new(3).init(&device);
+    let theirs = ours.clone();
+    let xd = TensorData::new(rand_data(2 * 3 * 5 * 4, 31), [2, 3, 5, 4]);
+    let x = Tensor::<4>::from_data(xd, &device);
+    let y1 = layers::batch_norm_relu(&ours, x.clone());
+    let y2 = burn::tensor::activation::relu(theirs.forward(x));
+    y1.to_data()
+        .assert_approx_eq::<f32>(&y2.to_data(), burn::tensor::Tolerance::absolute(1e-5));
+    for (a, b) in [
+        (ours.running_mean.value(), theirs.running_mean.value()),
+        (ours.running_var.value(), theirs.running_var.value()),
+    ] {
+        a.to_data()
+            .assert_approx_eq::<f32>(&b.to_data(), burn::tensor::Tolerance::absolute(1e-6));
+    }
+    let moved: f32 = ours.running_mean.value().abs().sum().into_scalar();
+    assert!(moved > 1e-3, "running mean did not move");
+}

@@ -9,6 +9,7 @@
 //! as a backend extension with its own backward pass.
 
 pub mod activation;
+pub mod batch_norm;
 pub mod conv;
 pub mod gather;
 mod gemm;
