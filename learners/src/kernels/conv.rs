@@ -118,6 +118,43 @@ impl ConvGeometry {
         }
     }
 
+    /// For a stride-1, undilated, non-pointwise convolution: its weight flipped in space and
+    /// transposed in channels (`[cin, cout, kh, kw]`) and the geometry of the convolution of
+    /// the output gradient with it that gives the input gradient.
+    fn input_gradient_as_convolution(&self, weight: &[f32]) -> Option<(Vec<f32>, ConvGeometry)> {
+        let (kh, kw) = (self.kh, self.kw);
+        let [py, px] = self.padding;
+        if self.stride != [1, 1] || self.dilation != [1, 1] || self.pointwise() {
+            return None;
+        }
+        if py + 1 > kh || px + 1 > kw {
+            return None;
+        }
+        let g = ConvGeometry::new(
+            [self.batch, self.cout, self.oh, self.ow],
+            [self.cin, self.cout, kh, kw],
+            [1, 1],
+            [kh - 1 - py, kw - 1 - px],
+            [1, 1],
+        )
+        .ok()?;
+        if (g.oh, g.ow) != (self.h, self.w) {
+            return None;
+        }
+        let mut flipped = vec![0f32; weight.len()];
+        for co in 0..self.cout {
+            for ci in 0..self.cin {
+                for i in 0..kh {
+                    for j in 0..kw {
+                        flipped[((ci * self.cout + co) * kh + (kh - 1 - i)) * kw + (kw - 1 - j)] =
+                            weight[((co * self.cin + ci) * kh + i) * kw + j];
+                    }
+                }
+            }
+        }
+        Some((flipped, g))
+    }
+
     /// A 1x1 convolution with stride 1 and no padding: the input is its own im2col matrix.
     fn pointwise(&self) -> bool {
         self.kh == 1 && self.kw == 1 && self.stride == [1, 1] && self.padding == [0, 0]
@@ -340,7 +377,17 @@ pub fn forward_activated(
 }
 
 /// Gradient with respect to the input, `[b, cin, h, w]`, from the output gradient.
+///
+/// A stride-1 convolution's input gradient is itself a convolution: of the output gradient
+/// with the weight flipped in space and transposed in channels, padded by `kernel - 1 -
+/// padding`. That form's matrix product has `cout * kh * kw` as its inner dimension (the
+/// scatter form's is `cout`, 16 in the U-Net's first layers, which leaves the product bound
+/// by writing a `cin * kh * kw`-row matrix that col2im then adds up), so it is used wherever
+/// it applies.
 pub fn backward_data(grad: &[f32], weight: &[f32], g: &ConvGeometry) -> Vec<f32> {
+    if let Some((flipped, fg)) = g.input_gradient_as_convolution(weight) {
+        return forward(grad, &flipped, None, &fg);
+    }
     let (k, n) = (g.k(), g.n());
     assert_eq!(grad.len(), g.batch * g.output_len(), "gradient size");
     assert_eq!(weight.len(), g.cout * k, "weight size");
@@ -475,6 +522,11 @@ mod tests {
             mk([2, 6, 5, 6], [4, 6, 1, 1], [1, 1], [0, 0], [1, 1]),
             mk([1, 2, 9, 9], [2, 2, 3, 3], [1, 2], [2, 1], [2, 1]),
             mk([1, 2, 8, 10], [3, 2, 3, 3], [3, 3], [1, 1], [1, 1]),
+            // Stride 1: the input gradient as a convolution with the flipped weight.
+            mk([2, 3, 8, 7], [4, 3, 3, 3], [1, 1], [0, 0], [1, 1]),
+            mk([2, 2, 9, 8], [3, 2, 5, 5], [1, 1], [2, 2], [1, 1]),
+            mk([1, 2, 6, 5], [2, 2, 3, 3], [1, 1], [2, 2], [1, 1]),
+            mk([1, 2, 6, 7], [2, 2, 3, 1], [1, 1], [1, 0], [1, 1]),
         ]
     }
 
