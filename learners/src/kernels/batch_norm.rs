@@ -58,6 +58,7 @@ pub fn forward_train(
     let count = (g.batch * n).max(1) as f64;
     let stats: Vec<(f32, f32, f32)> = (0..c)
         .into_par_iter()
+        .with_min_len(super::min_items(g.batch * n))
         .map(|ch| {
             let planes = || (0..g.batch).flat_map(move |b| x[g.plane(x, b, ch)].iter());
             let mean = planes().map(|v| f64::from(*v)).sum::<f64>() / count;
@@ -76,6 +77,7 @@ pub fn forward_train(
             .par_chunks_mut(n)
             .zip(normalised.par_chunks_mut(n))
             .zip(x.par_chunks(n))
+            .with_min_len(super::min_items(n))
             .enumerate()
             .for_each(|(plane, ((y, xh), x))| {
                 let ch = plane % c;
@@ -128,6 +130,7 @@ pub fn backward(
     };
     let sums: Vec<(f64, f64)> = (0..c)
         .into_par_iter()
+        .with_min_len(super::min_items(g.batch * n))
         .map(|ch| {
             let mut sg = 0f64;
             let mut sgx = 0f64;
@@ -144,17 +147,20 @@ pub fn backward(
     let count = (g.batch * n).max(1) as f64;
     let mut dx = super::zeroed(grad.len());
     if n > 0 {
-        dx.par_chunks_mut(n).enumerate().for_each(|(plane, d)| {
-            let ch = plane % c;
-            let (sg, sgx) = sums[ch];
-            let (mg, mgx) = ((sg / count) as f32, (sgx / count) as f32);
-            let scale = gamma[ch] * inv_std[ch];
-            let base = plane * n;
-            for (j, d) in d.iter_mut().enumerate() {
-                let i = base + j;
-                *d = scale * (through(i) - mg - normalised[i] * mgx);
-            }
-        });
+        dx.par_chunks_mut(n)
+            .with_min_len(super::min_items(n))
+            .enumerate()
+            .for_each(|(plane, d)| {
+                let ch = plane % c;
+                let (sg, sgx) = sums[ch];
+                let (mg, mgx) = ((sg / count) as f32, (sgx / count) as f32);
+                let scale = gamma[ch] * inv_std[ch];
+                let base = plane * n;
+                for (j, d) in d.iter_mut().enumerate() {
+                    let i = base + j;
+                    *d = scale * (through(i) - mg - normalised[i] * mgx);
+                }
+            });
     }
     let dgamma = sums.iter().map(|s| s.1 as f32).collect();
     let dbeta = sums.iter().map(|s| s.0 as f32).collect();

@@ -21,6 +21,7 @@ pub fn forward(source: &[f32], m: usize, taps: &[Vec<usize>], weights: &[Vec<f32
     }
     out.par_chunks_mut(n)
         .zip(source.par_chunks(m))
+        .with_min_len(super::min_items(4 * n))
         .for_each(|(o, src)| {
             for (t, w) in taps.iter().zip(weights) {
                 for ((o, t), w) in o.iter_mut().zip(t).zip(w) {
@@ -41,6 +42,7 @@ pub fn backward(grad: &[f32], m: usize, taps: &[Vec<usize>], weights: &[Vec<f32>
     }
     ds.par_chunks_mut(m)
         .zip(grad.par_chunks(n))
+        .with_min_len(super::min_items(4 * n))
         .for_each(|(d, g)| {
             for (t, w) in taps.iter().zip(weights) {
                 for ((g, t), w) in g.iter().zip(t).zip(w) {

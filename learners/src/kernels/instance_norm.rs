@@ -58,6 +58,7 @@ pub fn forward(
         .zip(normalised.par_chunks_mut(n))
         .zip(inv_std.par_iter_mut())
         .zip(x.par_chunks(n))
+        .with_min_len(super::min_items(n))
         .enumerate()
         .for_each(|(plane, (((y, xh), is), x))| {
             let c = plane % g.channels;
@@ -110,6 +111,7 @@ pub fn backward(
         dx.par_chunks_mut(n)
             .zip(sums.par_iter_mut())
             .zip(grad.par_chunks(n).zip(normalised.par_chunks(n)))
+            .with_min_len(super::min_items(n))
             .enumerate()
             .for_each(|(plane, ((dx, s), (gr, xh)))| {
                 let c = plane % g.channels;

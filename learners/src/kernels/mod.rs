@@ -21,7 +21,21 @@ pub mod pool;
 /// a third of the main thread's time in U-Net training while the pool's threads waited.
 pub(crate) fn zeroed(len: usize) -> Vec<f32> {
     use rayon::prelude::*;
+    // Below ~1 MB waking the pool costs more than clearing (batch-1 inference got slower).
+    if len < PARALLEL_MIN {
+        return vec![0f32; len];
+    }
     let mut v = Vec::with_capacity(len);
     v.par_extend(rayon::iter::repeat_n(0f32, len));
     v
+}
+
+/// Elements below which a kernel's element-wise pass stays on one thread: waking the pool for
+/// a small tensor costs more than it saves (batch-1 inference measured slower split).
+pub(crate) const PARALLEL_MIN: usize = 1 << 18;
+
+/// The least number of `unit`-element items per parallel task so a task has at least
+/// [`PARALLEL_MIN`] / 16 elements (and tiny tensors run as one task).
+pub(crate) fn min_items(unit: usize) -> usize {
+    ((PARALLEL_MIN / 16) / unit.max(1)).max(1)
 }
