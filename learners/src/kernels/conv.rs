@@ -249,32 +249,47 @@ fn split_phases(row: &[f32], dst: &mut [f32], sx: usize, pw: usize) {
 /// phases of a stride-`phases` convolution; `phases = 1` is the plain layout).
 fn im2col_phased(x: &[f32], g: &ConvGeometry, cols: &mut [f32], pw: usize, phases: usize) {
     let n = g.n();
+    let taps = g.kh * g.kw * n;
+    let plane = g.h * pw * phases;
+    // One image alone (batch-1 inference) fills its channels on the whole pool.
+    if g.intra_image_threads() > 1 {
+        cols[..g.cin * taps]
+            .par_chunks_mut(taps)
+            .zip(x[..g.cin * plane].par_chunks(plane))
+            .for_each(|(rows, xc)| im2col_channel(xc, g, rows, pw, phases));
+    } else {
+        for (rows, xc) in cols.chunks_mut(taps).zip(x.chunks(plane)).take(g.cin) {
+            im2col_channel(xc, g, rows, pw, phases);
+        }
+    }
+}
+
+/// The `kh * kw` im2col rows of one input channel `xc` (rows stored as `phases` runs of `pw`).
+fn im2col_channel(xc: &[f32], g: &ConvGeometry, rows: &mut [f32], pw: usize, phases: usize) {
+    let n = g.n();
     let [sy, sx] = g.stride;
     let [py, px] = g.padding;
     let [dy, dx] = g.dilation;
     let row_len = pw * phases;
-    for c in 0..g.cin {
-        let xc = &x[c * g.h * row_len..(c + 1) * g.h * row_len];
-        for i in 0..g.kh {
-            for j in 0..g.kw {
-                let row = &mut cols[((c * g.kh + i) * g.kw + j) * n..][..n];
-                let off = (j * dx) as isize - px as isize;
-                let (lo, hi) = valid_span(off, sx, g.w, g.ow);
-                // Input column of output column `lo`, and where it sits in the phased row.
-                let ix = (lo as isize * sx as isize + off).max(0) as usize;
-                let start = (ix % sx) * pw + ix / sx;
-                for oy in 0..g.oh {
-                    let dst = &mut row[oy * g.ow..(oy + 1) * g.ow];
-                    let iy = (oy * sy + i * dy) as isize - py as isize;
-                    if iy < 0 || iy >= g.h as isize || hi == lo {
-                        dst.fill(0.0);
-                        continue;
-                    }
-                    let src = &xc[iy as usize * row_len..(iy as usize + 1) * row_len];
-                    dst[..lo].fill(0.0);
-                    dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
-                    dst[hi..].fill(0.0);
+    for i in 0..g.kh {
+        for j in 0..g.kw {
+            let row = &mut rows[(i * g.kw + j) * n..][..n];
+            let off = (j * dx) as isize - px as isize;
+            let (lo, hi) = valid_span(off, sx, g.w, g.ow);
+            // Input column of output column `lo`, and where it sits in the phased row.
+            let ix = (lo as isize * sx as isize + off).max(0) as usize;
+            let start = (ix % sx) * pw + ix / sx;
+            for oy in 0..g.oh {
+                let dst = &mut row[oy * g.ow..(oy + 1) * g.ow];
+                let iy = (oy * sy + i * dy) as isize - py as isize;
+                if iy < 0 || iy >= g.h as isize || hi == lo {
+                    dst.fill(0.0);
+                    continue;
                 }
+                let src = &xc[iy as usize * row_len..(iy as usize + 1) * row_len];
+                dst[..lo].fill(0.0);
+                dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+                dst[hi..].fill(0.0);
             }
         }
     }
@@ -283,36 +298,49 @@ fn im2col_phased(x: &[f32], g: &ConvGeometry, cols: &mut [f32], pw: usize, phase
 /// Adds the im2col-shaped gradient `cols` back onto one image's input gradient (the adjoint of
 /// [`im2col`]).
 fn col2im(cols: &[f32], g: &ConvGeometry, dx: &mut [f32]) {
+    let taps = g.kh * g.kw * g.n();
+    let plane = g.h * g.w;
+    if g.intra_image_threads() > 1 {
+        dx[..g.cin * plane]
+            .par_chunks_mut(plane)
+            .zip(cols[..g.cin * taps].par_chunks(taps))
+            .for_each(|(xc, rows)| col2im_channel(rows, g, xc));
+    } else {
+        for (xc, rows) in dx.chunks_mut(plane).zip(cols.chunks(taps)).take(g.cin) {
+            col2im_channel(rows, g, xc);
+        }
+    }
+}
+
+/// Adds one input channel's `kh * kw` im2col rows back onto its gradient plane `xc`.
+fn col2im_channel(rows: &[f32], g: &ConvGeometry, xc: &mut [f32]) {
     let n = g.n();
     let [sy, sx] = g.stride;
     let [py, px] = g.padding;
     let [dy, ddx] = g.dilation;
-    for c in 0..g.cin {
-        let xc = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
-        for i in 0..g.kh {
-            for j in 0..g.kw {
-                let row = &cols[((c * g.kh + i) * g.kw + j) * n..][..n];
-                let off = (j * ddx) as isize - px as isize;
-                let (lo, hi) = valid_span(off, sx, g.w, g.ow);
-                if hi == lo {
+    for i in 0..g.kh {
+        for j in 0..g.kw {
+            let row = &rows[(i * g.kw + j) * n..][..n];
+            let off = (j * ddx) as isize - px as isize;
+            let (lo, hi) = valid_span(off, sx, g.w, g.ow);
+            if hi == lo {
+                continue;
+            }
+            let first = (lo as isize * sx as isize + off) as usize;
+            for oy in 0..g.oh {
+                let iy = (oy * sy + i * dy) as isize - py as isize;
+                if iy < 0 || iy >= g.h as isize {
                     continue;
                 }
-                let first = (lo as isize * sx as isize + off) as usize;
-                for oy in 0..g.oh {
-                    let iy = (oy * sy + i * dy) as isize - py as isize;
-                    if iy < 0 || iy >= g.h as isize {
-                        continue;
+                let src = &row[oy * g.ow + lo..oy * g.ow + hi];
+                let dst = &mut xc[iy as usize * g.w..(iy as usize + 1) * g.w];
+                if sx == 1 {
+                    for (a, b) in dst[first..first + (hi - lo)].iter_mut().zip(src) {
+                        *a += b;
                     }
-                    let src = &row[oy * g.ow + lo..oy * g.ow + hi];
-                    let dst = &mut xc[iy as usize * g.w..(iy as usize + 1) * g.w];
-                    if sx == 1 {
-                        for (a, b) in dst[first..first + (hi - lo)].iter_mut().zip(src) {
-                            *a += b;
-                        }
-                    } else {
-                        for (a, b) in dst[first..].iter_mut().step_by(sx).zip(src) {
-                            *a += b;
-                        }
+                } else {
+                    for (a, b) in dst[first..].iter_mut().step_by(sx).zip(src) {
+                        *a += b;
                     }
                 }
             }
@@ -527,6 +555,10 @@ mod tests {
             mk([2, 2, 9, 8], [3, 2, 5, 5], [1, 1], [2, 2], [1, 1]),
             mk([1, 2, 6, 5], [2, 2, 3, 3], [1, 1], [2, 2], [1, 1]),
             mk([1, 2, 6, 7], [2, 2, 3, 1], [1, 1], [1, 0], [1, 1]),
+            // One image with products over 8M multiply-adds: im2col, col2im and the matrix
+            // products split over the pool.
+            mk([1, 16, 48, 48], [32, 16, 3, 3], [1, 1], [1, 1], [1, 1]),
+            mk([1, 16, 64, 64], [64, 16, 3, 3], [2, 2], [1, 1], [1, 1]),
         ]
     }
 
