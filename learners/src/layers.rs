@@ -17,8 +17,8 @@ fn symmetric_padding(p: &PaddingConfig2d, kernel: [usize; 2]) -> [usize; 2] {
     }
 }
 
-/// `conv.forward(x)`, computed by [`ops::conv2d`].
-pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+/// A convolution module's weight, bias (zeros where it has none) and hyper-parameters.
+fn conv_parts(conv: &Conv2d) -> (Tensor<4>, Tensor<1>, ops::ConvParams) {
     let weight = conv.weight.val();
     let [cout, ..] = weight.dims();
     let bias = match &conv.bias {
@@ -26,26 +26,20 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         None => Tensor::zeros([cout], &weight.device()),
     };
     let padding = symmetric_padding(&conv.padding, conv.kernel_size);
-    ops::conv2d(x, weight, bias, [conv.stride, padding, conv.dilation])
+    (weight, bias, [conv.stride, padding, conv.dilation])
+}
+
+/// `conv.forward(x)`, computed by [`ops::conv2d`].
+pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let (weight, bias, params) = conv_parts(conv);
+    ops::conv2d(x, weight, bias, params)
 }
 
 /// `leaky_relu(conv.forward(x), slope)` (slope 0: ReLU), computed by
 /// [`ops::conv2d_leaky_relu`] as one operation.
 pub fn conv2d_leaky_relu(conv: &Conv2d, x: Tensor<4>, slope: f32) -> Tensor<4> {
-    let weight = conv.weight.val();
-    let [cout, ..] = weight.dims();
-    let bias = match &conv.bias {
-        Some(b) => b.val(),
-        None => Tensor::zeros([cout], &weight.device()),
-    };
-    let padding = symmetric_padding(&conv.padding, conv.kernel_size);
-    ops::conv2d_leaky_relu(
-        x,
-        weight,
-        bias,
-        [conv.stride, padding, conv.dilation],
-        slope,
-    )
+    let (weight, bias, params) = conv_parts(conv);
+    ops::conv2d_leaky_relu(x, weight, bias, params, slope)
 }
 
 /// `relu(conv.forward(x))`: [`conv2d_leaky_relu`] at slope 0.

@@ -589,15 +589,11 @@ impl<B: AviaryBackend> Backward<B, 3> for InstanceNormBackward {
         let (normalised, inv_std, gamma) = ops.state;
         let (dx, dgamma, dbeta) =
             B::aviary_instance_norm_backward(grad, normalised, inv_std, gamma);
-        if let Some(n) = node_x {
-            grads.register::<B>(n.id, dx);
-        }
-        if let Some(n) = node_gamma {
-            grads.register::<B>(n.id, dgamma);
-        }
-        if let Some(n) = node_beta {
-            grads.register::<B>(n.id, dbeta);
-        }
+        register_each::<B, 3>(
+            grads,
+            [node_x, node_gamma, node_beta].map(|n| n.map(|n| n.id)),
+            [dx, dgamma, dbeta],
+        );
     }
 }
 
@@ -625,15 +621,11 @@ impl<B: AviaryBackend> Backward<B, 3> for BatchNormTrainBackward {
         let (output, normalised, inv_std, gamma, slope) = ops.state;
         let (dx, dgamma, dbeta) =
             B::aviary_batch_norm_train_backward(grad, output, normalised, inv_std, gamma, slope);
-        if let Some(n) = node_x {
-            grads.register::<B>(n.id, dx);
-        }
-        if let Some(n) = node_gamma {
-            grads.register::<B>(n.id, dgamma);
-        }
-        if let Some(n) = node_beta {
-            grads.register::<B>(n.id, dbeta);
-        }
+        register_each::<B, 3>(
+            grads,
+            [node_x, node_gamma, node_beta].map(|n| n.map(|n| n.id)),
+            [dx, dgamma, dbeta],
+        );
     }
 }
 
@@ -683,6 +675,19 @@ impl<B: AviaryBackend> Backward<B, 1> for LeakyReluBackward {
     }
 }
 
+/// Registers each gradient for the parent that is tracked (`None`: not tracked).
+fn register_each<B: Backend, const N: usize>(
+    grads: &mut Gradients,
+    parents: [Option<NodeId>; N],
+    values: [FloatTensor<B>; N],
+) {
+    for (parent, value) in parents.into_iter().zip(values) {
+        if let Some(id) = parent {
+            grads.register::<B>(id, value);
+        }
+    }
+}
+
 #[derive(Debug)]
 struct Conv2dBackward;
 
@@ -702,15 +707,11 @@ impl<B: AviaryBackend> Backward<B, 3> for Conv2dBackward {
         let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
         let (dx, dw, db) =
             B::aviary_conv2d_backward(x, w, grad, params, [node_x.is_some(), node_w.is_some()]);
-        if let Some(n) = node_x {
-            grads.register::<B>(n.id, dx);
-        }
-        if let Some(n) = node_w {
-            grads.register::<B>(n.id, dw);
-        }
-        if let Some(n) = node_b {
-            grads.register::<B>(n.id, db);
-        }
+        register_each::<B, 3>(
+            grads,
+            [node_x, node_w, node_b].map(|n| n.map(|n| n.id)),
+            [dx, dw, db],
+        );
     }
 }
 
@@ -734,15 +735,11 @@ impl<B: AviaryBackend> Backward<B, 3> for Conv2dActBackward {
         let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
         let need = [node_x.is_some(), node_w.is_some()];
         let (dx, dw, db) = B::aviary_conv2d_act_backward(x, w, y, grad, params, slope, need);
-        if let Some(n) = node_x {
-            grads.register::<B>(n.id, dx);
-        }
-        if let Some(n) = node_w {
-            grads.register::<B>(n.id, dw);
-        }
-        if let Some(n) = node_b {
-            grads.register::<B>(n.id, db);
-        }
+        register_each::<B, 3>(
+            grads,
+            [node_x, node_w, node_b].map(|n| n.map(|n| n.id)),
+            [dx, dw, db],
+        );
     }
 }
 
@@ -770,15 +767,11 @@ impl<B: AviaryBackend> Backward<B, 3> for ConvTranspose2dBackward {
             params,
             [node_x.is_some(), node_w.is_some()],
         );
-        if let Some(n) = node_x {
-            grads.register::<B>(n.id, dx);
-        }
-        if let Some(n) = node_w {
-            grads.register::<B>(n.id, dw);
-        }
-        if let Some(n) = node_b {
-            grads.register::<B>(n.id, db);
-        }
+        register_each::<B, 3>(
+            grads,
+            [node_x, node_w, node_b].map(|n| n.map(|n| n.id)),
+            [dx, dw, db],
+        );
     }
 }
 

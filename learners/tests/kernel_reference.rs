@@ -53,6 +53,42 @@ fn assert_close<const D: usize>(what: &str, shape: &OpShape, got: Tensor<D>, wan
     );
 }
 
+/// The output of `f(x, w, b)` on random inputs of the given shapes (seeded by `seed`) and
+/// the gradients of `sum(f * r)` for a random `r` with respect to `x`, `w` and `b`.
+fn value_and_grads(
+    x: [usize; 4],
+    w: [usize; 4],
+    b: usize,
+    seed: u64,
+    f: impl Fn(Tensor<4>, Tensor<4>, Tensor<1>) -> Tensor<4>,
+) -> (Tensor<4>, Tensor<4>, Tensor<4>, Tensor<1>) {
+    let device = Device::flex().autodiff();
+    let xt = random(x, seed, &device).require_grad();
+    let wt = random(w, seed + 1, &device).require_grad();
+    let bt = random([b], seed + 2, &device).require_grad();
+    let y = f(xt.clone(), wt.clone(), bt.clone());
+    let r = random(y.dims(), seed + 3, &device);
+    let g = (y.clone() * r).sum().backward();
+    (
+        y,
+        xt.grad(&g).unwrap(),
+        wt.grad(&g).unwrap(),
+        bt.grad(&g).unwrap(),
+    )
+}
+
+/// [`value_and_grads`] of aviary's op and of burn's agree.
+fn assert_conv_close(
+    shape: &OpShape,
+    ours: (Tensor<4>, Tensor<4>, Tensor<4>, Tensor<1>),
+    theirs: (Tensor<4>, Tensor<4>, Tensor<4>, Tensor<1>),
+) {
+    assert_close("output", shape, ours.0, theirs.0);
+    assert_close("input gradient", shape, ours.1, theirs.1);
+    assert_close("weight gradient", shape, ours.2, theirs.2);
+    assert_close("bias gradient", shape, ours.3, theirs.3);
+}
+
 /// Computes one recorded operation with aviary's op and with burn's, and compares the values
 /// and the gradients of `sum(y * r)` for a random `r`.
 fn check(shape: &OpShape) {
@@ -60,34 +96,12 @@ fn check(shape: &OpShape) {
     match shape {
         OpShape::Conv2d { x, w, params } => {
             let [stride, padding, dilation] = *params;
-            let run = |ours: bool| {
-                let xt = random(*x, 1, &device).require_grad();
-                let wt = random(*w, 2, &device).require_grad();
-                let bt = random([w[0]], 3, &device).require_grad();
-                let y = if ours {
-                    ops::conv2d(xt.clone(), wt.clone(), bt.clone(), *params)
-                } else {
-                    conv2d(
-                        xt.clone(),
-                        wt.clone(),
-                        Some(bt.clone()),
-                        ConvOptions::new(stride, padding, dilation, 1),
-                    )
-                };
-                let r = random(y.dims(), 4, &device);
-                let g = (y.clone() * r).sum().backward();
-                (
-                    y,
-                    xt.grad(&g).unwrap(),
-                    wt.grad(&g).unwrap(),
-                    bt.grad(&g).unwrap(),
-                )
-            };
-            let (a, b) = (run(true), run(false));
-            assert_close("output", shape, a.0, b.0);
-            assert_close("input gradient", shape, a.1, b.1);
-            assert_close("weight gradient", shape, a.2, b.2);
-            assert_close("bias gradient", shape, a.3, b.3);
+            let options = ConvOptions::new(stride, padding, dilation, 1);
+            let ours = value_and_grads(*x, *w, w[0], 1, |x, w, b| ops::conv2d(x, w, b, *params));
+            let theirs = value_and_grads(*x, *w, w[0], 1, |x, w, b| {
+                conv2d(x, w, Some(b), options.clone())
+            });
+            assert_conv_close(shape, ours, theirs);
         }
         OpShape::Conv2dAct {
             x,
@@ -96,39 +110,19 @@ fn check(shape: &OpShape) {
             slope,
         } => {
             let [stride, padding, dilation] = *params;
-            let run = |ours: bool| {
-                let xt = random(*x, 26, &device).require_grad();
-                let wt = random(*w, 27, &device).require_grad();
-                let bt = random([w[0]], 28, &device).require_grad();
-                let y = if ours {
-                    ops::conv2d_leaky_relu(xt.clone(), wt.clone(), bt.clone(), *params, *slope)
+            let options = ConvOptions::new(stride, padding, dilation, 1);
+            let ours = value_and_grads(*x, *w, w[0], 26, |x, w, b| {
+                ops::conv2d_leaky_relu(x, w, b, *params, *slope)
+            });
+            let theirs = value_and_grads(*x, *w, w[0], 26, |x, w, b| {
+                let z = conv2d(x, w, Some(b), options.clone());
+                if *slope == 0.0 {
+                    burn::tensor::activation::relu(z)
                 } else {
-                    let z = conv2d(
-                        xt.clone(),
-                        wt.clone(),
-                        Some(bt.clone()),
-                        ConvOptions::new(stride, padding, dilation, 1),
-                    );
-                    if *slope == 0.0 {
-                        burn::tensor::activation::relu(z)
-                    } else {
-                        burn::tensor::activation::leaky_relu(z, f64::from(*slope))
-                    }
-                };
-                let r = random(y.dims(), 29, &device);
-                let g = (y.clone() * r).sum().backward();
-                (
-                    y,
-                    xt.grad(&g).unwrap(),
-                    wt.grad(&g).unwrap(),
-                    bt.grad(&g).unwrap(),
-                )
-            };
-            let (a, b) = (run(true), run(false));
-            assert_close("output", shape, a.0, b.0);
-            assert_close("input gradient", shape, a.1, b.1);
-            assert_close("weight gradient", shape, a.2, b.2);
-            assert_close("bias gradient", shape, a.3, b.3);
+                    burn::tensor::activation::leaky_relu(z, f64::from(*slope))
+                }
+            });
+            assert_conv_close(shape, ours, theirs);
         }
         OpShape::ConvTranspose2d {
             x,
@@ -137,34 +131,14 @@ fn check(shape: &OpShape) {
             padding_out,
         } => {
             let [stride, padding, dilation] = *params;
-            let run = |ours: bool| {
-                let xt = random(*x, 5, &device).require_grad();
-                let wt = random(*w, 6, &device).require_grad();
-                let bt = random([w[1]], 7, &device).require_grad();
-                let y = if ours {
-                    ops::conv_transpose2d(xt.clone(), wt.clone(), bt.clone(), *params, *padding_out)
-                } else {
-                    conv_transpose2d(
-                        xt.clone(),
-                        wt.clone(),
-                        Some(bt.clone()),
-                        ConvTransposeOptions::new(stride, padding, *padding_out, dilation, 1),
-                    )
-                };
-                let r = random(y.dims(), 8, &device);
-                let g = (y.clone() * r).sum().backward();
-                (
-                    y,
-                    xt.grad(&g).unwrap(),
-                    wt.grad(&g).unwrap(),
-                    bt.grad(&g).unwrap(),
-                )
-            };
-            let (a, b) = (run(true), run(false));
-            assert_close("output", shape, a.0, b.0);
-            assert_close("input gradient", shape, a.1, b.1);
-            assert_close("weight gradient", shape, a.2, b.2);
-            assert_close("bias gradient", shape, a.3, b.3);
+            let options = ConvTransposeOptions::new(stride, padding, *padding_out, dilation, 1);
+            let ours = value_and_grads(*x, *w, w[1], 5, |x, w, b| {
+                ops::conv_transpose2d(x, w, b, *params, *padding_out)
+            });
+            let theirs = value_and_grads(*x, *w, w[1], 5, |x, w, b| {
+                conv_transpose2d(x, w, Some(b), options.clone())
+            });
+            assert_conv_close(shape, ours, theirs);
         }
         OpShape::MaxPool2d { x, params } => {
             let [kernel, stride, padding] = *params;
