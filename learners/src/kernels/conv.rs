@@ -7,6 +7,7 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
+use super::direct_conv;
 use super::gemm::{Mat, matmul};
 
 /// Sizes and hyper-parameters of one convolution.
@@ -369,8 +370,17 @@ pub fn forward_activated(
     if out.is_empty() {
         return out;
     }
-    let w = Mat::rows(weight, g.cout, k);
     let intra = g.intra_image_threads();
+    if direct_conv::forward_applies(g) {
+        let packed = direct_conv::pack_weight(weight, g);
+        out.par_chunks_mut(g.output_len())
+            .zip(x.par_chunks(g.input_len()))
+            .for_each(|(o, xb)| {
+                direct_conv::forward_image(xb, &packed, bias, slope, g, o, intra > 1);
+            });
+        return out;
+    }
+    let w = Mat::rows(weight, g.cout, k);
     out.par_chunks_mut(g.output_len())
         .zip(x.par_chunks(g.input_len()))
         .for_each(|(o, xb)| {
@@ -455,6 +465,9 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
         return (vec![0f32; cout * k], vec![0f32; cout]);
     }
     let intra = g.intra_image_threads();
+    if direct_conv::weight_grad_applies(g) {
+        return direct_weight_gradient(x, grad, g, intra > 1);
+    }
     // Per-sample partial sums in parallel, added in sample order: the result does not depend
     // on how the work was split between threads (a parallel fold's would).
     let parts: Vec<(Vec<f32>, Vec<f32>)> = x
@@ -489,6 +502,39 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
         }
     }
     (dw, db)
+}
+
+/// [`backward_weight`] by the direct kernels: per-image gradients in parallel, added in image
+/// order (so the result does not depend on the split between threads).
+fn direct_weight_gradient(
+    x: &[f32],
+    grad: &[f32],
+    g: &ConvGeometry,
+    parallel: bool,
+) -> (Vec<f32>, Vec<f32>) {
+    let (k, n, cout) = (g.k(), g.n(), g.cout);
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = x
+        .par_chunks(g.input_len())
+        .zip(grad.par_chunks(g.output_len()))
+        .map(|(xb, gb)| {
+            let mut dw = vec![0f32; cout * k];
+            direct_conv::weight_grad_image(xb, gb, g, &mut dw, parallel);
+            let db = gb
+                .chunks_exact(n)
+                .map(|row| row.iter().sum::<f32>())
+                .collect();
+            (dw, db)
+        })
+        .collect();
+    let mut parts = parts.into_iter();
+    let first = parts
+        .next()
+        .unwrap_or_else(|| (vec![0f32; cout * k], vec![0f32; cout]));
+    parts.fold(first, |(mut a, mut b), (c, d)| {
+        a.iter_mut().zip(&c).for_each(|(x, y)| *x += y);
+        b.iter_mut().zip(&d).for_each(|(x, y)| *x += y);
+        (a, b)
+    })
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@
 pub mod activation;
 pub mod batch_norm;
 pub mod conv;
+mod direct_conv;
 pub mod gather;
 mod gemm;
 pub mod instance_norm;
