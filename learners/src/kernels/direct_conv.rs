@@ -5,16 +5,17 @@
 //! im2col copies every input pixel `kh * kw` times before a matrix product whose inner
 //! dimension is only `cin * 9` (27-576 in aviary's networks); for these small channel counts
 //! the copy and the narrow product tiles cost as much as the arithmetic. Here each image is
-//! copied once into a zero-padded buffer and a register tile of 4 output channels x up to 24
-//! output columns accumulates over every input channel and kernel tap straight from it, as
-//! oneDNN's direct convolutions do. The weight gradient is the same loop turned round: per
-//! block of 4 output channels, one input channel and one kernel row, 4 x `kw` vector
-//! accumulators run over the output gradient and the shifted input rows.
+//! copied once into a zero-padded buffer and a register tile of 6 output channels x 16 output
+//! columns accumulates over every input channel and kernel tap straight from it, as oneDNN's
+//! direct convolutions do. The weight gradient is an implicit matrix product: per output pixel,
+//! 16 output channels of the (transposed) output gradient meet broadcasts of the input at up
+//! to 6 kernel taps, and the accumulators stay in registers over the whole image.
 //!
 //! The loops are plain Rust over fixed-size lane arrays; on x86-64 with AVX2 and FMA they are
 //! compiled a second time for those features (chosen at run time), where the lane loops
-//! become vector instructions with fused multiply-adds (the weight gradient's loop is written in
-//! AVX2 intrinsics there).
+//! become vector instructions with fused multiply-adds; the weight gradient has its own AVX2
+//! intrinsics there (the portable form, 4 output channels x `kw` lane accumulators per input row,
+//! is the fallback elsewhere).
 #![allow(unsafe_code)]
 
 use std::cell::RefCell;
@@ -157,15 +158,17 @@ struct Block<'a> {
     g: &'a ConvGeometry,
     /// The padded image, `[cin, hp, wp]`.
     padded: &'a [f32],
-    /// This block's packed weights, `[cin, kh, kw, 4]`.
+    /// This block's packed weights, `[cin, kh, kw, 6]`.
     weights: &'a [f32],
-    /// This block's biases (fewer than 4 in a last, partial block), or none.
+    /// This block's biases (fewer than 6 in a last, partial block), or none.
     bias: Option<&'a [f32]>,
     /// Leaky-ReLU slope applied after the bias, if any.
     slope: Option<f32>,
+    /// The output rows computed; the block's output buffer holds exactly these.
+    rows: std::ops::Range<usize>,
 }
 
-/// Accumulates the tile of 4 output channels x `V` vectors at output row `oy`, column `ox0`.
+/// Accumulates the tile of 6 output channels x `V` vectors at output row `oy`, column `ox0`.
 #[inline(always)]
 fn tile<F: MulAdd, const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
     let g = b.g;
@@ -203,11 +206,12 @@ fn store<const V: usize>(
     ox0: usize,
 ) {
     let g = b.g;
-    let n = g.n();
+    let n = b.rows.len() * g.ow;
+    let at = (oy - b.rows.start) * g.ow + ox0;
     let cols = (g.ow - ox0).min(V * L);
     for (cb, (a, plane)) in acc.iter().zip(out.chunks_exact_mut(n)).enumerate() {
         let bias = b.bias.map_or(0.0, |bias| bias[cb]);
-        let dst = &mut plane[oy * g.ow + ox0..oy * g.ow + ox0 + cols];
+        let dst = &mut plane[at..at + cols];
         for (i, o) in dst.iter_mut().enumerate() {
             let t = a[i / L][i % L] + bias;
             *o = match b.slope {
@@ -218,19 +222,20 @@ fn store<const V: usize>(
     }
 }
 
-/// Every output row of one block: `out` holds its (up to 4) output channels.
+/// The block's output rows: `out` holds its (up to 6) output channels' rows `b.rows`.
 #[inline(always)]
 fn block_rows<F: MulAdd>(b: &Block<'_>, out: &mut [f32]) {
     let g = b.g;
-    for oy in 0..g.oh {
+    for oy in b.rows.clone() {
         let mut ox0 = 0;
         while ox0 < g.ow {
-            // Widest tiles first; the row's remainder in one tile of 1-3 vectors.
+            // Tiles of 2 vectors (12 accumulators: 3 spilled registers), a row's odd last
+            // vector alone.
             let v = (g.ow - ox0).div_ceil(L).min(2);
-            match v {
-                3 => store(b, &tile::<F, 3>(b, oy, ox0), out, oy, ox0),
-                2 => store(b, &tile::<F, 2>(b, oy, ox0), out, oy, ox0),
-                _ => store(b, &tile::<F, 1>(b, oy, ox0), out, oy, ox0),
+            if v == 2 {
+                store(b, &tile::<F, 2>(b, oy, ox0), out, oy, ox0);
+            } else {
+                store(b, &tile::<F, 1>(b, oy, ox0), out, oy, ox0);
             }
             ox0 += v * L;
         }
@@ -273,27 +278,56 @@ pub(crate) fn forward_image(
     with_buffer(&PADDED, len, |padded| {
         pad_input(x, g, padded);
         let padded = &*padded;
-        let run = |(i, o): (usize, &mut [f32])| {
-            let block = Block {
-                g,
-                padded,
-                weights: &packed[i * taps..(i + 1) * taps],
-                bias: bias.map(|b| &b[i * CB..((i + 1) * CB).min(g.cout)]),
-                slope,
-            };
-            run_block(&block, o);
+        let block = |i: usize, rows: std::ops::Range<usize>| Block {
+            g,
+            padded,
+            weights: &packed[i * taps..(i + 1) * taps],
+            bias: bias.map(|b| &b[i * CB..((i + 1) * CB).min(g.cout)]),
+            slope,
+            rows,
         };
         let chunks = CB * g.n();
-        if parallel {
-            out.par_chunks_mut(chunks).enumerate().for_each(run);
+        let threads = rayon::current_num_threads();
+        if !parallel {
+            for (i, o) in out.chunks_mut(chunks).enumerate() {
+                run_block(&block(i, 0..g.oh), o);
+            }
+        } else if blocks(g) >= 2 * threads {
+            out.par_chunks_mut(chunks)
+                .enumerate()
+                .for_each(|(i, o)| run_block(&block(i, 0..g.oh), o));
         } else {
-            out.chunks_mut(chunks).enumerate().for_each(run);
+            // Too few channel blocks to share evenly (16 channels are 3 blocks): each thread
+            // takes a band of rows of every block into its own buffer, copied out after.
+            let bands: Vec<(std::ops::Range<usize>, Vec<f32>)> = (0..threads)
+                .into_par_iter()
+                .map(|t| {
+                    let rows = g.oh * t / threads..g.oh * (t + 1) / threads;
+                    if rows.is_empty() {
+                        return (rows, Vec::new());
+                    }
+                    let mut band = vec![0f32; g.cout * rows.len() * g.ow];
+                    for (i, o) in band.chunks_mut(CB * rows.len() * g.ow).enumerate() {
+                        run_block(&block(i, rows.clone()), o);
+                    }
+                    (rows, band)
+                })
+                .collect();
+            for (rows, band) in bands {
+                let len = rows.len() * g.ow;
+                for (plane, src) in out
+                    .chunks_exact_mut(g.n())
+                    .zip(band.chunks_exact(len.max(1)))
+                {
+                    plane[rows.start * g.ow..rows.end * g.ow].copy_from_slice(&src[..len]);
+                }
+            }
         }
     });
 }
 
-/// The weight gradient of one block: 4 output channels' rows of `dw` (`[4, cin, kh, kw]`),
-/// added to.
+/// The portable weight gradient of one block: 4 output channels' rows of `dw`
+/// (`[4, cin, kh, kw]`), added to.
 #[inline(always)]
 fn weight_block<F: MulAdd, const KW: usize>(
     g: &ConvGeometry,
