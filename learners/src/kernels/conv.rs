@@ -601,6 +601,10 @@ mod tests {
             mk([2, 2, 9, 8], [3, 2, 5, 5], [1, 1], [2, 2], [1, 1]),
             mk([1, 2, 6, 5], [2, 2, 3, 3], [1, 1], [2, 2], [1, 1]),
             mk([1, 2, 6, 7], [2, 2, 3, 1], [1, 1], [1, 0], [1, 1]),
+            // Stride 1 with rows of 16+ columns: the direct kernels (forward, flipped-weight
+            // input gradient; the weight gradient direct up to 32 input channels, im2col above).
+            mk([2, 3, 6, 20], [5, 3, 3, 3], [1, 1], [1, 1], [1, 1]),
+            mk([2, 40, 4, 16], [3, 40, 3, 3], [1, 1], [1, 1], [1, 1]),
             // One image with products over 8M multiply-adds: im2col, col2im and the matrix
             // products split over the pool.
             mk([1, 16, 48, 48], [32, 16, 3, 3], [1, 1], [1, 1], [1, 1]),

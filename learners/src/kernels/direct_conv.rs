@@ -33,14 +33,16 @@ const WB: usize = 4;
 
 /// Whether [`forward_image`] computes this convolution: stride 1, no dilation, a kernel 1-3
 /// columns wide that is not 1x1 (pointwise convolutions are plain matrix products already),
-/// rows of at least one vector (at 4 columns half of every vector is padding, and im2col with
-/// the matrix product measured twice as fast).
+/// rows of at least two vectors. At 4 columns half of every vector is padding and im2col with
+/// the matrix product measured twice as fast; at 8 the two were even alone, and ResNet8 64x64
+/// (whose 3x3 stride-1 layers are 8x8 and 4x4) trained 10% slower with the direct kernels
+/// (0.99 of PyTorch against 1.11, 5 and 3 alternating rounds, same session).
 pub(crate) fn forward_applies(g: &ConvGeometry) -> bool {
     g.stride == [1, 1]
         && g.dilation == [1, 1]
         && (1..=3).contains(&g.kw)
         && !(g.kh == 1 && g.kw == 1)
-        && g.ow >= L
+        && g.ow >= 2 * L
         && g.oh > 0
 }
 
@@ -640,12 +642,12 @@ mod tests {
     fn geometries() -> Vec<ConvGeometry> {
         let mk = |x, w, p| ConvGeometry::new(x, w, [1, 1], p, [1, 1]).expect("geometry");
         vec![
-            // Rows of 64 (tiles 3 + 3 + 2 vectors), 5 output channels (a partial block).
+            // Rows of 64 (4 tiles of 2 vectors), 5 output channels (a partial block).
             mk([1, 3, 5, 64], [5, 3, 3, 3], [1, 1]),
             // Rows that end in a partial vector, no padding, a 2-column kernel.
-            mk([1, 2, 6, 13], [4, 2, 2, 2], [0, 0]),
+            mk([1, 2, 6, 21], [4, 2, 2, 2], [0, 0]),
             mk([1, 4, 7, 30], [8, 4, 3, 1], [1, 0]),
-            mk([1, 3, 6, 6], [2, 3, 3, 3], [2, 2]),
+            mk([1, 3, 6, 14], [2, 3, 3, 3], [2, 2]),
             mk([1, 6, 9, 17], [9, 6, 5, 3], [2, 1]),
         ]
     }
