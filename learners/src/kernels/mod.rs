@@ -3,10 +3,11 @@
 //! burn's `flex` backend computes convolution gradients generically: the input gradient as a
 //! transposed convolution and the weight gradient as a convolution whose kernel is the whole
 //! output image, each with fresh buffers and single-threaded re-layouts. These kernels do the
-//! textbook thing instead: im2col into per-thread buffers that are reused across calls, one
-//! matrix product per image through the `gemm` crate, images spread over the rayon pool, and
-//! weight gradients reduced from per-thread partial sums. [`crate::ops`] plugs them into burn
-//! as a backend extension with its own backward pass.
+//! textbook thing instead: stride-1 3x3 layers by direct convolution from a padded copy of
+//! each image (`direct_conv`), the rest by im2col into per-thread buffers that are reused
+//! across calls and one matrix product per image through the `gemm` crate; images spread over
+//! the rayon pool, and weight gradients reduced from per-image partial sums in image order.
+//! [`crate::ops`] plugs them into burn as a backend extension with its own backward pass.
 
 pub mod activation;
 pub mod batch_norm;
