@@ -1,7 +1,9 @@
 //! The orchard learner learns: a CI-sized run (about a minute of training on a small teacher
-//! dataset, head-on fruit) must beat an untrained network and the naive baseline in closed
-//! loop, with held-out cross-entropy well below uniform guessing and a U-Net IoU of at
-//! least 0.8 on held-out frames.
+//! dataset, head-on fruit; ~3.5 minutes with the evaluations in the test profile on 2 cores)
+//! must beat an untrained network and the naive baseline in closed loop, with held-out
+//! cross-entropy well below uniform guessing and a U-Net IoU of at least 0.8 on held-out
+//! frames. Measured with these sizes (AMD EPYC VM): IoU 0.88, cross-entropy 1.70 nats
+//! (uniform 4.61), head-on success 14/32 against the baseline's 5/32.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use aviary_learners::orchard::config::{EvalConfig, ScenarioMix};
@@ -22,10 +24,10 @@ fn ci_config() -> OrchardTrainConfig {
     c.teacher.episodes = 64;
     c.teacher.batch = 32;
     c.teacher.scenarios = head_on.clone();
-    c.segmenter.steps = 400;
-    c.student.steps = 2500;
-    c.student.checkpoint_every = 2500;
-    c.dagger.learner_steps = 500;
+    c.segmenter.steps = 150;
+    c.student.steps = 1000;
+    c.student.checkpoint_every = 1000;
+    c.dagger.learner_steps = 300;
     c.dagger.publish_every = 100;
     c.dagger.episodes_per_round = 16;
     c.dagger.scenarios = head_on;

@@ -11,11 +11,11 @@
 //! 16 output channels of the (transposed) output gradient meet broadcasts of the input at up
 //! to 6 kernel taps, and the accumulators stay in registers over the whole image.
 //!
-//! The loops are plain Rust over fixed-size lane arrays; on x86-64 with AVX2 and FMA they are
-//! compiled a second time for those features (chosen at run time), where the lane loops
-//! become vector instructions with fused multiply-adds; the weight gradient has its own AVX2
-//! intrinsics there (the portable form, 4 output channels x `kw` lane accumulators per input row,
-//! is the fallback elsewhere).
+//! On x86-64 with AVX2 and FMA (chosen at run time) both kernels are written in intrinsics;
+//! elsewhere plain Rust loops over fixed-size lane arrays are the fallback (the forward tile as
+//! above, the weight gradient as 4 output channels x `kw` lane accumulators per input row).
+//! Intrinsics rather than lane loops compiled for AVX2: LLVM vectorises those only without
+//! debug assertions, so the test profile ran them several times slower.
 #![allow(unsafe_code)]
 
 use std::cell::RefCell;
@@ -127,25 +127,13 @@ fn pad_input(x: &[f32], g: &ConvGeometry, padded: &mut [f32]) {
     }
 }
 
-/// Multiply-add of the lane loops: fused where the CPU has FMA, else separate (a fused
-/// `mul_add` without the instruction is a slow library call).
-trait MulAdd {
-    fn mul_add(a: f32, b: f32, c: f32) -> f32;
-}
-
-struct Fused;
-struct Separate;
-
-impl MulAdd for Fused {
-    #[inline(always)]
-    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
+/// Multiply-add of the portable lane loops: fused where the target has the instruction (a
+/// fused `mul_add` without it is a slow library call).
+#[inline(always)]
+fn mul_add(a: f32, b: f32, c: f32) -> f32 {
+    if cfg!(any(target_feature = "fma", target_arch = "aarch64")) {
         a.mul_add(b, c)
-    }
-}
-
-impl MulAdd for Separate {
-    #[inline(always)]
-    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
+    } else {
         a * b + c
     }
 }
@@ -170,9 +158,41 @@ struct Block<'a> {
     rows: std::ops::Range<usize>,
 }
 
-/// Accumulates the tile of 6 output channels x `V` vectors at output row `oy`, column `ox0`.
+/// One forward register tile: 6 output channels x `V` vectors at output row `oy`, column
+/// `ox0`, accumulated over every input channel and kernel tap.
+trait Tiles {
+    fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB];
+}
+
+/// The tile in plain Rust lane loops.
+struct Portable;
+
+impl Tiles for Portable {
+    #[inline(always)]
+    fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
+        portable_tile(b, oy, ox0)
+    }
+}
+
+/// The tile in AVX2 intrinsics; only used once the CPU is known to have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+struct Avx2;
+
+#[cfg(target_arch = "x86_64")]
+impl Tiles for Avx2 {
+    #[inline(always)]
+    fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
+        #[allow(unsafe_code)]
+        // SAFETY: `Avx2` tiles run only inside `block_rows_avx2`, which `run_block` calls
+        // after checking that the CPU has AVX2 and FMA.
+        unsafe {
+            avx2::tile(b, oy, ox0)
+        }
+    }
+}
+
 #[inline(always)]
-fn tile<F: MulAdd, const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
+fn portable_tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
     let g = b.g;
     let (hp, wp) = (padded_height(g), padded_width(g));
     let mut acc = [[[0f32; L]; V]; CB];
@@ -188,7 +208,7 @@ fn tile<F: MulAdd, const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f
                 for (a, wv) in acc.iter_mut().zip(w) {
                     for (av, x) in a.iter_mut().zip(&xv) {
                         for (al, xl) in av.iter_mut().zip(x) {
-                            *al = F::mul_add(*xl, *wv, *al);
+                            *al = mul_add(*xl, *wv, *al);
                         }
                     }
                 }
@@ -226,7 +246,7 @@ fn store<const V: usize>(
 
 /// The block's output rows: `out` holds its (up to 6) output channels' rows `b.rows`.
 #[inline(always)]
-fn block_rows<F: MulAdd>(b: &Block<'_>, out: &mut [f32]) {
+fn block_rows<T: Tiles>(b: &Block<'_>, out: &mut [f32]) {
     let g = b.g;
     for oy in b.rows.clone() {
         let mut ox0 = 0;
@@ -235,9 +255,9 @@ fn block_rows<F: MulAdd>(b: &Block<'_>, out: &mut [f32]) {
             // vector alone.
             let v = (g.ow - ox0).div_ceil(L).min(2);
             if v == 2 {
-                store(b, &tile::<F, 2>(b, oy, ox0), out, oy, ox0);
+                store(b, &T::tile::<2>(b, oy, ox0), out, oy, ox0);
             } else {
-                store(b, &tile::<F, 1>(b, oy, ox0), out, oy, ox0);
+                store(b, &T::tile::<1>(b, oy, ox0), out, oy, ox0);
             }
             ox0 += v * L;
         }
@@ -247,7 +267,7 @@ fn block_rows<F: MulAdd>(b: &Block<'_>, out: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn block_rows_avx2(b: &Block<'_>, out: &mut [f32]) {
-    block_rows::<Fused>(b, out);
+    block_rows::<Avx2>(b, out);
 }
 
 fn run_block(b: &Block<'_>, out: &mut [f32]) {
@@ -260,13 +280,28 @@ fn run_block(b: &Block<'_>, out: &mut [f32]) {
         };
         return;
     }
-    block_rows::<Separate>(b, out);
+    block_rows::<Portable>(b, out);
 }
 
 /// One image's `leaky_relu(conv(x, weight) + bias)` (`slope` none: no activation) into `out`
 /// (`[cout, oh, ow]`, every element written), with the weight from [`pack_weight`]. With
 /// `parallel` the output-channel blocks are spread over the rayon pool (one image alone).
 pub(crate) fn forward_image(
+    x: &[f32],
+    packed: &[f32],
+    bias: Option<&[f32]>,
+    slope: Option<f32>,
+    g: &ConvGeometry,
+    out: &mut [f32],
+    parallel: bool,
+) {
+    forward_image_with(run_block, x, packed, bias, slope, g, out, parallel);
+}
+
+/// [`forward_image`] with each block's rows computed by `kernel`.
+#[allow(clippy::too_many_arguments)]
+fn forward_image_with(
+    kernel: fn(&Block<'_>, &mut [f32]),
     x: &[f32],
     packed: &[f32],
     bias: Option<&[f32]>,
@@ -290,14 +325,10 @@ pub(crate) fn forward_image(
         };
         let chunks = CB * g.n();
         let threads = rayon::current_num_threads();
-        if !parallel {
-            for (i, o) in out.chunks_mut(chunks).enumerate() {
-                run_block(&block(i, 0..g.oh), o);
-            }
-        } else if blocks(g) >= 2 * threads {
-            out.par_chunks_mut(chunks)
-                .enumerate()
-                .for_each(|(i, o)| run_block(&block(i, 0..g.oh), o));
+        if !parallel || blocks(g) >= 2 * threads {
+            for_each_chunk(out, chunks, parallel, |(i, o)| {
+                kernel(&block(i, 0..g.oh), o)
+            });
         } else {
             // Too few channel blocks to share evenly (16 channels are 3 blocks): each thread
             // takes a band of rows of every block into its own buffer, copied out after.
@@ -310,7 +341,7 @@ pub(crate) fn forward_image(
                     }
                     let mut band = vec![0f32; g.cout * rows.len() * g.ow];
                     for (i, o) in band.chunks_mut(CB * rows.len() * g.ow).enumerate() {
-                        run_block(&block(i, rows.clone()), o);
+                        kernel(&block(i, rows.clone()), o);
                     }
                     (rows, band)
                 })
@@ -328,10 +359,25 @@ pub(crate) fn forward_image(
     });
 }
 
+/// Runs `run` on every `chunk`-long piece of `data` with its index: over the rayon pool with
+/// `parallel`, else in order on this thread.
+fn for_each_chunk(
+    data: &mut [f32],
+    chunk: usize,
+    parallel: bool,
+    run: impl Fn((usize, &mut [f32])) + Send + Sync,
+) {
+    if parallel {
+        data.par_chunks_mut(chunk).enumerate().for_each(run);
+    } else {
+        data.chunks_mut(chunk).enumerate().for_each(run);
+    }
+}
+
 /// The portable weight gradient of one block: 4 output channels' rows of `dw`
 /// (`[4, cin, kh, kw]`), added to.
 #[inline(always)]
-fn weight_block<F: MulAdd, const KW: usize>(
+fn weight_block<const KW: usize>(
     g: &ConvGeometry,
     padded: &[f32],
     grad_rows: &[f32],
@@ -359,7 +405,7 @@ fn weight_block<F: MulAdd, const KW: usize>(
                         gr.copy_from_slice(&grad_rows[at..at + L]);
                         for (ak, x) in a.iter_mut().zip(&xv) {
                             for ((al, gl), xl) in ak.iter_mut().zip(&gr).zip(x) {
-                                *al = F::mul_add(*gl, *xl, *al);
+                                *al = mul_add(*gl, *xl, *al);
                             }
                         }
                     }
@@ -378,11 +424,11 @@ fn weight_block<F: MulAdd, const KW: usize>(
 }
 
 #[inline(always)]
-fn weight_block_any<F: MulAdd>(g: &ConvGeometry, padded: &[f32], grad: &[f32], dw: &mut [f32]) {
+fn weight_block_any(g: &ConvGeometry, padded: &[f32], grad: &[f32], dw: &mut [f32]) {
     match g.kw {
-        1 => weight_block::<F, 1>(g, padded, grad, dw),
-        2 => weight_block::<F, 2>(g, padded, grad, dw),
-        _ => weight_block::<F, 3>(g, padded, grad, dw),
+        1 => weight_block::<1>(g, padded, grad, dw),
+        2 => weight_block::<2>(g, padded, grad, dw),
+        _ => weight_block::<3>(g, padded, grad, dw),
     }
 }
 
@@ -427,14 +473,9 @@ fn portable_weight_grad(
         }
         let gp = &*gp;
         let run = |(i, d): (usize, &mut [f32])| {
-            weight_block_any::<Separate>(g, padded, &gp[i * WB * gplane..(i + 1) * WB * gplane], d);
+            weight_block_any(g, padded, &gp[i * WB * gplane..(i + 1) * WB * gplane], d);
         };
-        let chunks = WB * g.k();
-        if parallel {
-            dw.par_chunks_mut(chunks).enumerate().for_each(run);
-        } else {
-            dw.chunks_mut(chunks).enumerate().for_each(run);
-        }
+        for_each_chunk(dw, WB * g.k(), parallel, run);
     });
 }
 
@@ -471,12 +512,7 @@ fn avx2_weight_grad(
                 avx2::weight_block(g, padded, gt, coutp, i * GB, d)
             };
         };
-        let chunks = GB * g.k();
-        if parallel {
-            dw.par_chunks_mut(chunks).enumerate().for_each(run);
-        } else {
-            dw.chunks_mut(chunks).enumerate().for_each(run);
-        }
+        for_each_chunk(dw, GB * g.k(), parallel, run);
     });
 }
 
@@ -488,7 +524,7 @@ mod avx2 {
         _mm256_storeu_ps,
     };
 
-    use super::{ConvGeometry, GB, L, padded_height, padded_width};
+    use super::{Block, CB, ConvGeometry, GB, L, padded_height, padded_width};
 
     /// Loads 8 lanes from the front of `s`.
     #[inline]
@@ -497,6 +533,50 @@ mod avx2 {
         let s: &[f32; L] = s[..L].try_into().unwrap_or(&[0.0; L]);
         // SAFETY: `s` is 8 valid floats; unaligned loads are allowed.
         unsafe { _mm256_loadu_ps(s.as_ptr()) }
+    }
+
+    /// The forward tile of 6 output channels x `V` vectors at output row `oy`, column `ox0`
+    /// (`super::portable_tile` in intrinsics: the lane loops vectorise only without debug
+    /// assertions, and the test profile keeps them).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn tile<const V: usize>(
+        b: &Block<'_>,
+        oy: usize,
+        ox0: usize,
+    ) -> [[[f32; L]; V]; CB] {
+        let g = b.g;
+        let (hp, wp) = (padded_height(g), padded_width(g));
+        let mut acc = [[_mm256_setzero_ps(); V]; CB];
+        let mut xv = [_mm256_setzero_ps(); V];
+        for ci in 0..g.cin {
+            let plane = &b.padded[ci * hp * wp..(ci + 1) * hp * wp];
+            for ky in 0..g.kh {
+                let row = &plane[(oy + ky) * wp + ox0..(oy + ky + 1) * wp];
+                for kx in 0..g.kw {
+                    let at = ((ci * g.kh + ky) * g.kw + kx) * CB;
+                    let w: &[f32; CB] = b.weights[at..at + CB].try_into().unwrap_or(&[0.0; CB]);
+                    for (v, x) in xv.iter_mut().enumerate() {
+                        *x = load(&row[kx + v * L..]);
+                    }
+                    // Index loops of constant length, as in `rows`.
+                    for c in 0..CB {
+                        let wb = _mm256_set1_ps(w[c]);
+                        for v in 0..V {
+                            acc[c][v] = _mm256_fmadd_ps(xv[v], wb, acc[c][v]);
+                        }
+                    }
+                }
+            }
+        }
+        let mut lanes = [[[0f32; L]; V]; CB];
+        for (dst, a) in lanes.iter_mut().zip(&acc) {
+            for (d, v) in dst.iter_mut().zip(a) {
+                // SAFETY: `d` holds 8 floats.
+                unsafe { _mm256_storeu_ps(d.as_mut_ptr(), *v) };
+            }
+        }
+        lanes
     }
 
     /// The weight gradient of output channels `co0..co0 + 16` (`dw`: their rows, added to)
@@ -660,9 +740,15 @@ mod tests {
             let w = noise(g.cout * g.k(), 2);
             let b = noise(g.cout, 3);
             let want = naive(&x, &w, &g);
-            for (parallel, slope) in [(false, None), (true, Some(0.1))] {
+            // The dispatched kernel (intrinsics on AVX2 machines) and the portable one.
+            let kernels: [fn(&Block<'_>, &mut [f32]); 2] = [run_block, block_rows::<Portable>];
+            for (kernel, parallel, slope) in kernels
+                .into_iter()
+                .flat_map(|k| [(k, false, None), (k, true, Some(0.1))])
+            {
                 let mut out = vec![f32::NAN; g.cout * g.n()];
-                forward_image(
+                forward_image_with(
+                    kernel,
                     &x,
                     &pack_weight(&w, &g),
                     Some(&b),
