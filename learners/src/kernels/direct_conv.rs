@@ -11,11 +11,13 @@
 //! 16 output channels of the (transposed) output gradient meet broadcasts of the input at up
 //! to 6 kernel taps, and the accumulators stay in registers over the whole image.
 //!
-//! On x86-64 with AVX2 and FMA (chosen at run time) both kernels are written in intrinsics;
-//! elsewhere plain Rust loops over fixed-size lane arrays are the fallback (the forward tile as
-//! above, the weight gradient as 4 output channels x `kw` lane accumulators per input row).
-//! Intrinsics rather than lane loops compiled for AVX2: LLVM vectorises those only without
-//! debug assertions, so the test profile ran them several times slower.
+//! The forward tile is plain Rust over fixed-size lane arrays; on x86-64 with AVX2 and FMA
+//! (chosen at run time) it is compiled a second time for those features, where LLVM turns the
+//! lane loops into vector fused multiply-adds. Builds with debug assertions (the test profile)
+//! get an intrinsics tile instead: there LLVM does not vectorise the lane loops, and CI's
+//! learning tests ran 1.8-2.6x slower with them. The weight gradient has its own AVX2
+//! intrinsics (the portable form, 4 output channels x `kw` lane accumulators per input row,
+//! is the fallback elsewhere).
 #![allow(unsafe_code)]
 
 use std::cell::RefCell;
@@ -164,13 +166,14 @@ trait Tiles {
     fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB];
 }
 
-/// The tile in plain Rust lane loops.
-struct Portable;
+/// The tile in plain Rust lane loops; `FUSED`: with `f32::mul_add` (for code compiled with
+/// FMA), else [`mul_add`].
+struct Lanes<const FUSED: bool>;
 
-impl Tiles for Portable {
+impl<const FUSED: bool> Tiles for Lanes<FUSED> {
     #[inline(always)]
     fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
-        portable_tile(b, oy, ox0)
+        lane_tile::<FUSED, V>(b, oy, ox0)
     }
 }
 
@@ -183,8 +186,8 @@ impl Tiles for Avx2 {
     #[inline(always)]
     fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
         #[allow(unsafe_code)]
-        // SAFETY: `Avx2` tiles run only inside `block_rows_avx2`, which `run_block` calls
-        // after checking that the CPU has AVX2 and FMA.
+        // SAFETY: `Avx2` tiles run only inside `block_rows_avx2`, which is called only after
+        // checking that the CPU has AVX2 and FMA.
         unsafe {
             avx2::tile(b, oy, ox0)
         }
@@ -192,7 +195,11 @@ impl Tiles for Avx2 {
 }
 
 #[inline(always)]
-fn portable_tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
+fn lane_tile<const FUSED: bool, const V: usize>(
+    b: &Block<'_>,
+    oy: usize,
+    ox0: usize,
+) -> [[[f32; L]; V]; CB] {
     let g = b.g;
     let (hp, wp) = (padded_height(g), padded_width(g));
     let mut acc = [[[0f32; L]; V]; CB];
@@ -208,7 +215,11 @@ fn portable_tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32
                 for (a, wv) in acc.iter_mut().zip(w) {
                     for (av, x) in a.iter_mut().zip(&xv) {
                         for (al, xl) in av.iter_mut().zip(x) {
-                            *al = mul_add(*xl, *wv, *al);
+                            *al = if FUSED {
+                                xl.mul_add(*wv, *al)
+                            } else {
+                                mul_add(*xl, *wv, *al)
+                            };
                         }
                     }
                 }
@@ -264,10 +275,11 @@ fn block_rows<T: Tiles>(b: &Block<'_>, out: &mut [f32]) {
     }
 }
 
+/// [`block_rows`] compiled for AVX2 and FMA. The caller checks that the CPU has them.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn block_rows_avx2(b: &Block<'_>, out: &mut [f32]) {
-    block_rows::<Avx2>(b, out);
+fn block_rows_avx2<T: Tiles>(b: &Block<'_>, out: &mut [f32]) {
+    block_rows::<T>(b, out);
 }
 
 fn run_block(b: &Block<'_>, out: &mut [f32]) {
@@ -276,11 +288,19 @@ fn run_block(b: &Block<'_>, out: &mut [f32]) {
         #[allow(unsafe_code)]
         // SAFETY: the CPU has AVX2 and FMA, the features the function is compiled for.
         unsafe {
-            block_rows_avx2(b, out)
+            // Optimised builds: the lane loops compiled for AVX2, which LLVM vectorises and
+            // keeps in registers through the store (U-Net training 6-9% faster than the
+            // intrinsics tile in release). With debug assertions (the test profile) it does
+            // not vectorise them and the intrinsics tile is several times faster.
+            if cfg!(debug_assertions) {
+                block_rows_avx2::<Avx2>(b, out);
+            } else {
+                block_rows_avx2::<Lanes<true>>(b, out);
+            }
         };
         return;
     }
-    block_rows::<Portable>(b, out);
+    block_rows::<Lanes<false>>(b, out);
 }
 
 /// One image's `leaky_relu(conv(x, weight) + bias)` (`slope` none: no activation) into `out`
@@ -536,8 +556,8 @@ mod avx2 {
     }
 
     /// The forward tile of 6 output channels x `V` vectors at output row `oy`, column `ox0`
-    /// (`super::portable_tile` in intrinsics: the lane loops vectorise only without debug
-    /// assertions, and the test profile keeps them).
+    /// (`super::lane_tile` in intrinsics, for builds with debug assertions, where LLVM does
+    /// not vectorise the lane loops).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn tile<const V: usize>(
@@ -549,13 +569,13 @@ mod avx2 {
         let (hp, wp) = (padded_height(g), padded_width(g));
         let mut acc = [[_mm256_setzero_ps(); V]; CB];
         let mut xv = [_mm256_setzero_ps(); V];
-        for ci in 0..g.cin {
+        // The same iteration as the portable tile: exact chunks leave no bounds checks in the
+        // tap loop.
+        for (ci, w_ci) in b.weights.chunks_exact(g.kh * g.kw * CB).enumerate() {
             let plane = &b.padded[ci * hp * wp..(ci + 1) * hp * wp];
-            for ky in 0..g.kh {
+            for (ky, w_row) in w_ci.chunks_exact(g.kw * CB).enumerate() {
                 let row = &plane[(oy + ky) * wp + ox0..(oy + ky + 1) * wp];
-                for kx in 0..g.kw {
-                    let at = ((ci * g.kh + ky) * g.kw + kx) * CB;
-                    let w: &[f32; CB] = b.weights[at..at + CB].try_into().unwrap_or(&[0.0; CB]);
+                for (kx, w) in w_row.chunks_exact(CB).enumerate() {
                     for (v, x) in xv.iter_mut().enumerate() {
                         *x = load(&row[kx + v * L..]);
                     }
@@ -732,6 +752,18 @@ mod tests {
         ]
     }
 
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_lanes(b: &Block<'_>, out: &mut [f32]) {
+        // SAFETY: pushed only where the CPU has AVX2 and FMA.
+        unsafe { block_rows_avx2::<Lanes<true>>(b, out) }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_intrinsics(b: &Block<'_>, out: &mut [f32]) {
+        // SAFETY: pushed only where the CPU has AVX2 and FMA.
+        unsafe { block_rows_avx2::<Avx2>(b, out) }
+    }
+
     #[test]
     fn forward_matches_the_definition_with_bias_and_activation() {
         for g in geometries() {
@@ -740,8 +772,14 @@ mod tests {
             let w = noise(g.cout * g.k(), 2);
             let b = noise(g.cout, 3);
             let want = naive(&x, &w, &g);
-            // The dispatched kernel (intrinsics on AVX2 machines) and the portable one.
-            let kernels: [fn(&Block<'_>, &mut [f32]); 2] = [run_block, block_rows::<Portable>];
+            // Every tile: the portable lane loops, and on AVX2 machines both AVX2 forms
+            // whichever the build dispatches to.
+            let mut kernels: Vec<fn(&Block<'_>, &mut [f32])> = vec![block_rows::<Lanes<false>>];
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2_fma() {
+                kernels.push(avx2_lanes);
+                kernels.push(avx2_intrinsics);
+            }
             for (kernel, parallel, slope) in kernels
                 .into_iter()
                 .flat_map(|k| [(k, false, None), (k, true, Some(0.1))])
