@@ -335,9 +335,11 @@ fn resnet8_kernels_agree_with_burn_on_every_shape() {
     for cfg in [ResNet8Config::default(), ResNet8Config::renderer_size()] {
         let mut model = cfg.init(&device);
         let mut optim = AdamConfig::new().init();
-        let x = random([4, 4, cfg.height, cfg.width], 20, &device);
-        let labels: Vec<i64> = (0..4 * 18).map(|i| (i * 7 % 100) as i64).collect();
-        let y = Tensor::<2, Int>::from_data(TensorData::new(labels, [4, 18]), &device);
+        // Batch 8: the small residual layers' weight gradients then come from groups of two
+        // images (`kernels::grouped_weight_grad`), the path training takes.
+        let x = random([8, 4, cfg.height, cfg.width], 20, &device);
+        let labels: Vec<i64> = (0..8 * 18).map(|i| (i * 7 % 100) as i64).collect();
+        let y = Tensor::<2, Int>::from_data(TensorData::new(labels, [8, 18]), &device);
         let shapes = record_training(|| {
             let loss = binned_cross_entropy(model.forward(x.clone()), y.clone());
             let grads = GradientsParams::from_grads(loss.backward(), &model);

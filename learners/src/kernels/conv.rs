@@ -9,6 +9,7 @@ use rayon::prelude::*;
 
 use super::direct_conv;
 use super::gemm::{Mat, matmul};
+use super::grouped_weight_grad;
 
 /// Sizes and hyper-parameters of one convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -97,11 +98,11 @@ impl ConvGeometry {
         self.oh * self.ow
     }
 
-    fn input_len(&self) -> usize {
+    pub(super) fn input_len(&self) -> usize {
         self.cin * self.h * self.w
     }
 
-    fn output_len(&self) -> usize {
+    pub(super) fn output_len(&self) -> usize {
         self.cout * self.n()
     }
 
@@ -168,7 +169,7 @@ thread_local! {
 }
 
 /// Like [`with_scratch`] with a second buffer (for strided inputs split into phases).
-fn with_phase_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+pub(super) fn with_phase_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
     PHASES.with(|s| {
         let mut buf = s.borrow_mut();
         if buf.len() < len {
@@ -227,7 +228,7 @@ fn im2col(x: &[f32], g: &ConvGeometry, cols: &mut [f32]) {
 
 /// Splits one input row into `sx` column phases of `pw` elements each (phase `p` holds
 /// columns `p, p + sx, ...`). No integer division per element: it dominated im2col's time.
-fn split_phases(row: &[f32], dst: &mut [f32], sx: usize, pw: usize) {
+pub(super) fn split_phases(row: &[f32], dst: &mut [f32], sx: usize, pw: usize) {
     if sx == 2 {
         let (even, odd) = dst.split_at_mut(pw);
         for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
@@ -257,16 +258,25 @@ fn im2col_phased(x: &[f32], g: &ConvGeometry, cols: &mut [f32], pw: usize, phase
         cols[..g.cin * taps]
             .par_chunks_mut(taps)
             .zip(x[..g.cin * plane].par_chunks(plane))
-            .for_each(|(rows, xc)| im2col_channel(xc, g, rows, pw, phases));
+            .for_each(|(rows, xc)| im2col_channel(xc, g, rows, pw, phases, n));
     } else {
         for (rows, xc) in cols.chunks_mut(taps).zip(x.chunks(plane)).take(g.cin) {
-            im2col_channel(xc, g, rows, pw, phases);
+            im2col_channel(xc, g, rows, pw, phases, n);
         }
     }
 }
 
-/// The `kh * kw` im2col rows of one input channel `xc` (rows stored as `phases` runs of `pw`).
-fn im2col_channel(xc: &[f32], g: &ConvGeometry, rows: &mut [f32], pw: usize, phases: usize) {
+/// The `kh * kw` im2col rows of one input channel `xc` (rows stored as `phases` runs of `pw`),
+/// each `n` elements long and `ld` apart in `rows` (`ld > n` when several images share the
+/// rows, one column block each).
+pub(super) fn im2col_channel(
+    xc: &[f32],
+    g: &ConvGeometry,
+    rows: &mut [f32],
+    pw: usize,
+    phases: usize,
+    ld: usize,
+) {
     let n = g.n();
     let [sy, sx] = g.stride;
     let [py, px] = g.padding;
@@ -274,7 +284,7 @@ fn im2col_channel(xc: &[f32], g: &ConvGeometry, rows: &mut [f32], pw: usize, pha
     let row_len = pw * phases;
     for i in 0..g.kh {
         for j in 0..g.kw {
-            let row = &mut rows[(i * g.kw + j) * n..][..n];
+            let row = &mut rows[(i * g.kw + j) * ld..][..n];
             let off = (j * dx) as isize - px as isize;
             let (lo, hi) = valid_span(off, sx, g.w, g.ow);
             // Input column of output column `lo`, and where it sits in the phased row.
@@ -305,23 +315,24 @@ fn col2im(cols: &[f32], g: &ConvGeometry, dx: &mut [f32]) {
         dx[..g.cin * plane]
             .par_chunks_mut(plane)
             .zip(cols[..g.cin * taps].par_chunks(taps))
-            .for_each(|(xc, rows)| col2im_channel(rows, g, xc));
+            .for_each(|(xc, rows)| col2im_channel(rows, g, xc, g.n()));
     } else {
         for (xc, rows) in dx.chunks_mut(plane).zip(cols.chunks(taps)).take(g.cin) {
-            col2im_channel(rows, g, xc);
+            col2im_channel(rows, g, xc, g.n());
         }
     }
 }
 
-/// Adds one input channel's `kh * kw` im2col rows back onto its gradient plane `xc`.
-fn col2im_channel(rows: &[f32], g: &ConvGeometry, xc: &mut [f32]) {
+/// Adds one input channel's `kh * kw` im2col rows (each `n` long, `ld` apart in `rows`) back
+/// onto its gradient plane `xc`.
+pub(super) fn col2im_channel(rows: &[f32], g: &ConvGeometry, xc: &mut [f32], ld: usize) {
     let n = g.n();
     let [sy, sx] = g.stride;
     let [py, px] = g.padding;
     let [dy, ddx] = g.dilation;
     for i in 0..g.kh {
         for j in 0..g.kw {
-            let row = &rows[(i * g.kw + j) * n..][..n];
+            let row = &rows[(i * g.kw + j) * ld..][..n];
             let off = (j * ddx) as isize - px as isize;
             let (lo, hi) = valid_span(off, sx, g.w, g.ow);
             if hi == lo {
@@ -468,6 +479,9 @@ pub fn backward_weight(x: &[f32], grad: &[f32], g: &ConvGeometry) -> (Vec<f32>, 
     if direct_conv::weight_grad_applies(g) {
         return direct_weight_gradient(x, grad, g, intra > 1);
     }
+    if grouped_weight_grad::applies(g) {
+        return grouped_weight_grad::backward_weight(x, grad, g);
+    }
     // Per-sample partial sums in parallel, added in sample order: the result does not depend
     // on how the work was split between threads (a parallel fold's would).
     let parts: Vec<(Vec<f32>, Vec<f32>)> = x
@@ -596,6 +610,11 @@ mod tests {
             mk([2, 6, 5, 6], [4, 6, 1, 1], [1, 1], [0, 0], [1, 1]),
             mk([1, 2, 9, 9], [2, 2, 3, 3], [1, 2], [2, 1], [2, 1]),
             mk([1, 2, 8, 10], [3, 2, 3, 3], [3, 3], [1, 1], [1, 1]),
+            // Batches of small maps: weight gradients from groups of images
+            // (`grouped_weight_grad`; 4 groups of 2, then groups of 3, 3, 3 and 1).
+            mk([8, 5, 8, 8], [6, 5, 3, 3], [1, 1], [1, 1], [1, 1]),
+            mk([10, 3, 8, 6], [5, 3, 3, 3], [2, 2], [1, 1], [1, 1]),
+            mk([3, 3, 20, 18], [4, 3, 3, 3], [2, 2], [1, 1], [1, 1]),
             // Stride 1: the input gradient as a convolution with the flipped weight.
             mk([2, 3, 8, 7], [4, 3, 3, 3], [1, 1], [0, 0], [1, 1]),
             mk([2, 2, 9, 8], [3, 2, 5, 5], [1, 1], [2, 2], [1, 1]),

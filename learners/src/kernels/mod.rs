@@ -15,6 +15,7 @@ pub mod conv;
 mod direct_conv;
 pub mod gather;
 mod gemm;
+mod grouped_weight_grad;
 pub mod instance_norm;
 pub mod pool;
 
