@@ -16,6 +16,7 @@ pub mod orchard;
 pub mod pipeline;
 pub mod pvn;
 pub mod resnet8;
+pub mod runtime;
 pub mod seeded_init;
 pub mod unet;
 
@@ -50,4 +51,7 @@ pub enum LearnError {
     /// Invalid input data or configuration.
     #[error(transparent)]
     Invalid(#[from] aviary_proto::FieldError),
+    /// A runtime channel or journal failed.
+    #[error("runtime: {0}")]
+    Runtime(#[from] runtime::RuntimeError),
 }

@@ -3,12 +3,12 @@
 //! states where the student's waypoints are more than epsilon from the teacher's are sent
 //! back; epsilon decays every round down to its floor (2.5 cm by default).
 //!
-//! Weights and samples cross the [`WeightBus`] and [`SampleBus`] traits as bytes (safetensors
-//! weights, dataset shards), so a worker can live in another process or machine behind
-//! another implementation; [`LocalBus`] is the in-process one.
+//! It runs on the task-agnostic runtime ([`crate::runtime`]): the learner publishes its
+//! segmenter and student as one [`Weights`] publication (parts [`SEGMENTER`] and
+//! [`STUDENT`]), and the worker's rounds travel as [`SampleBatch`]es whose header is a JSON
+//! [`RoundHeader`] and whose payload is a dataset shard.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use aviary_proto::{EpisodeSpec, Pose};
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes};
@@ -20,6 +20,10 @@ use burn::tensor::Device;
 use rayon::prelude::*;
 
 use crate::LearnError;
+use crate::runtime::cancel::Cancel;
+use crate::runtime::samples::{SampleBatch, SampleChannel};
+use crate::runtime::weights::{WeightChannel, Weights};
+use crate::runtime::worker::{Rollout, WorkerReport, run_rollout_worker};
 
 use super::config::ClosedLoopConfig;
 use super::config::OrchardTrainConfig;
@@ -29,26 +33,28 @@ use super::sample::{Sample, waypoint_distance, waypoints_of};
 use super::teacher_data::{fruit_id, fruit_visible, orchard_spec, sim_err};
 use super::tensors::weights_from_bytes;
 
-/// Weights published by the learner.
-#[derive(Debug, Clone)]
-pub struct WeightsMessage {
-    /// Increases with every publication.
-    pub version: u64,
-    /// Learner steps when published.
-    pub step: u64,
-    /// Segmenter weights, safetensors bytes.
-    pub segmenter: Arc<Vec<u8>>,
-    /// Student weights, safetensors bytes.
-    pub student: Arc<Vec<u8>>,
+/// Name of the segmenter's part in a publication.
+pub const SEGMENTER: &str = "segmenter";
+/// Name of the student's part in a publication.
+pub const STUDENT: &str = "student";
+
+/// The learner's publication `version` at `step`: segmenter and student safetensors bytes.
+pub fn publication(
+    version: u64,
+    step: u64,
+    segmenter: Arc<Vec<u8>>,
+    student: Arc<Vec<u8>>,
+) -> Weights {
+    Weights {
+        version,
+        step,
+        parts: vec![(SEGMENTER.into(), segmenter), (STUDENT.into(), student)],
+    }
 }
 
-/// One rollout round's aggregated samples.
-#[derive(Debug, Clone)]
-pub struct SamplesMessage {
-    /// Round number (0-based, over the whole run).
-    pub round: u64,
-    /// Version of the weights that flew.
-    pub weights_version: u64,
+/// What a DAgger round reports besides its samples (a [`SampleBatch`]'s JSON header).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RoundHeader {
     /// Epsilon of the round, metres.
     pub epsilon_m: f64,
     /// Episodes flown.
@@ -57,55 +63,52 @@ pub struct SamplesMessage {
     pub successes: usize,
     /// States visited.
     pub visited: usize,
+}
+
+/// One rollout round's aggregated samples, as the learner reads them.
+#[derive(Debug, Clone)]
+pub struct SamplesMessage {
+    /// Round number (0-based, over the whole run).
+    pub round: u64,
+    /// Version of the weights that flew.
+    pub weights_version: u64,
+    /// Epsilon, episode and success counts of the round.
+    pub header: RoundHeader,
     /// The kept samples as a dataset shard (`dataset::encode_shard`).
     pub shard: Vec<u8>,
 }
 
-/// Where workers get weights from.
-pub trait WeightBus: Send + Sync {
-    /// Makes `weights` the latest.
-    fn publish(&self, weights: WeightsMessage);
-    /// The latest weights, if any were published.
-    fn latest(&self) -> Option<WeightsMessage>;
-}
+/// The name DAgger's rollout worker sends under.
+const WORKER: &str = "orchard-dagger";
 
-/// Where workers send samples to.
-pub trait SampleBus: Send + Sync {
-    /// Queues a round's samples.
-    fn send(&self, samples: SamplesMessage);
-    /// Takes every queued message.
-    fn drain(&self) -> Vec<SamplesMessage>;
-}
-
-/// In-process buses.
-#[derive(Debug, Default)]
-pub struct LocalBus {
-    weights: Mutex<Option<WeightsMessage>>,
-    samples: Mutex<Vec<SamplesMessage>>,
-}
-
-impl WeightBus for LocalBus {
-    fn publish(&self, weights: WeightsMessage) {
-        if let Ok(mut w) = self.weights.lock() {
-            *w = Some(weights);
-        }
+impl SamplesMessage {
+    /// The message as a runtime batch.
+    pub fn into_batch(self) -> Result<SampleBatch, LearnError> {
+        let header = serde_json::to_vec(&self.header).map_err(|e| LearnError::Data {
+            path: "dagger round header".into(),
+            problem: e.to_string(),
+        })?;
+        Ok(SampleBatch {
+            worker: WORKER.into(),
+            round: self.round,
+            weights_version: self.weights_version,
+            header,
+            payload: self.shard,
+        })
     }
-    fn latest(&self) -> Option<WeightsMessage> {
-        self.weights.lock().ok().and_then(|w| w.clone())
-    }
-}
 
-impl SampleBus for LocalBus {
-    fn send(&self, samples: SamplesMessage) {
-        if let Ok(mut s) = self.samples.lock() {
-            s.push(samples);
-        }
-    }
-    fn drain(&self) -> Vec<SamplesMessage> {
-        self.samples
-            .lock()
-            .map(|mut s| std::mem::take(&mut *s))
-            .unwrap_or_default()
+    /// Reads a batch a DAgger worker sent.
+    pub fn from_batch(batch: SampleBatch) -> Result<Self, LearnError> {
+        let header = serde_json::from_slice(&batch.header).map_err(|e| LearnError::Data {
+            path: format!("dagger round {} header", batch.round),
+            problem: e.to_string(),
+        })?;
+        Ok(Self {
+            round: batch.round,
+            weights_version: batch.weights_version,
+            header,
+            shard: batch.payload,
+        })
     }
 }
 
@@ -203,12 +206,18 @@ pub fn round_specs(cfg: &OrchardTrainConfig, round: u64) -> Vec<EpisodeSpec> {
 /// Networks for inference from published weights.
 pub fn networks_from(
     cfg: &OrchardTrainConfig,
-    w: &WeightsMessage,
+    w: &Weights,
     device: &Device,
 ) -> Result<Networks, LearnError> {
+    let part = |name: &str| {
+        w.part(name).ok_or_else(|| LearnError::Checkpoint {
+            path: format!("published weights v{}", w.version),
+            problem: format!("no {name} part"),
+        })
+    };
     Ok(Networks {
-        segmenter: weights_from_bytes(cfg.segmenter.model.init(device), &w.segmenter)?,
-        student: weights_from_bytes(cfg.student.model.init(device), &w.student)?,
+        segmenter: weights_from_bytes(cfg.segmenter.model.init(device), part(SEGMENTER)?)?,
+        student: weights_from_bytes(cfg.student.model.init(device), part(STUDENT)?)?,
         bins: cfg.student.bins.clone(),
         size: cfg.render_size(),
         factor: cfg.downsample,
@@ -251,43 +260,65 @@ pub fn rollout_round(
     Ok(SamplesMessage {
         round,
         weights_version,
-        epsilon_m: eps_m,
-        episodes: specs.len(),
-        successes,
-        visited: policy.visited,
+        header: RoundHeader {
+            epsilon_m: eps_m,
+            episodes: specs.len(),
+            successes,
+            visited: policy.visited,
+        },
         shard: encode_shard(&kept, cfg.render_size()).map_err(LearnError::Sim)?,
     })
 }
 
-/// The rollout worker's loop: wait for weights, fly a round with the newest, send its
-/// samples, repeat from round `first_round` until `stop` is set.
+/// DAgger's rounds for the runtime's rollout loop.
+struct DaggerRollout<'a> {
+    cfg: &'a OrchardTrainConfig,
+    renderer: Renderer,
+    device: Device,
+}
+
+impl Rollout for DaggerRollout<'_> {
+    type Networks = Networks;
+    type Error = LearnError;
+
+    fn load(&mut self, weights: &Weights) -> Result<Networks, LearnError> {
+        networks_from(self.cfg, weights, &self.device)
+    }
+
+    fn fly(
+        &mut self,
+        nets: &Networks,
+        version: u64,
+        round: u64,
+    ) -> Result<SampleBatch, LearnError> {
+        let device = self.device.clone();
+        rollout_round(
+            self.cfg,
+            &mut self.renderer,
+            nets.clone(),
+            version,
+            round,
+            &device,
+        )?
+        .into_batch()
+    }
+}
+
+/// The rollout worker: from round `first_round` until `cancel` is set, flies a round with
+/// the newest weights on `weights` and sends its samples to `samples`.
 pub fn run_worker(
     cfg: &OrchardTrainConfig,
-    weights: &dyn WeightBus,
-    samples: &dyn SampleBus,
-    stop: &AtomicBool,
+    weights: &dyn WeightChannel,
+    samples: &dyn SampleChannel,
+    cancel: &Cancel,
     first_round: u64,
-) -> Result<(), LearnError> {
-    let mut renderer = Renderer::new().map_err(sim_err)?;
-    let device = Device::flex();
-    let mut round = first_round;
-    let mut current: Option<(u64, Networks)> = None;
-    while !stop.load(Ordering::Relaxed) {
-        let Some(w) = weights.latest() else {
-            std::thread::sleep(std::time::Duration::from_millis(20));
-            continue;
-        };
-        if current.as_ref().is_none_or(|(v, _)| *v != w.version) {
-            current = Some((w.version, networks_from(cfg, &w, &device)?));
-        }
-        let Some((version, nets)) = current.as_ref() else {
-            continue;
-        };
-        let msg = rollout_round(cfg, &mut renderer, nets.clone(), *version, round, &device)?;
-        samples.send(msg);
-        round += 1;
-    }
-    Ok(())
+) -> Result<WorkerReport, LearnError> {
+    let mut rollout = DaggerRollout {
+        cfg,
+        renderer: Renderer::new().map_err(sim_err)?,
+        device: Device::flex(),
+    };
+    run_rollout_worker(&mut rollout, weights, samples, cancel, first_round)
 }
 
 #[cfg(test)]

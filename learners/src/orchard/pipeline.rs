@@ -14,7 +14,6 @@
 
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use aviary_sim::render::Renderer;
@@ -29,7 +28,7 @@ use crate::unet::UNet;
 
 use super::baseline::NaiveBaseline;
 use super::config::OrchardTrainConfig;
-use super::dagger::{LocalBus, SampleBus, WeightBus, WeightsMessage, run_worker};
+use super::dagger::{SamplesMessage, publication, run_worker};
 use super::dataset::{Dataset, decode_shard};
 use super::eval::{EvalReport, PolicyFactory, evaluate};
 use super::policy::{Networks, StudentPolicy, network_acts};
@@ -38,6 +37,9 @@ use super::segmenter::{iou, predict_masks, train_segmenter};
 use super::student::{HeldOut, StudentTrainer, held_out};
 use super::teacher_data::{TeacherBatch, orchard_spec, record_teacher, sim_err};
 use super::tensors::weights_to_bytes;
+use crate::runtime::cancel::Cancel;
+use crate::runtime::samples::{LocalSamples, SampleChannel};
+use crate::runtime::weights::{LocalWeights, WeightChannel};
 
 /// What a finished run reports (`<out>/report.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -331,6 +333,10 @@ fn imitate(
     Ok(())
 }
 
+/// DAgger rounds the sample channel holds before the worker waits for the learner (which
+/// takes every queued round between its steps, so the worker rarely waits).
+const SAMPLE_QUEUE_ROUNDS: usize = 4;
+
 /// What DAgger adds to: the dataset, the aggregate of relevant DAgger samples and the count
 /// of rounds so far (restored from the dataset on a rerun).
 struct Aggregate<'a> {
@@ -355,46 +361,50 @@ fn dagger(
     let end = cfg.student.steps as u64 + cfg.dagger.learner_steps as u64;
     if trainer.step < end {
         progress.stage("dagger", end);
-        let bus = Arc::new(LocalBus::default());
-        let stop = Arc::new(AtomicBool::new(false));
+        let weights = Arc::new(LocalWeights::new());
+        let samples = Arc::new(LocalSamples::new(SAMPLE_QUEUE_ROUNDS));
+        let cancel = Cancel::new();
         let seg_bytes = Arc::new(weights_to_bytes(segmenter)?);
         let mut version = 0u64;
         let publish = |t: &StudentTrainer, version: u64| -> Result<(), LearnError> {
-            bus.publish(WeightsMessage {
-                version,
-                step: t.step,
-                segmenter: seg_bytes.clone(),
-                student: Arc::new(weights_to_bytes(&t.inference())?),
-            });
+            let student = Arc::new(weights_to_bytes(&t.inference())?);
+            weights.publish(publication(version, t.step, seg_bytes.clone(), student))?;
             Ok(())
         };
         publish(trainer, version)?;
         // A detached thread, not a scoped one: a cancelled run returns at once while the
         // worker finishes its round in the background and drops it.
-        let (wbus, sbus, wstop, wcfg) = (bus.clone(), bus.clone(), stop.clone(), cfg.clone());
+        let (wch, sch, wcancel, wcfg) = (
+            weights.clone(),
+            samples.clone(),
+            cancel.clone(),
+            cfg.clone(),
+        );
         let first_round = agg.rounds as u64;
         let handle = std::thread::spawn(move || {
-            run_worker(&wcfg, wbus.as_ref(), sbus.as_ref(), &wstop, first_round)
+            run_worker(&wcfg, wch.as_ref(), sch.as_ref(), &wcancel, first_round)
         });
         let worker_result = (|| -> Result<(), LearnError> {
             let mut result = Ok(());
             while trainer.step < end {
-                for m in SampleBus::drain(bus.as_ref()) {
+                for batch in samples.drain()? {
+                    let m = SamplesMessage::from_batch(batch)?;
+                    let h = &m.header;
                     let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
                     progress.log(&format!(
                         "dagger round {}: weights v{}, {}/{} successes, {} of {} states beyond epsilon {:.3} m",
-                        m.round, m.weights_version, m.successes, m.episodes, kept.len(), m.visited, m.epsilon_m
+                        m.round, m.weights_version, h.successes, h.episodes, kept.len(), h.visited, h.epsilon_m
                     ));
                     agg.dataset.append(
                         &kept,
                         &format!("dagger-{}", m.round),
-                        m.episodes,
-                        m.successes,
+                        h.episodes,
+                        h.successes,
                     )?;
                     progress.metric(
                         "dagger/success_rate",
                         trainer.step,
-                        m.successes as f64 / m.episodes.max(1) as f64,
+                        h.successes as f64 / h.episodes.max(1) as f64,
                     );
                     agg.samples.extend(kept);
                     agg.rounds += 1;
@@ -438,10 +448,10 @@ fn dagger(
                     save(trainer, None)?;
                 }
             }
-            stop.store(true, Ordering::Relaxed);
+            cancel.cancel();
             result
         })();
-        stop.store(true, Ordering::Relaxed);
+        cancel.cancel();
         if progress.cancelled() {
             save(trainer, None)?;
             return Err(LearnError::Cancelled);
@@ -449,15 +459,21 @@ fn dagger(
         let worker = handle
             .join()
             .map_err(|_| LearnError::Sim("the rollout worker panicked".into()))?;
-        worker_result.and(worker)?;
+        worker_result?;
+        let report = worker?;
+        progress.log(&format!(
+            "rollout worker: {} rounds with {} weight versions, {:.0} s flying, {:.0} s waiting",
+            report.rounds, report.loads, report.flying_s, report.waiting_s
+        ));
         // Samples of the round that was in flight when the learner finished.
-        for m in SampleBus::drain(bus.as_ref()) {
+        for batch in samples.drain()? {
+            let m = SamplesMessage::from_batch(batch)?;
             let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
             agg.dataset.append(
                 &kept,
                 &format!("dagger-{}", m.round),
-                m.episodes,
-                m.successes,
+                m.header.episodes,
+                m.header.successes,
             )?;
             agg.rounds += 1;
         }
