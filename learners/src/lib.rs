@@ -16,6 +16,7 @@ pub mod orchard;
 pub mod pipeline;
 pub mod pvn;
 pub mod resnet8;
+pub mod rl;
 pub mod runtime;
 pub mod seeded_init;
 pub mod unet;
