@@ -177,6 +177,15 @@ pub struct PpoStats {
     pub minibatches: usize,
 }
 
+/// A PPO learner's resumable state ([`Ppo::state`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PpoState {
+    /// Updates done.
+    pub updates: u64,
+    /// Adam's state, burnpack bytes.
+    pub optimizer: Vec<u8>,
+}
+
 /// A PPO learner's optimiser state and counters.
 pub struct Ppo {
     cfg: PpoConfig,
@@ -272,6 +281,40 @@ impl Ppo {
     /// Updates done so far.
     pub fn updates(&self) -> u64 {
         self.updates
+    }
+
+    /// What a checkpoint needs to continue this learner exactly: the update count (which
+    /// seeds the next shuffles) and Adam's moments (burnpack bytes, keyed by parameter id,
+    /// so the model must be restored with its ids).
+    pub fn state(&self) -> Result<PpoState, LearnError> {
+        let optimizer = self
+            .optim
+            .to_record()
+            .into_bytes()
+            .map(|b| b.to_vec())
+            .map_err(|e| LearnError::Checkpoint {
+                path: "ppo optimizer state".into(),
+                problem: format!("{e:?}"),
+            })?;
+        Ok(PpoState {
+            updates: self.updates,
+            optimizer,
+        })
+    }
+
+    /// A learner that continues from `state` (see [`Ppo::state`]).
+    pub fn resume(cfg: PpoConfig, seed: u64, state: PpoState) -> Result<Self, LearnError> {
+        let mut ppo = Self::new(cfg, seed)?;
+        let record = burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(
+            state.optimizer,
+        ))
+        .map_err(|e| LearnError::Checkpoint {
+            path: "ppo optimizer state".into(),
+            problem: format!("{e:?}"),
+        })?;
+        ppo.optim = ppo.optim.load_record(record);
+        ppo.updates = state.updates;
+        Ok(ppo)
     }
 
     /// One PPO update of `model` on `batch` at RL epoch `epoch` (which sets the entropy
@@ -443,6 +486,124 @@ mod tests {
         }
     }
 
+    /// One PPO iteration: 32 episodes rolled out in lockstep (one batched forward per time
+    /// step), then an update.
+    fn train_iteration(
+        net: ActorCritic,
+        ppo: &mut Ppo,
+        rng: &mut aviary_sim::rng::SimRng,
+        iteration: u64,
+        device: &Device,
+    ) -> Result<(ActorCritic, PpoStats), LearnError> {
+        let episodes = 32;
+        let gamma = ppo.config().gamma as f32;
+        let mut x: Vec<f32> = (0..episodes)
+            .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+            .collect();
+        let (mut obs, mut acts, mut lps, mut vals) = (vec![], vec![], vec![], vec![]);
+        let mut rewards: Vec<Vec<f32>> = vec![Vec::new(); episodes];
+        for _ in 0..STEPS {
+            let (mean, std, value) = net.forward(&x, device);
+            let (m, s) = (host(mean.clone())?, host(std.clone())?);
+            let a: Vec<f32> = m
+                .iter()
+                .zip(&s)
+                .map(|(m, s)| sample_normal(rng, *m, *s))
+                .collect();
+            let lp = normal_log_prob(column(a.clone(), device), mean, std);
+            obs.push(x.clone());
+            lps.push(host(lp)?);
+            vals.push(host(value)?);
+            for (e, xi) in x.iter_mut().enumerate() {
+                let (nx, r) = step(*xi, a[e]);
+                *xi = nx;
+                rewards[e].push(r);
+            }
+            acts.push(a);
+        }
+        // Flatten episode-major: step index = e * STEPS + t.
+        let mut batch = PpoBatch::default();
+        let (mut flat_obs, mut flat_act) = (vec![], vec![]);
+        for (e, r) in rewards.iter().enumerate() {
+            batch.returns.extend(discounted_returns(r, gamma, 0.0));
+            for t in 0..STEPS {
+                batch.log_probs.push(lps[t][e]);
+                batch.values.push(vals[t][e]);
+                flat_obs.push(obs[t][e]);
+                flat_act.push(acts[t][e]);
+            }
+        }
+        ppo.update(net, &batch, iteration, |m: &ActorCritic, idx| {
+            let xs: Vec<f32> = idx.iter().map(|&i| flat_obs[i]).collect();
+            let a: Vec<f32> = idx.iter().map(|&i| flat_act[i]).collect();
+            let (mean, std, value) = m.forward(&xs, device);
+            Ok(Evaluation {
+                log_prob: normal_log_prob(column(a, device), mean, std.clone()),
+                entropy: normal_entropy(std),
+                value,
+            })
+        })
+    }
+
+    fn toy_config() -> PpoConfig {
+        PpoConfig {
+            epochs: 4,
+            learning_rate: 3e-3,
+            entropy_coef: 0.0,
+            entropy_coef_late: 0.0,
+            ..PpoConfig::default()
+        }
+    }
+
+    /// All weights of a module in visiting order, as bits (for exact comparisons).
+    fn weights(net: &ActorCritic) -> Result<Vec<u32>, LearnError> {
+        struct Collect(Vec<Tensor<1>>);
+        impl ModuleVisitor for Collect {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                let t = param.val();
+                let n = t.shape().num_elements();
+                self.0.push(t.reshape([n]));
+            }
+        }
+        let mut c = Collect(Vec::new());
+        net.visit(&mut c);
+        let mut out = Vec::new();
+        for t in c.0 {
+            out.extend(host(t)?.iter().map(|v| v.to_bits()));
+        }
+        Ok(out)
+    }
+
+    /// The same seeds give the same weights bit for bit; a learner resumed from its state
+    /// after two updates continues exactly like the one that kept running.
+    #[test]
+    fn updates_are_deterministic_and_resume_exactly() -> Result<(), LearnError> {
+        let device = Device::flex().autodiff();
+        let run =
+            |iterations: u64| -> Result<(ActorCritic, Ppo, aviary_sim::rng::SimRng), LearnError> {
+                device.seed(9);
+                let mut net = ActorCritic::new(&device);
+                let mut ppo = Ppo::new(toy_config(), 4)?;
+                let mut rng = aviary_sim::rng::stream(2, 9);
+                for it in 0..iterations {
+                    net = train_iteration(net, &mut ppo, &mut rng, it, &device)?.0;
+                }
+                Ok((net, ppo, rng))
+            };
+        let (a, ppo_a, _) = run(3)?;
+        let (b, _, _) = run(3)?;
+        assert_eq!(weights(&a)?, weights(&b)?);
+
+        let (net, ppo, mut rng) = run(2)?;
+        let state = ppo.state()?;
+        assert_eq!(state.updates, 2);
+        let mut resumed = Ppo::resume(toy_config(), 4, state)?;
+        let c = train_iteration(net, &mut resumed, &mut rng, 2, &device)?.0;
+        assert_eq!(weights(&c)?, weights(&a)?);
+        assert_eq!(resumed.updates(), ppo_a.updates());
+        Ok(())
+    }
+
     /// Total reward of flying the policy's means from each start.
     fn greedy_return(
         net: &ActorCritic,
@@ -471,72 +632,15 @@ mod tests {
         let device = Device::flex().autodiff();
         device.seed(5);
         let mut net = ActorCritic::new(&device);
-        let cfg = PpoConfig {
-            epochs: 4,
-            learning_rate: 3e-3,
-            entropy_coef: 0.0,
-            entropy_coef_late: 0.0,
-            ..PpoConfig::default()
-        };
-        let mut ppo = Ppo::new(cfg.clone(), 1)?;
+        let mut ppo = Ppo::new(toy_config(), 1)?;
         let mut rng = aviary_sim::rng::stream(3, 9);
         let test_starts: Vec<f32> = (0..32)
             .map(|i| -1.0 + 2.0 * (i as f32 + 0.5) / 32.0)
             .collect();
         let before = greedy_return(&net, &test_starts, &device)?;
-        let episodes = 32;
         let mut last = PpoStats::default();
         for iteration in 0..60u64 {
-            // Roll out every episode in lockstep, one batched forward per time step.
-            let mut x: Vec<f32> = (0..episodes)
-                .map(|_| rng.random::<f32>() * 2.0 - 1.0)
-                .collect();
-            let (mut obs, mut acts, mut lps, mut vals) = (vec![], vec![], vec![], vec![]);
-            let mut rewards: Vec<Vec<f32>> = vec![Vec::new(); episodes];
-            for _ in 0..STEPS {
-                let (mean, std, value) = net.forward(&x, &device);
-                let (m, s) = (host(mean.clone())?, host(std.clone())?);
-                let a: Vec<f32> = m
-                    .iter()
-                    .zip(&s)
-                    .map(|(m, s)| sample_normal(&mut rng, *m, *s))
-                    .collect();
-                let lp = normal_log_prob(column(a.clone(), &device), mean, std);
-                obs.push(x.clone());
-                lps.push(host(lp)?);
-                vals.push(host(value)?);
-                for (e, xi) in x.iter_mut().enumerate() {
-                    let (nx, r) = step(*xi, a[e]);
-                    *xi = nx;
-                    rewards[e].push(r);
-                }
-                acts.push(a);
-            }
-            // Flatten episode-major: step index = e * STEPS + t.
-            let mut batch = PpoBatch::default();
-            let (mut flat_obs, mut flat_act) = (vec![], vec![]);
-            for (e, r) in rewards.iter().enumerate() {
-                batch
-                    .returns
-                    .extend(discounted_returns(r, cfg.gamma as f32, 0.0));
-                for t in 0..STEPS {
-                    batch.log_probs.push(lps[t][e]);
-                    batch.values.push(vals[t][e]);
-                    flat_obs.push(obs[t][e]);
-                    flat_act.push(acts[t][e]);
-                }
-            }
-            let d = device.clone();
-            let (next, stats) = ppo.update(net, &batch, iteration, |m: &ActorCritic, idx| {
-                let xs: Vec<f32> = idx.iter().map(|&i| flat_obs[i]).collect();
-                let a: Vec<f32> = idx.iter().map(|&i| flat_act[i]).collect();
-                let (mean, std, value) = m.forward(&xs, &d);
-                Ok(Evaluation {
-                    log_prob: normal_log_prob(column(a, &d), mean, std.clone()),
-                    entropy: normal_entropy(std),
-                    value,
-                })
-            })?;
+            let (next, stats) = train_iteration(net, &mut ppo, &mut rng, iteration, &device)?;
             net = next;
             last = stats;
         }
