@@ -58,6 +58,55 @@ pub struct SimBenchReport {
     pub ddp_median_solve_ms: f64,
     /// Physics step, seconds.
     pub physics_dt_s: f64,
+    /// Median time of one exact grid EMD ([`crate::metrics::transport::grid_emd`]) between a
+    /// 20-cell path and a dense Gaussian-like prediction on a 32 x 32 grid (SuReAL's
+    /// visitation reward, once per step), milliseconds.
+    #[serde(default)]
+    pub grid_emd_path_ms: f64,
+    /// The same between a uniform histogram and the prediction (every cell moves mass: the
+    /// hard case), milliseconds.
+    #[serde(default)]
+    pub grid_emd_dense_ms: f64,
+}
+
+/// Medians over five predictions (centres moving across the map, a small noise floor so
+/// every cell has mass) of the path and the dense grid EMD, milliseconds.
+fn grid_emd_timings() -> (f64, f64) {
+    use crate::metrics::transport::grid_emd;
+    let cells = 32;
+    let mut seed = 11u64;
+    let mut noise = || {
+        seed = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut path = vec![0.0f32; cells * cells];
+    for k in 0..20 {
+        path[(16 + k / 4) * cells + 4 + k] = 1.0;
+    }
+    let uniform = vec![1.0f32; cells * cells];
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for trial in 0..5 {
+        let (cr, cc) = (8.0 + 4.0 * trial as f64, 20.0 - 2.0 * trial as f64);
+        let pred: Vec<f32> = (0..cells * cells)
+            .map(|k| {
+                let (r, c) = ((k / cells) as f64, (k % cells) as f64);
+                ((-((r - cr).powi(2) + (c - cc).powi(2)) / 40.0).exp() + 1e-3 * noise()) as f32
+            })
+            .collect();
+        let t0 = Instant::now();
+        let _ = grid_emd(&path, &pred, cells, 0.147);
+        a.push(t0.elapsed().as_secs_f64() * 1e3);
+        let t0 = Instant::now();
+        let _ = grid_emd(&uniform, &pred, cells, 0.147);
+        b.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    (median(a), median(b))
 }
 
 /// One prepared world: the episode at its start and the expert's first command computed, so
@@ -173,6 +222,7 @@ pub fn bench_sim(opts: &SimBenchOptions) -> Result<SimBenchReport, SimError> {
     }
     solves.sort_by(f64::total_cmp);
     let median = solves.get(solves.len() / 2).copied().unwrap_or(0.0) * 1000.0;
+    let (grid_emd_path_ms, grid_emd_dense_ms) = grid_emd_timings();
 
     Ok(SimBenchReport {
         single_world_steps_per_s: single_rate,
@@ -183,6 +233,8 @@ pub fn bench_sim(opts: &SimBenchOptions) -> Result<SimBenchReport, SimError> {
         clearance_queries_per_step: queries_per_step,
         ddp_median_solve_ms: median,
         physics_dt_s: dt,
+        grid_emd_path_ms,
+        grid_emd_dense_ms,
     })
 }
 

@@ -112,6 +112,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                     r.clearance_queries_per_step
                 );
                 println!("DDP median solve        {:>12.2} ms", r.ddp_median_solve_ms);
+                println!(
+                    "grid EMD 32x32          {:>12.2} ms path, {:.2} ms dense",
+                    r.grid_emd_path_ms, r.grid_emd_dense_ms
+                );
             }
             Ok(())
         }

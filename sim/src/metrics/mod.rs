@@ -4,6 +4,7 @@
 pub mod emd;
 pub mod navigation;
 pub mod orchard;
+pub mod transport;
 
 pub use emd::{earth_movers_distance, path_emd};
 pub use navigation::{episode_metrics, score_paths, summarise};
