@@ -19,6 +19,7 @@ pub mod resnet8;
 pub mod rl;
 pub mod runtime;
 pub mod seeded_init;
+pub mod sureal;
 pub mod unet;
 
 /// Errors of the learners.

@@ -1,0 +1,5 @@
+//! SuReAL (supervised and reinforcement learning, asynchronously; `../shared/REFERENCE.md` A
+//! and A2): PVN2's Stage 1 learned by supervision while Stage 2 learns by PPO from intrinsic
+//! rewards ([`rewards`]) computed from Stage 1's own predictions.
+
+pub mod rewards;
