@@ -23,6 +23,7 @@ use super::projection::map_transform;
 use super::stage1::{FlightMap, Stage1, Stage1Config, StepGeometry, global_grid};
 use super::text::Vocabulary;
 use super::visitation::label_batch;
+use crate::lingunet::VisitationLogits;
 
 /// A trained PVN2: both stages and the vocabulary they were trained with.
 #[derive(Debug, Clone)]
@@ -176,7 +177,8 @@ fn pose_of(ep: &Episode) -> [f32; 6] {
     ]
 }
 
-fn stop() -> Command {
+/// The command that ends an episode where it is.
+pub fn stop() -> Command {
     Command::Action(Action::Velocity(VelocityCommand {
         v_forward: 0.0,
         yaw_rate: 0.0,
@@ -184,16 +186,27 @@ fn stop() -> Command {
     }))
 }
 
-impl BatchImagePolicy for Pvn2Policy {
-    fn act_batch(
+/// Stage 1's work on one step of a batch: the predictions and Stage 2's inputs.
+pub struct Stage1Step {
+    /// The visitation logits over each sample's egocentric map.
+    pub logits: VisitationLogits,
+    /// Stage 2's inputs (from the predictions, or from labels with [`MapSource::GroundTruth`]).
+    pub input: ControlInput,
+    /// Each sample's egocentric grid.
+    pub egos: Vec<MapGrid>,
+}
+
+impl Pvn2Policy {
+    /// Runs Stage 1 on a batch's frames: each episode's map integrates its new frame, LingUNet
+    /// predicts, and Stage 2's inputs are built. `None` when a flight could not be set up or
+    /// the batch is empty.
+    pub fn stage1_step(
         &mut self,
         ids: &[usize],
         episodes: &[&Episode],
         frames: &[Frame],
-    ) -> Vec<Command> {
-        let Some(first) = frames.first() else {
-            return Vec::new();
-        };
+    ) -> Option<Stage1Step> {
+        let first = frames.first()?;
         let size = ImageSize {
             width: first.width as usize,
             height: first.height as usize,
@@ -215,9 +228,7 @@ impl BatchImagePolicy for Pvn2Policy {
             if self.flights[id].is_none() {
                 self.flights[id] = Some(self.flight(ep));
             }
-            let Some(flight) = self.flights[id].as_mut() else {
-                continue;
-            };
+            let flight = self.flights[id].as_mut()?;
             let step = StepGeometry::new(
                 &self.nets.cfg,
                 &flight.map.global,
@@ -239,8 +250,8 @@ impl BatchImagePolicy for Pvn2Policy {
             egos.push(step.ego);
         }
         let b = inputs.len();
-        if b != ids.len() {
-            return ids.iter().map(|_| stop()).collect();
+        if b != ids.len() || b == 0 {
+            return None;
         }
         let logits = self
             .nets
@@ -248,7 +259,7 @@ impl BatchImagePolicy for Pvn2Policy {
             .lingunet
             .forward(Tensor::cat(inputs, 0), Tensor::cat(texts, 0));
         let plane = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [b, e, e]), &self.device);
-        let x = match self.source {
+        let input = match self.source {
             MapSource::Predicted => {
                 ControlInput::from_stage1(&logits, plane(cov), plane(inside), e)
             }
@@ -264,15 +275,70 @@ impl BatchImagePolicy for Pvn2Policy {
                 )
             }
         };
-        let commands = greedy_commands(&self.nets.control.forward(&x), self.stop_threshold);
+        Some(Stage1Step {
+            logits,
+            input,
+            egos,
+        })
+    }
+
+    /// The step's predicted distributions of each sample on its flight's global map (stamped
+    /// with the episode's sim time), in the batch's order.
+    pub fn global_frames(
+        &self,
+        step: &Stage1Step,
+        ids: &[usize],
+        episodes: &[&Episode],
+    ) -> Vec<Option<VisitationFrame>> {
+        let e = self.nets.cfg.ego_cells;
+        let pt = to_vec(softmax(step.logits.trajectory.clone(), 1)).unwrap_or_default();
+        let pg = to_vec(softmax(step.logits.goal.clone(), 1)).unwrap_or_default();
+        let k1 = e * e + 1;
+        ids.iter()
+            .enumerate()
+            .map(|(k, &id)| {
+                let (Some(Some(f)), Some(ego)) = (self.flights.get(id), step.egos.get(k)) else {
+                    return None;
+                };
+                let mut frame = to_global(ego, &f.map.global, &pt, &pg, k * k1, e);
+                frame.t = episodes.get(k).map_or(0.0, |ep| ep.time());
+                Some(frame)
+            })
+            .collect()
+    }
+
+    /// The global map of episode `id`'s flight and its ground-truth path (world, metres), once
+    /// it has flown a step.
+    pub fn flight_map(&self, id: usize) -> Option<(MapGrid, Vec<aviary_proto::Point2>)> {
+        let f = self.flights.get(id)?.as_ref()?;
+        Some((f.map.global, f.path.clone()))
+    }
+
+    /// The networks it flies.
+    pub fn networks(&self) -> &Pvn2Networks {
+        &self.nets
+    }
+}
+
+impl BatchImagePolicy for Pvn2Policy {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        if frames.is_empty() {
+            return Vec::new();
+        }
+        let Some(step) = self.stage1_step(ids, episodes, frames) else {
+            return ids.iter().map(|_| stop()).collect();
+        };
+        let commands =
+            greedy_commands(&self.nets.control.forward(&step.input), self.stop_threshold);
         if self.record {
-            let pt = to_vec(softmax(logits.trajectory, 1)).unwrap_or_default();
-            let pg = to_vec(softmax(logits.goal, 1)).unwrap_or_default();
-            let k1 = e * e + 1;
-            for (k, &id) in ids.iter().enumerate() {
-                if let (Some(Some(f)), Some(ego)) = (self.flights.get_mut(id), egos.get(k)) {
-                    let mut frame = to_global(ego, &f.map.global, &pt, &pg, k * k1, e);
-                    frame.t = episodes.get(k).map_or(0.0, |ep| ep.time());
+            let frames = self.global_frames(&step, ids, episodes);
+            for (&id, frame) in ids.iter().zip(frames) {
+                if let (Some(Some(f)), Some(frame)) = (self.flights.get_mut(id), frame) {
                     f.trace.steps.push(frame);
                 }
             }

@@ -435,6 +435,7 @@ mod tests {
     use super::super::distributions::{normal_entropy, normal_log_prob, sample_normal};
     use super::super::returns::discounted_returns;
     use super::*;
+    use crate::seeded_init::seeded;
 
     /// A point on a line that a bounded velocity command moves: `x += 0.25 clip(a, -1, 1)`
     /// per step, reward `-|x|` after the step, 16 steps from `x0` uniform in [-1, 1]. The
@@ -581,8 +582,7 @@ mod tests {
         let device = Device::flex().autodiff();
         let run =
             |iterations: u64| -> Result<(ActorCritic, Ppo, aviary_sim::rng::SimRng), LearnError> {
-                device.seed(9);
-                let mut net = ActorCritic::new(&device);
+                let mut net = seeded(&device, 9, ActorCritic::new);
                 let mut ppo = Ppo::new(toy_config(), 4)?;
                 let mut rng = aviary_sim::rng::stream(2, 9);
                 for it in 0..iterations {
@@ -630,8 +630,7 @@ mod tests {
     #[test]
     fn ppo_learns_to_fly_a_point_to_the_origin() -> Result<(), LearnError> {
         let device = Device::flex().autodiff();
-        device.seed(5);
-        let mut net = ActorCritic::new(&device);
+        let mut net = seeded(&device, 5, ActorCritic::new);
         let mut ppo = Ppo::new(toy_config(), 1)?;
         let mut rng = aviary_sim::rng::stream(3, 9);
         let test_starts: Vec<f32> = (0..32)

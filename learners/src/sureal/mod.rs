@@ -3,3 +3,4 @@
 //! rewards ([`rewards`]) computed from Stage 1's own predictions.
 
 pub mod rewards;
+pub mod rollout;
