@@ -3,4 +3,5 @@
 //! rewards ([`rewards`]) computed from Stage 1's own predictions.
 
 pub mod rewards;
+pub mod rl_learner;
 pub mod rollout;

@@ -1,0 +1,320 @@
+//! SuReAL's reinforcement learner: Stage 2 trained by PPO on rollouts flown with a frozen
+//! Stage 1 (whose newest weights the caller swaps in between iterations), from intrinsic
+//! rewards only.
+
+use aviary_proto::WorldKind;
+use aviary_sim::episode::Episode;
+use aviary_sim::episode::vision::VisionConfig;
+use aviary_sim::render::Renderer;
+use burn::module::Module;
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::pvn::control::ControlNet;
+use crate::pvn::eval::fly;
+use crate::pvn::oracle_data::oracle_specs;
+use crate::pvn::policy::Pvn2Networks;
+use crate::rl::ppo::{Ppo, PpoBatch, PpoConfig, PpoState, PpoStats};
+use crate::rl::returns::discounted_returns;
+
+use super::rewards::RewardConfig;
+use super::rollout::{RlEpisode, RlRolloutPolicy, RlStep, evaluate_steps};
+
+/// Settings of the RL learner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct RlLearnerConfig {
+    /// Rollouts (episodes) per PPO iteration (drif: 20).
+    pub rollouts: usize,
+    /// PPO iterations per RL epoch (drif: 50); the entropy weight follows the epoch.
+    pub iterations_per_epoch: usize,
+    /// The arena family the rollouts fly in.
+    #[schema(value_type = String)]
+    pub world: WorldKind,
+    /// First episode seed of the rollouts (iteration `i` flies seeds `first_seed + i *
+    /// rollouts ..`); keep it clear of the evaluation's seeds.
+    pub first_seed: u64,
+    /// PPO's settings.
+    pub ppo: PpoConfig,
+    /// The intrinsic rewards.
+    pub rewards: RewardConfig,
+}
+
+impl Default for RlLearnerConfig {
+    fn default() -> Self {
+        Self {
+            rollouts: 20,
+            iterations_per_epoch: 50,
+            world: WorldKind::ArenaCage,
+            first_seed: 3_000_000,
+            ppo: PpoConfig::default(),
+            rewards: RewardConfig::default(),
+        }
+    }
+}
+
+/// What one PPO iteration flew and learned.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RlIterationReport {
+    /// Iteration number (0-based, over the learner's life).
+    pub iteration: u64,
+    /// RL epoch of the iteration.
+    pub epoch: u64,
+    /// Mean undiscounted return per episode.
+    pub mean_return: f64,
+    /// Mean decisions per episode.
+    pub mean_steps: f64,
+    /// Fraction of episodes Stage 2 ended by stopping.
+    pub stopped: f64,
+    /// Fraction that left the ground-truth path.
+    pub left_path: f64,
+    /// Fraction the simulator scored a success (stopped within the goal radius).
+    pub success: f64,
+    /// Mean reward components per episode: visitation, exploration, stop, step, action and
+    /// off-path.
+    pub components: [f64; 6],
+    /// The PPO update's statistics.
+    pub ppo: PpoStats,
+}
+
+/// The RL learner's state: Stage 2 under training, PPO's optimiser, the counters.
+pub struct RlLearner {
+    cfg: RlLearnerConfig,
+    net: ControlNet,
+    ppo: Ppo,
+    iteration: u64,
+    device: Device,
+}
+
+impl RlLearner {
+    /// A learner that starts from `control` (a behaviour-cloned Stage 2, or fresh weights) on
+    /// `device`; `seed` fixes PPO's shuffles and the action samples.
+    pub fn new(
+        cfg: RlLearnerConfig,
+        control: ControlNet,
+        device: &Device,
+        seed: u64,
+    ) -> Result<Self, LearnError> {
+        let ad = device.clone().autodiff();
+        Ok(Self {
+            ppo: Ppo::new(cfg.ppo.clone(), seed)?,
+            net: control.train().fork(&ad),
+            cfg,
+            iteration: 0,
+            device: device.clone(),
+        })
+    }
+
+    /// A learner that continues from a checkpoint's `state` (the control net must carry its
+    /// parameter ids) at iteration `iteration`.
+    pub fn resume(
+        cfg: RlLearnerConfig,
+        control: ControlNet,
+        device: &Device,
+        seed: u64,
+        state: PpoState,
+        iteration: u64,
+    ) -> Result<Self, LearnError> {
+        let mut l = Self::new(cfg.clone(), control, device, seed)?;
+        l.ppo = Ppo::resume(cfg.ppo, seed, state)?;
+        l.iteration = iteration;
+        Ok(l)
+    }
+
+    /// Stage 2 as it is now, for inference.
+    pub fn control(&self) -> ControlNet {
+        self.net.valid()
+    }
+
+    /// PPO's resumable state.
+    pub fn ppo_state(&self) -> Result<PpoState, LearnError> {
+        self.ppo.state()
+    }
+
+    /// Iterations done.
+    pub fn iterations(&self) -> u64 {
+        self.iteration
+    }
+
+    /// One PPO iteration: `cfg.rollouts` episodes flown with `stage1`'s Stage 1 (frozen) and
+    /// the current Stage 2 sampling its actions, then one update. Returns the report and the
+    /// rollouts (the visited states the supervised learner adds to its data).
+    pub fn iteration(
+        &mut self,
+        renderer: &mut Renderer,
+        stage1: &Pvn2Networks,
+        vision: &VisionConfig,
+    ) -> Result<(RlIterationReport, Vec<RlEpisode>), LearnError> {
+        let n = self.cfg.rollouts.max(1);
+        let specs = oracle_specs(
+            self.cfg.world,
+            self.cfg.first_seed + self.iteration * n as u64,
+            n,
+        );
+        let episodes: Vec<Episode> = specs
+            .iter()
+            .map(|s| Episode::new(s).map_err(|e| LearnError::Sim(e.to_string())))
+            .collect::<Result<_, _>>()?;
+        let nets = Pvn2Networks {
+            control: self.control(),
+            ..stage1.clone()
+        };
+        let mut policy = RlRolloutPolicy::new(
+            nets,
+            vision.clone(),
+            self.cfg.rewards.clone(),
+            aviary_sim::rng::stream(self.cfg.first_seed ^ self.iteration, 0x51),
+            self.device.clone(),
+            n,
+        );
+        let flown = fly(renderer, episodes, vision, &mut policy)?;
+        let rollouts = policy.finish(&flown)?;
+
+        let gamma = self.cfg.ppo.gamma as f32;
+        let mut batch = PpoBatch::default();
+        let mut steps: Vec<&RlStep> = Vec::new();
+        let mut report = RlIterationReport {
+            iteration: self.iteration,
+            epoch: self.iteration / self.cfg.iterations_per_epoch.max(1) as u64,
+            ..RlIterationReport::default()
+        };
+        for ep in &rollouts {
+            let rewards: Vec<f32> = ep.steps.iter().map(|s| s.reward.total as f32).collect();
+            batch
+                .returns
+                .extend(discounted_returns(&rewards, gamma, 0.0));
+            for s in &ep.steps {
+                batch.log_probs.push(s.log_prob);
+                batch.values.push(s.value);
+                steps.push(s);
+                let r = s.reward;
+                for (c, v) in report.components.iter_mut().zip([
+                    r.visitation,
+                    r.exploration,
+                    r.stop,
+                    r.step,
+                    r.action,
+                    r.off_path,
+                ]) {
+                    *c += v;
+                }
+            }
+            report.mean_return += ep.total_reward();
+            report.mean_steps += ep.steps.len() as f64;
+            report.stopped += f64::from(u8::from(ep.stopped));
+            report.left_path += f64::from(u8::from(ep.left_path));
+        }
+        report.success = flown.iter().filter(|e| e.summary().success).count() as f64;
+        let k = rollouts.len().max(1) as f64;
+        for v in [
+            &mut report.mean_return,
+            &mut report.mean_steps,
+            &mut report.stopped,
+            &mut report.left_path,
+            &mut report.success,
+        ] {
+            *v /= k;
+        }
+        report.components.iter_mut().for_each(|c| *c /= k);
+
+        let ad = self.device.clone().autodiff();
+        let net = self.net.clone();
+        let (net, stats) = self.ppo.update(net, &batch, report.epoch, |m, idx| {
+            let chosen: Vec<&RlStep> = idx.iter().map(|&i| steps[i]).collect();
+            Ok(evaluate_steps(m, &chosen, &ad))
+        })?;
+        self.net = net;
+        report.ppo = stats;
+        self.iteration += 1;
+        Ok((report, rollouts))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pvn::stage1::Stage1Config;
+    use crate::pvn::text::Vocabulary;
+    use crate::seeded_init::seeded;
+
+    fn untrained() -> Pvn2Networks {
+        let device = Device::flex();
+        let cfg = Stage1Config::default();
+        let vocab = Vocabulary::build(["go to the tree and stop"], 1);
+        Pvn2Networks {
+            stage1: seeded(&device, 21, |d| cfg.init(vocab.len(), d)),
+            cfg,
+            control: seeded(&device, 22, ControlNet::new),
+            vocab,
+        }
+    }
+
+    fn two_iterations(
+        nets: &Pvn2Networks,
+    ) -> Result<(Vec<RlIterationReport>, RlLearner), LearnError> {
+        let device = Device::flex();
+        let rl = RlLearnerConfig {
+            rollouts: 4,
+            ppo: PpoConfig {
+                minibatches: 2,
+                ..PpoConfig::default()
+            },
+            ..RlLearnerConfig::default()
+        };
+        let mut learner = RlLearner::new(rl, nets.control.clone(), &device, 5)?;
+        let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+        let vision = VisionConfig::default();
+        let mut reports = Vec::new();
+        for _ in 0..2 {
+            let (r, eps) = learner.iteration(&mut renderer, nets, &vision)?;
+            assert_eq!(eps.len(), 4);
+            let steps: usize = eps.iter().map(|e| e.steps.len()).sum();
+            assert!((r.mean_steps - steps as f64 / 4.0).abs() < 1e-12);
+            let total: f64 = r.components.iter().sum();
+            assert!((total - r.mean_return).abs() < 1e-9, "{r:?}");
+            reports.push(r);
+        }
+        Ok((reports, learner))
+    }
+
+    /// Two PPO iterations on Stage 2 (untrained networks: the plumbing, not the learning,
+    /// which the toy task in `rl::ppo` shows): the reports add up, every update takes its
+    /// minibatches and changes the weights, and the same seeds give the same reports.
+    #[test]
+    fn iterations_update_stage2_and_are_deterministic() -> Result<(), LearnError> {
+        let nets = untrained();
+        let (a, learner) = two_iterations(&nets)?;
+        assert_eq!(learner.iterations(), 2);
+        assert_eq!((a[0].iteration, a[1].iteration), (0, 1));
+        for r in &a {
+            assert!(
+                r.ppo.minibatches >= 1 && r.ppo.approx_kl.is_finite(),
+                "{r:?}"
+            );
+            assert!(r.ppo.grad_norm > 0.0);
+        }
+        let before = crate::orchard::tensors::to_vec(nets.control.value(&probe()))?;
+        let after = crate::orchard::tensors::to_vec(learner.control().value(&probe()))?;
+        assert_ne!(before, after, "PPO left Stage 2 unchanged");
+        let (b, _) = two_iterations(&nets)?;
+        assert_eq!(a, b);
+        Ok(())
+    }
+
+    /// A fixed Stage 2 input.
+    fn probe() -> crate::pvn::control::ControlInput {
+        let device = Device::flex();
+        let step = RlStep {
+            visitation: (0..512).map(|i| (i % 7) as f32 / 7.0).collect(),
+            structure: vec![0.5; 512],
+            outside: [0.1, 0.2],
+            action: [0.0; 3],
+            log_prob: 0.0,
+            value: 0.0,
+            reward: Default::default(),
+        };
+        super::super::rollout::control_input(&[&step], &device)
+    }
+}
