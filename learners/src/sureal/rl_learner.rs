@@ -140,12 +140,14 @@ impl RlLearner {
 
     /// One PPO iteration: `cfg.rollouts` episodes flown with `stage1`'s Stage 1 (frozen) and
     /// the current Stage 2 sampling its actions, then one update. Returns the report and the
-    /// rollouts (the visited states the supervised learner adds to its data).
+    /// rollouts; with `record_states` each carries its visited frames and poses
+    /// ([`RlEpisode::visited`], the data SuReAL's supervised learner adds).
     pub fn iteration(
         &mut self,
         renderer: &mut Renderer,
         stage1: &Pvn2Networks,
         vision: &VisionConfig,
+        record_states: bool,
     ) -> Result<(RlIterationReport, Vec<RlEpisode>), LearnError> {
         let n = self.cfg.rollouts.max(1);
         let specs = oracle_specs(
@@ -169,6 +171,9 @@ impl RlLearner {
             self.device.clone(),
             n,
         );
+        if record_states {
+            policy = policy.recording_states();
+        }
         let flown = fly(renderer, episodes, vision, &mut policy)?;
         let rollouts = policy.finish(&flown)?;
 
@@ -268,8 +273,12 @@ mod tests {
         let vision = VisionConfig::default();
         let mut reports = Vec::new();
         for _ in 0..2 {
-            let (r, eps) = learner.iteration(&mut renderer, nets, &vision)?;
+            let (r, eps) = learner.iteration(&mut renderer, nets, &vision, true)?;
             assert_eq!(eps.len(), 4);
+            for e in &eps {
+                let visited = e.visited.as_ref().map_or(0, |v| v.steps.len());
+                assert_eq!(visited, e.steps.len(), "one recorded state per decision");
+            }
             let steps: usize = eps.iter().map(|e| e.steps.len()).sum();
             assert!((r.mean_steps - steps as f64 / 4.0).abs() < 1e-12);
             let total: f64 = r.components.iter().sum();

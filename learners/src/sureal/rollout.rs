@@ -20,12 +20,14 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::LearnError;
 use crate::orchard::tensors::to_vec;
 use crate::pvn::control::{ActionDistribution, CROP, ControlInput, ControlNet, SPEED_SCALE};
+use crate::pvn::oracle_data::{OracleEpisode, OracleStep};
 use crate::pvn::policy::{Pvn2Networks, Pvn2Policy, VisitationFrame, stop};
 use crate::rl::distributions::{
     bernoulli_entropy, bernoulli_log_prob, normal_entropy, normal_log_prob, sample_bernoulli,
     sample_normal,
 };
 use crate::rl::ppo::Evaluation;
+use aviary_sim::episode::Task;
 
 use super::rewards::{RewardBreakdown, RewardConfig, RewardTracker, StepInput};
 
@@ -58,6 +60,10 @@ pub struct RlEpisode {
     pub left_path: bool,
     /// Whether it ended by Stage 2 choosing to stop.
     pub stopped: bool,
+    /// The states it visited as Stage 1 training data (frames, poses, the flown actions in
+    /// m/s and rad/s, the instruction's ground-truth path), when the policy records them
+    /// ([`RlRolloutPolicy::recording_states`]).
+    pub visited: Option<OracleEpisode>,
 }
 
 impl RlEpisode {
@@ -134,6 +140,7 @@ struct Track {
     pending: bool,
     ended: bool,
     last_frame: Option<VisitationFrame>,
+    states: Vec<OracleStep>,
 }
 
 /// PVN2 with sampled Stage 2 actions, recording rollouts for PPO.
@@ -143,6 +150,7 @@ pub struct RlRolloutPolicy {
     rng: SimRng,
     device: Device,
     tracks: Vec<Track>,
+    record_states: bool,
     /// The first error a step hit (the simulator's policy interface cannot return one).
     pub error: Option<LearnError>,
 }
@@ -169,8 +177,15 @@ impl RlRolloutPolicy {
             rng,
             device,
             tracks: (0..episodes).map(|_| Track::default()).collect(),
+            record_states: false,
             error: None,
         }
+    }
+
+    /// The same policy keeping every visited frame and pose ([`RlEpisode::visited`]).
+    pub fn recording_states(mut self) -> Self {
+        self.record_states = true;
+        self
     }
 
     fn settle(&mut self, id: usize, input: StepInput<'_>) -> bool {
@@ -222,7 +237,28 @@ impl RlRolloutPolicy {
                 },
             );
         }
-        Ok(self.tracks.into_iter().map(|t| t.episode).collect())
+        let record = self.record_states;
+        Ok(self
+            .tracks
+            .into_iter()
+            .zip(flown)
+            .map(|(t, ep)| {
+                let mut out = t.episode;
+                if record && let Task::Arena(a) = ep.task() {
+                    out.visited = Some(OracleEpisode {
+                        seed: ep.spec().seed,
+                        instruction: a.instruction.text.clone(),
+                        segments: a.instruction.segments.len(),
+                        path: a.instruction.path.iter().map(|p| [p.x, p.y]).collect(),
+                        success: ep.summary().success,
+                        bounds_min: [a.arena.world.bounds_min.x, a.arena.world.bounds_min.y],
+                        bounds_max: [a.arena.world.bounds_max.x, a.arena.world.bounds_max.y],
+                        steps: t.states,
+                    });
+                }
+                out
+            })
+            .collect())
     }
 
     fn act(
@@ -310,6 +346,27 @@ impl RlRolloutPolicy {
                 reward: RewardBreakdown::default(),
             });
             self.tracks[id].pending = true;
+            if self.record_states
+                && let Some(f) = frames.get(k)
+            {
+                let p = ep.pose();
+                self.tracks[id].states.push(OracleStep {
+                    rgb: f.rgb.clone(),
+                    pose: [
+                        p.position[0] as f32,
+                        p.position[1] as f32,
+                        p.position[2] as f32,
+                        p.yaw as f32,
+                        p.pitch as f32,
+                        p.roll as f32,
+                    ],
+                    action: [
+                        (f64::from(v) * SPEED_SCALE).clamp(0.0, SPEED_SCALE) as f32,
+                        w.clamp(-1.0, 1.0),
+                        s,
+                    ],
+                });
+            }
             if s >= 0.5 {
                 self.settle(
                     id,
