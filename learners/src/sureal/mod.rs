@@ -2,6 +2,7 @@
 //! and A2): PVN2's Stage 1 learned by supervision while Stage 2 learns by PPO from intrinsic
 //! rewards ([`rewards`]) computed from Stage 1's own predictions.
 
+pub mod concurrent;
 pub mod rewards;
 pub mod rl_learner;
 pub mod rollout;

@@ -1,0 +1,524 @@
+//! SuReAL's two learners running at once on the actor/learner runtime ([`crate::runtime`]).
+//!
+//! The supervised learner (the calling thread) trains Stage 1 on the oracle data plus every
+//! state the RL side visits, appended as it arrives; after every `supervised_steps_per_epoch`
+//! steps it publishes Stage 1's weights. The RL learner (its own thread, with its own
+//! renderer) takes the newest published Stage 1 before each iteration, flies its rollouts,
+//! updates Stage 2 by PPO and sends the visited states back. Weights and states cross the
+//! runtime's channels as bytes (safetensors, oracle-data shards), so either side could live
+//! elsewhere. Each side can get its own rayon pool, which is how the cores are shared.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use aviary_sim::episode::vision::VisionConfig;
+use aviary_sim::render::Renderer;
+use burn::tensor::Device;
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use crate::LearnError;
+use crate::orchard::tensors::{weights_from_bytes, weights_to_bytes};
+use crate::pipeline::Progress;
+use crate::pvn::control::ControlNet;
+use crate::pvn::oracle_data::{OracleEpisode, decode_shard, encode_shard};
+use crate::pvn::policy::Pvn2Networks;
+use crate::pvn::stage1::{Stage1Example, Stage1Trainer};
+use crate::pvn::text::Vocabulary;
+use crate::runtime::cancel::Cancel;
+use crate::runtime::samples::{LocalSamples, SampleBatch, SampleChannel};
+use crate::runtime::weights::{LocalWeights, WeightChannel, Weights};
+
+use super::rl_learner::{RlIterationReport, RlLearner, RlLearnerConfig};
+
+/// Name of Stage 1's part in a publication.
+pub const STAGE1: &str = "stage1";
+
+/// Settings of a SuReAL run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct SurealConfig {
+    /// The RL learner.
+    pub rl: RlLearnerConfig,
+    /// PPO iterations the RL learner runs; the run ends when they are done.
+    pub rl_iterations: usize,
+    /// The supervised learner's Adam learning rate.
+    pub supervised_learning_rate: f64,
+    /// Supervised steps between publications of Stage 1 (drif caps a supervised epoch inside
+    /// SuReAL at 300 batches).
+    pub supervised_steps_per_epoch: usize,
+    /// Threads of the RL learner's pool (rollouts and PPO); 0: share the process's pool.
+    pub rl_threads: usize,
+    /// Threads of the supervised learner's pool; 0: share the process's pool.
+    pub supervised_threads: usize,
+    /// Visited-state batches queued before the RL learner waits for the supervised one.
+    pub queue: usize,
+    /// Seed of the supervised learner's sampling and of PPO.
+    pub seed: u64,
+}
+
+impl Default for SurealConfig {
+    fn default() -> Self {
+        Self {
+            rl: RlLearnerConfig::default(),
+            rl_iterations: 400,
+            supervised_learning_rate: 1e-3,
+            supervised_steps_per_epoch: 300,
+            rl_threads: 1,
+            supervised_threads: 1,
+            queue: 4,
+            seed: 1,
+        }
+    }
+}
+
+/// What a SuReAL run did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SurealReport {
+    /// Every RL iteration's report, in order.
+    pub rl: Vec<RlIterationReport>,
+    /// The Stage 1 version each RL iteration flew (never decreasing).
+    pub stage1_versions: Vec<u64>,
+    /// Stage 1 publications.
+    pub published: u64,
+    /// Supervised steps taken.
+    pub supervised_steps: u64,
+    /// Mean supervised loss of each supervised epoch, nats per step.
+    pub supervised_loss: Vec<f64>,
+    /// Oracle episodes the supervised learner started with.
+    pub oracle_episodes: usize,
+    /// Visited episodes the RL side added.
+    pub visited_episodes: usize,
+    /// How the cores were shared, e.g. "rl 1 thread, supervised 1 thread".
+    pub cores: String,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// The run's end state: both learners and the report.
+pub struct SurealOutcome {
+    /// The supervised learner (Stage 1).
+    pub stage1: Stage1Trainer,
+    /// The RL learner (Stage 2).
+    pub rl: RlLearner,
+    /// The grown dataset: the oracle episodes and then every visited one.
+    pub dataset: Vec<OracleEpisode>,
+    /// What happened.
+    pub report: SurealReport,
+}
+
+fn pool(threads: usize) -> Result<Option<rayon::ThreadPool>, LearnError> {
+    if threads == 0 {
+        return Ok(None);
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map(Some)
+        .map_err(|e| LearnError::Invalid(aviary_proto::FieldError::new("threads", e.to_string())))
+}
+
+fn in_pool<R: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
+    }
+}
+
+fn describe(threads: usize) -> String {
+    match threads {
+        0 => "the shared pool".into(),
+        1 => "1 thread".into(),
+        n => format!("{n} threads"),
+    }
+}
+
+/// Header of a visited-state batch: the RL iteration's report.
+fn header(r: &RlIterationReport) -> Result<Vec<u8>, LearnError> {
+    serde_json::to_vec(r).map_err(|e| LearnError::Data {
+        path: "sureal batch header".into(),
+        problem: e.to_string(),
+    })
+}
+
+/// The RL side: from the newest Stage 1 publication, `iterations` PPO iterations, each
+/// sending its visited states.
+#[allow(clippy::too_many_arguments)]
+fn rl_side(
+    mut learner: RlLearner,
+    mut nets: Pvn2Networks,
+    iterations: usize,
+    vision: &VisionConfig,
+    weights: &dyn WeightChannel,
+    samples: &dyn SampleChannel,
+    cancel: &Cancel,
+    device: &Device,
+) -> Result<(RlLearner, Vec<u64>), LearnError> {
+    let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+    let mut version: Option<u64> = None;
+    let mut used = Vec::new();
+    for _ in 0..iterations {
+        if cancel.is_cancelled() {
+            break;
+        }
+        // The first iteration waits for the first publication; later ones take whatever is
+        // newer without waiting.
+        let wait = if version.is_none() {
+            Duration::from_secs(600)
+        } else {
+            Duration::ZERO
+        };
+        match weights.wait_newer(version, wait, cancel) {
+            Ok(Some(w)) => {
+                let bytes = w.part(STAGE1).ok_or_else(|| LearnError::Checkpoint {
+                    path: format!("stage 1 publication v{}", w.version),
+                    problem: "no stage1 part".into(),
+                })?;
+                nets.stage1 = weights_from_bytes(nets.cfg.init(nets.vocab.len(), device), bytes)?;
+                version = Some(w.version);
+            }
+            Ok(None) => {}
+            Err(crate::runtime::RuntimeError::Cancelled) => break,
+            Err(e) => return Err(e.into()),
+        }
+        let Some(v) = version else {
+            return Err(LearnError::Sim("no Stage 1 weights were published".into()));
+        };
+        let (report, rollouts) = learner.iteration(&mut renderer, &nets, vision, true)?;
+        let visited: Vec<OracleEpisode> = rollouts.into_iter().filter_map(|e| e.visited).collect();
+        let batch = SampleBatch {
+            worker: "sureal-rl".into(),
+            round: report.iteration,
+            weights_version: v,
+            header: header(&report)?,
+            payload: encode_shard(
+                &visited,
+                vision.intrinsics.width as usize,
+                vision.intrinsics.height as usize,
+            )
+            .map_err(LearnError::Sim)?,
+        };
+        used.push(v);
+        match samples.send(batch, cancel) {
+            Ok(()) => {}
+            Err(crate::runtime::RuntimeError::Cancelled) => break,
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok((learner, used))
+}
+
+/// Runs SuReAL from `stage1` (a supervised start, or fresh) and `control` until
+/// `cfg.rl_iterations` RL iterations are done or `progress` cancels.
+#[allow(clippy::too_many_arguments)]
+pub fn run_sureal(
+    cfg: &SurealConfig,
+    mut stage1: Stage1Trainer,
+    vocab: &Vocabulary,
+    control: ControlNet,
+    oracle: Vec<OracleEpisode>,
+    vision: &VisionConfig,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<SurealOutcome, LearnError> {
+    let t0 = Instant::now();
+    let rl_pool = pool(cfg.rl_threads)?;
+    let sup_pool = pool(cfg.supervised_threads)?;
+    let weights = Arc::new(LocalWeights::new());
+    let samples = Arc::new(LocalSamples::new(cfg.queue.max(1)));
+    let cancel = Cancel::new();
+    let mut report = SurealReport {
+        oracle_episodes: oracle.len(),
+        cores: format!(
+            "rl {}, supervised {}",
+            describe(cfg.rl_threads),
+            describe(cfg.supervised_threads)
+        ),
+        ..SurealReport::default()
+    };
+    let mut dataset = oracle;
+    if dataset.is_empty() {
+        return Err(LearnError::Data {
+            path: "sureal".into(),
+            problem: "no oracle episodes to train Stage 1 on".into(),
+        });
+    }
+    let publish = |t: &Stage1Trainer, version: u64| -> Result<(), LearnError> {
+        let bytes = Arc::new(weights_to_bytes(&t.inference())?);
+        weights.publish(Weights {
+            version,
+            step: t.step,
+            parts: vec![(STAGE1.into(), bytes)],
+        })?;
+        Ok(())
+    };
+    publish(&stage1, 0)?;
+    report.published = 1;
+    let learner = RlLearner::new(cfg.rl.clone(), control, device, cfg.seed)?;
+    let nets = Pvn2Networks {
+        cfg: stage1.cfg.clone(),
+        stage1: stage1.inference(),
+        control: learner.control(),
+        vocab: vocab.clone(),
+    };
+    progress.stage("sureal", cfg.rl_iterations as u64);
+    let ad = device.clone().autodiff();
+    let mut rng = aviary_sim::rng::stream(cfg.seed, 0x5e);
+    let outcome = std::thread::scope(|scope| -> Result<_, LearnError> {
+        let (w, s, c) = (weights.clone(), samples.clone(), cancel.clone());
+        let rl_pool = &rl_pool;
+        let iterations = cfg.rl_iterations;
+        let rl = scope.spawn(move || {
+            let r = in_pool(rl_pool, || {
+                rl_side(
+                    learner,
+                    nets,
+                    iterations,
+                    vision,
+                    w.as_ref(),
+                    s.as_ref(),
+                    &c,
+                    device,
+                )
+            });
+            // However the RL side ended, the supervised side stops with it.
+            c.cancel();
+            r
+        });
+        let mut epoch_loss = (0.0, 0usize);
+        let mut version = 0u64;
+        let mut result: Result<(), LearnError> = Ok(());
+        let take = |batch: SampleBatch,
+                    report: &mut SurealReport,
+                    dataset: &mut Vec<OracleEpisode>,
+                    progress: &mut dyn Progress|
+         -> Result<(), LearnError> {
+            let r: RlIterationReport =
+                serde_json::from_slice(&batch.header).map_err(|e| LearnError::Data {
+                    path: format!("sureal batch {}", batch.round),
+                    problem: e.to_string(),
+                })?;
+            let visited = decode_shard(&batch.payload).map_err(LearnError::Sim)?;
+            report.visited_episodes += visited.len();
+            report.stage1_versions.push(batch.weights_version);
+            dataset.extend(visited);
+            let i = r.iteration;
+            progress.update(
+                i + 1,
+                &format!(
+                    "RL return {:.3}, Stage 1 v{}",
+                    r.mean_return, batch.weights_version
+                ),
+            );
+            progress.metric("rl/mean_return", i, r.mean_return);
+            progress.metric("rl/success", i, r.success);
+            progress.metric("rl/policy_loss", i, r.ppo.policy_loss);
+            progress.metric("rl/value_loss", i, r.ppo.value_loss);
+            progress.metric("rl/entropy", i, r.ppo.entropy);
+            progress.metric("rl/approx_kl", i, r.ppo.approx_kl);
+            for (name, v) in [
+                "visitation",
+                "exploration",
+                "stop",
+                "step",
+                "action",
+                "off_path",
+            ]
+            .iter()
+            .zip(r.components)
+            {
+                progress.metric(&format!("rl/reward/{name}"), i, v);
+            }
+            report.rl.push(r);
+            Ok(())
+        };
+        while !cancel.is_cancelled() {
+            if progress.cancelled() {
+                cancel.cancel();
+                break;
+            }
+            match samples.drain() {
+                Ok(batches) => {
+                    for b in batches {
+                        if let Err(e) = take(b, &mut report, &mut dataset, progress) {
+                            result = Err(e);
+                        }
+                    }
+                }
+                Err(e) => result = Err(e.into()),
+            }
+            if result.is_err() {
+                cancel.cancel();
+                break;
+            }
+            let i = rng.random_range(0..dataset.len());
+            let ex = Stage1Example::new(&stage1.cfg, &dataset[i], vocab, vision, &ad);
+            let loss = in_pool(&sup_pool, || {
+                stage1.train_step(&ex, cfg.supervised_learning_rate)
+            });
+            match loss {
+                Ok(l) => {
+                    epoch_loss.0 += f64::from(l);
+                    epoch_loss.1 += 1;
+                }
+                Err(e) => {
+                    result = Err(e);
+                    cancel.cancel();
+                    break;
+                }
+            }
+            report.supervised_steps += 1;
+            if epoch_loss.1 >= cfg.supervised_steps_per_epoch.max(1) {
+                let mean = epoch_loss.0 / epoch_loss.1 as f64;
+                progress.metric("supervised/loss", stage1.step, mean);
+                report.supervised_loss.push(mean);
+                epoch_loss = (0.0, 0);
+                version += 1;
+                if let Err(e) = publish(&stage1, version) {
+                    result = Err(e);
+                    cancel.cancel();
+                    break;
+                }
+                report.published += 1;
+            }
+        }
+        let rl = rl
+            .join()
+            .map_err(|_| LearnError::Sim("the RL learner panicked".into()))?;
+        // Batches the RL side sent after the supervised side's last look.
+        for b in samples.drain()? {
+            take(b, &mut report, &mut dataset, progress)?;
+        }
+        result?;
+        rl
+    })?;
+    let (rl, used) = outcome;
+    debug_assert_eq!(used, report.stage1_versions);
+    if progress.cancelled() {
+        return Err(LearnError::Cancelled);
+    }
+    report.seconds = t0.elapsed().as_secs_f64();
+    Ok(SurealOutcome {
+        stage1,
+        rl,
+        dataset,
+        report,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use aviary_proto::WorldKind;
+
+    use super::*;
+    use crate::pipeline::Silent;
+    use crate::pvn::oracle_data::{oracle_specs, record_oracle};
+    use crate::pvn::stage1::Stage1Config;
+    use crate::seeded_init::seeded;
+
+    /// Both learners at once on one core each: every RL iteration's visited states reach the
+    /// supervised learner's dataset, the RL side flies Stage 1 versions in publication order,
+    /// and the run ends when the RL iterations are done.
+    #[test]
+    fn both_learners_run_and_exchange_weights_and_states() -> Result<(), LearnError> {
+        let device = Device::flex();
+        let vision = VisionConfig::default();
+        let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+        let oracle = record_oracle(
+            &mut renderer,
+            &oracle_specs(WorldKind::ArenaCage, 90, 2),
+            &vision,
+        )?;
+        let vocab = Vocabulary::build(oracle.iter().map(|e| e.instruction.as_str()), 1);
+        let s1 = Stage1Config::default();
+        let stage1 = Stage1Trainer::new(&s1, vocab.len(), 3, &device);
+        let control = seeded(&device, 4, ControlNet::new);
+        let cfg = SurealConfig {
+            rl: RlLearnerConfig {
+                rollouts: 2,
+                ..RlLearnerConfig::default()
+            },
+            rl_iterations: 3,
+            supervised_steps_per_epoch: 1,
+            ..SurealConfig::default()
+        };
+        let out = run_sureal(
+            &cfg,
+            stage1,
+            &vocab,
+            control,
+            oracle,
+            &vision,
+            &device,
+            &mut Silent,
+        )?;
+        let r = &out.report;
+        assert_eq!(r.rl.len(), 3);
+        assert_eq!(out.rl.iterations(), 3);
+        assert_eq!(r.visited_episodes, 6);
+        assert_eq!(out.dataset.len(), 2 + 6);
+        assert_eq!(r.oracle_episodes, 2);
+        assert!(
+            r.stage1_versions.windows(2).all(|p| p[0] <= p[1]),
+            "{:?}",
+            r.stage1_versions
+        );
+        assert!(r.stage1_versions.iter().all(|&v| v < r.published));
+        assert!(r.supervised_steps >= 1 && out.stage1.step == r.supervised_steps);
+        assert_eq!(r.published, 1 + r.supervised_loss.len() as u64);
+        assert_eq!(r.cores, "rl 1 thread, supervised 1 thread");
+        Ok(())
+    }
+
+    /// The RL side flies the newest publication, skipping older ones it never saw, and sends
+    /// one batch of visited states per iteration.
+    #[test]
+    fn the_rl_side_flies_the_newest_stage1() -> Result<(), LearnError> {
+        let device = Device::flex();
+        let vision = VisionConfig::default();
+        let vocab = Vocabulary::build(["go to the tree and stop"], 1);
+        let s1 = Stage1Config::default();
+        let trainer = Stage1Trainer::new(&s1, vocab.len(), 3, &device);
+        let nets = Pvn2Networks {
+            cfg: s1,
+            stage1: trainer.inference(),
+            control: seeded(&device, 4, ControlNet::new),
+            vocab,
+        };
+        let weights = LocalWeights::new();
+        let bytes = Arc::new(weights_to_bytes(&trainer.inference())?);
+        for version in [0, 1] {
+            weights.publish(Weights {
+                version,
+                step: version,
+                parts: vec![(STAGE1.into(), bytes.clone())],
+            })?;
+        }
+        let samples = LocalSamples::new(4);
+        let rl_cfg = RlLearnerConfig {
+            rollouts: 2,
+            ..RlLearnerConfig::default()
+        };
+        let learner = RlLearner::new(rl_cfg, nets.control.clone(), &device, 1)?;
+        let (learner, used) = rl_side(
+            learner,
+            nets,
+            2,
+            &vision,
+            &weights,
+            &samples,
+            &Cancel::new(),
+            &device,
+        )?;
+        assert_eq!(used, vec![1, 1]);
+        assert_eq!(learner.iterations(), 2);
+        let batches = samples.drain()?;
+        assert_eq!(batches.len(), 2);
+        for (i, b) in batches.iter().enumerate() {
+            assert_eq!((b.round, b.weights_version), (i as u64, 1));
+            assert_eq!(decode_shard(&b.payload).map_err(LearnError::Sim)?.len(), 2);
+        }
+        Ok(())
+    }
+}
