@@ -9,6 +9,7 @@ use aviary_sim::episode::vision::VisionConfig;
 use serde::{Deserialize, Serialize};
 
 use super::stage1::Stage1Config;
+use crate::sureal::concurrent::SurealConfig;
 
 /// Everything a PVN2 training run needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -35,6 +36,23 @@ pub struct Pvn2TrainConfig {
     pub policy: Pvn2PolicyConfig,
     /// The closed-loop evaluation at the end.
     pub eval: Pvn2EvalConfig,
+    /// What follows the supervised stages: nothing (`supervised`, PVN2-BC) or SuReAL
+    /// (`sureal`: Stage 1 by supervision and Stage 2 by PPO at once, from the supervised
+    /// start).
+    pub method: Pvn2Method,
+    /// SuReAL's settings (used with `"method": "sureal"`).
+    pub sureal: SurealConfig,
+}
+
+/// How a PVN2 run trains after its supervised stages.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Pvn2Method {
+    /// Stage 1 by supervision, Stage 2 by behaviour cloning (PVN2-BC).
+    #[default]
+    Supervised,
+    /// Then SuReAL: both learners concurrently, Stage 2 by PPO on intrinsic rewards.
+    Sureal,
 }
 
 impl Default for Pvn2TrainConfig {
@@ -49,6 +67,8 @@ impl Default for Pvn2TrainConfig {
             stage2_training: Stage2TrainConfig::default(),
             policy: Pvn2PolicyConfig::default(),
             eval: Pvn2EvalConfig::default(),
+            method: Pvn2Method::default(),
+            sureal: SurealConfig::default(),
         }
     }
 }
@@ -270,6 +290,7 @@ impl Pvn2TrainConfig {
         if self.eval.batch == 0 {
             return Err(FieldError::new("eval.batch", "must be at least 1"));
         }
+        self.sureal.validate().map_err(|e| nested("sureal", e))?;
         let v = &self.vision.intrinsics;
         let d = super::feature_net::FeatureNet::DOWNSCALE as u32;
         if !v.width.is_multiple_of(d) || !v.height.is_multiple_of(d) {

@@ -34,7 +34,7 @@ use crate::orchard::tensors::to_vec;
 use crate::pipeline::{Progress, RunDir, StepCheckpoints, check_cancelled, write_atomic};
 
 use super::baseline::AverageBaseline;
-use super::config::{Pvn2TrainConfig, Stage2Inputs};
+use super::config::{Pvn2Method, Pvn2TrainConfig, Stage2Inputs};
 use super::control::{ControlInput, ControlNet, bc_loss, bc_targets};
 use super::eval::{EvalReport, EvalSet, OraclePolicy, evaluate};
 use super::oracle_data::{
@@ -46,6 +46,7 @@ use super::stage1::{
 };
 use super::text::Vocabulary;
 use super::visitation::visitation_emd_m;
+use crate::sureal::concurrent::{SurealReport, run_sureal};
 
 /// First seed of the evaluation episodes: the same for every run (so runs compare), far from
 /// the training seeds (`seed * 1e6 + i`) and the held-out ones (`seed * 1e6 + 5e5 + i`).
@@ -106,6 +107,10 @@ pub struct Pvn2Report {
     pub oracle: Option<EvalReport>,
     /// The instruction-blind average baseline on the same episodes.
     pub baseline: Option<EvalReport>,
+    /// SuReAL after the supervised stages (`"method": "sureal"`); the evaluation then flies
+    /// its networks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sureal: Option<SurealReport>,
     /// Wall time of this invocation, seconds (a resumed run counts only its own part).
     pub seconds: f64,
 }
@@ -134,6 +139,21 @@ impl Pvn2Report {
             self.stage2.held_out_loss_before,
             self.stage2.held_out_loss,
         );
+        if let Some(r) = &self.sureal {
+            let last = r.rl.last();
+            out.push_str(&format!(
+                "SuReAL: {} RL iterations ({}), {} supervised steps, {} Stage 1 publications,                  {} visited episodes added to {} oracle ones; last RL return {:.3}, success {:.1}%,                  {:.0} s.\n\n",
+                r.rl.len(),
+                r.cores,
+                r.supervised_steps,
+                r.published,
+                r.visited_episodes,
+                r.oracle_episodes,
+                last.map_or(f64::NAN, |l| l.mean_return),
+                100.0 * last.map_or(f64::NAN, |l| l.success),
+                r.seconds,
+            ));
+        }
         for r in [
             Some(&self.eval),
             self.oracle.as_ref(),
@@ -457,12 +477,27 @@ pub fn read_config(out: &Path) -> Result<Pvn2TrainConfig, LearnError> {
     RunDir::existing(out)?.read_config()
 }
 
-/// The trained networks of run `out` (its newest Stage 1 and its Stage 2).
+/// The trained networks of run `out`: SuReAL's when the run has them, else its newest
+/// Stage 1 and its Stage 2.
 pub fn load_networks(
     out: &Path,
     device: &Device,
 ) -> Result<(Pvn2TrainConfig, Pvn2Networks), LearnError> {
     let cfg = read_config(out)?;
+    let sureal = out.join("sureal");
+    if sureal.join("config.json").exists() {
+        let (s1cfg, stage1, vocab, _) = load_stage1(&sureal.join("stage1"), device)?;
+        let control = load_control(&sureal.join("control"), device)?;
+        return Ok((
+            cfg,
+            Pvn2Networks {
+                cfg: s1cfg,
+                stage1,
+                control,
+                vocab,
+            },
+        ));
+    }
     let latest = StepCheckpoints::new(&out.join("stage1"))
         .latest()
         .ok_or_else(|| LearnError::Checkpoint {
@@ -839,6 +874,72 @@ fn train_stage2(
     )
 }
 
+/// Step 4b (`"method": "sureal"`): SuReAL from the supervised start (Stage 1's newest
+/// checkpoint with its optimizer state, the behaviour-cloned Stage 2), on the training
+/// flights. Saved as `sureal/stage1`, `sureal/control` and `sureal/report.json`; the stage is
+/// finished when `sureal/config.json` exists (an interrupted SuReAL stage starts again from
+/// the supervised start).
+fn train_sureal(
+    run: &RunDir,
+    cfg: &Pvn2TrainConfig,
+    flights: &Flights,
+    vocab: &Vocabulary,
+    control: ControlNet,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<(Stage1, ControlNet, SurealReport), LearnError> {
+    run.stage(
+        "sureal",
+        cfg.sureal.rl_iterations as u64,
+        progress,
+        |dir| {
+            let (_, stage1, _, _) = load_stage1(&dir.join("stage1"), device)?;
+            let control = load_control(&dir.join("control"), device)?;
+            let p = dir.join("report.json");
+            let text = std::fs::read_to_string(&p).map_err(|e| data_err(&p, e))?;
+            let report = serde_json::from_str(&text).map_err(|e| data_err(&p, e))?;
+            Ok((stage1, control, report))
+        },
+        |dir, progress| {
+            let trainer = match StepCheckpoints::new(&run.path("stage1")).latest() {
+                Some(latest) => {
+                    Stage1Trainer::resume(&latest, &cfg.stage1, vocab.len(), cfg.seed, device)?
+                }
+                None => Stage1Trainer::new(&cfg.stage1, vocab.len(), cfg.seed, device),
+            };
+            let mut sureal = cfg.sureal.clone();
+            sureal.rl.world = cfg.world;
+            let out = run_sureal(
+                &sureal,
+                trainer,
+                vocab,
+                control,
+                flights.train.clone(),
+                &cfg.vision,
+                device,
+                progress,
+            )?;
+            std::fs::create_dir_all(dir).map_err(|e| data_err(dir, e))?;
+            out.stage1
+                .save(&dir.join("stage1"), vocab, serde_json::json!({}))?;
+            let control = out.rl.control();
+            let ck = CheckpointConfig::new(Architecture::Pvn2Control, out.rl.iterations());
+            checkpoint::save(&dir.join("control"), &ck, &control, None)?;
+            let report = serde_json::to_vec_pretty(&out.report).map_err(|e| data_err(dir, e))?;
+            write_atomic(&dir.join("report.json"), &report)?;
+            let marker = serde_json::to_vec_pretty(&sureal).map_err(|e| data_err(dir, e))?;
+            write_atomic(&dir.join("config.json"), &marker)?;
+            progress.log(&format!(
+                "SuReAL: {} RL iterations, {} supervised steps, {} visited episodes added",
+                out.report.rl.len(),
+                out.report.supervised_steps,
+                out.report.visited_episodes
+            ));
+            Ok((out.stage1.inference(), control, out.report))
+        },
+    )
+}
+
 /// The closed-loop reports of a run: the student's, and the oracle's and the baseline's.
 type Evaluations = (EvalReport, Option<EvalReport>, Option<EvalReport>);
 
@@ -896,6 +997,13 @@ pub fn train_pvn2(
     let (vocab, baseline) = vocabulary_and_baseline(&run, cfg, &flights.train)?;
     let (stage1, quality) = train_stage1(&run, cfg, &flights, &vocab, device, progress)?;
     let (control, stage2) = train_stage2(&run, cfg, &flights, &stage1, &vocab, device, progress)?;
+    let (stage1, control, sureal) = match cfg.method {
+        Pvn2Method::Supervised => (stage1, control, None),
+        Pvn2Method::Sureal => {
+            let (s1, c, r) = train_sureal(&run, cfg, &flights, &vocab, control, device, progress)?;
+            (s1, c, Some(r))
+        }
+    };
     let nets = Pvn2Networks {
         cfg: cfg.stage1.clone(),
         stage1,
@@ -914,6 +1022,7 @@ pub fn train_pvn2(
         eval,
         oracle,
         baseline: baseline_report,
+        sureal,
         seconds: t0.elapsed().as_secs_f64(),
     };
     run.write_report(&report, &report.markdown())?;
@@ -923,6 +1032,57 @@ pub fn train_pvn2(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The toy preset's networks on a handful of flights, with SuReAL after the supervised
+    /// stages: the report carries SuReAL's, its networks are the ones `load_networks` reads
+    /// back, and a rerun resumes without training.
+    #[test]
+    fn a_sureal_run_trains_saves_and_resumes() -> Result<(), LearnError> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/jobs/pvn2-toy.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| data_err(&path, e))?;
+        let spec: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| data_err(&path, e))?;
+        let mut cfg: Pvn2TrainConfig =
+            serde_json::from_value(spec["config"].clone()).map_err(|e| data_err(&path, e))?;
+        cfg.data.episodes = 6;
+        cfg.data.held_out = 2;
+        cfg.stage1_training.steps = 4;
+        cfg.stage2_training.steps = 4;
+        cfg.eval.episodes = 2;
+        cfg.eval.references = false;
+        cfg.method = Pvn2Method::Sureal;
+        cfg.sureal.rl.rollouts = 2;
+        cfg.sureal.rl_iterations = 2;
+        cfg.sureal.supervised_steps_per_epoch = 2;
+        let out = std::env::temp_dir().join(format!("aviary-pvn2-sureal-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let device = Device::flex();
+        let report = train_pvn2(&cfg, &out, &device, &mut crate::pipeline::Silent)?;
+        let sureal = report
+            .sureal
+            .clone()
+            .ok_or(LearnError::Sim("no SuReAL report".into()))?;
+        assert_eq!(sureal.rl.len(), 2);
+        assert_eq!(sureal.oracle_episodes, report.train_episodes);
+        assert!(report.markdown().contains("SuReAL: 2 RL iterations"));
+        assert!(out.join("sureal/config.json").exists());
+        let (_, nets) = load_networks(&out, &device)?;
+        let saved = load_control(&out.join("sureal/control"), &device)?;
+        let probe = |c: &ControlNet| -> Result<Vec<f32>, LearnError> {
+            let x = ControlInput {
+                visitation: Tensor::ones([1, 2, 16, 16], &device),
+                structure: Tensor::zeros([1, 2, 16, 16], &device),
+                outside: Tensor::zeros([1, 2], &device),
+            };
+            to_vec(c.value(&x))
+        };
+        assert_eq!(probe(&nets.control)?, probe(&saved)?);
+        let again = train_pvn2(&cfg, &out, &device, &mut crate::pipeline::Silent)?;
+        assert_eq!(again.sureal, report.sureal);
+        assert_eq!(again.eval, report.eval);
+        let _ = std::fs::remove_dir_all(&out);
+        Ok(())
+    }
 
     #[test]
     fn every_epoch_visits_every_flight_once_in_a_seeded_order() {

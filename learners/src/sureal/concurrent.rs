@@ -73,6 +73,51 @@ impl Default for SurealConfig {
     }
 }
 
+impl SurealConfig {
+    /// Checks the settings; errors name the field below `sureal`.
+    pub fn validate(&self) -> Result<(), aviary_proto::FieldError> {
+        use aviary_proto::FieldError;
+        self.rl
+            .ppo
+            .validate()
+            .map_err(|e| FieldError::new(format!("rl.{}", e.field), e.problem))?;
+        let at_least_one = [
+            ("rl.rollouts", self.rl.rollouts),
+            ("rl.iterations_per_epoch", self.rl.iterations_per_epoch),
+            ("rl_iterations", self.rl_iterations),
+            (
+                "supervised_steps_per_epoch",
+                self.supervised_steps_per_epoch,
+            ),
+            ("queue", self.queue),
+        ];
+        for (field, v) in at_least_one {
+            if v == 0 {
+                return Err(FieldError::new(field, "must be at least 1"));
+            }
+        }
+        if !(self.supervised_learning_rate.is_finite() && self.supervised_learning_rate > 0.0) {
+            return Err(FieldError::new(
+                "supervised_learning_rate",
+                "must be positive",
+            ));
+        }
+        if self.rl.world == aviary_proto::WorldKind::Orchard {
+            return Err(FieldError::new(
+                "rl.world",
+                "SuReAL flies instructions: an arena",
+            ));
+        }
+        if self.rl_threads > 256 || self.supervised_threads > 256 {
+            return Err(FieldError::new(
+                "rl_threads",
+                "at most 256 threads per side",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// What a SuReAL run did.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct SurealReport {
