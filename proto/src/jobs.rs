@@ -18,6 +18,9 @@ pub enum JobKind {
     /// PVN2 instruction following trained by supervision: oracle flights, Stage 1
     /// visitation prediction, Stage 2 by behaviour cloning, closed-loop evaluation.
     Pvn2Supervised,
+    /// PVN2 trained by SuReAL: the supervised stages, then Stage 1 by supervision and Stage 2
+    /// by PPO at once on intrinsic rewards, closed-loop evaluation.
+    Pvn2Sureal,
 }
 
 impl JobKind {
@@ -28,6 +31,7 @@ impl JobKind {
             JobKind::OrchardDagger => "orchard-dagger",
             JobKind::Rollout => "rollout",
             JobKind::Pvn2Supervised => "pvn2-supervised",
+            JobKind::Pvn2Sureal => "pvn2-sureal",
         }
     }
 
@@ -38,6 +42,7 @@ impl JobKind {
             Self::OrchardDagger,
             Self::Rollout,
             Self::Pvn2Supervised,
+            Self::Pvn2Sureal,
         ]
         .into_iter()
         .find(|k| k.as_str() == s)

@@ -136,3 +136,113 @@ fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A `pvn2-sureal` job over HTTP: the toy preset (`examples/jobs/pvn2-sureal-toy.json`) runs
+/// the supervised stages and then SuReAL to `succeeded`; its events carry the RL metrics of
+/// every iteration and the report SuReAL's summary, and SuReAL's two networks download as
+/// checkpoints and load.
+#[test]
+fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
+    let dir = std::env::temp_dir().join(format!("aviary-e2e-sureal-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let server = Server::start(&dir, TOKEN, &[]);
+    let preset =
+        std::fs::read_to_string(workspace_root().join("examples/jobs/pvn2-sureal-toy.json"))
+            .unwrap();
+    let mut spec: serde_json::Value = serde_json::from_str(&preset).unwrap();
+    spec["job_id"] = "sureal-toy".into();
+    // A config that asks for another method contradicts the kind.
+    let mut bad = spec.clone();
+    bad["config"]["method"] = "supervised".into();
+    let r = server.request("POST", "/v1/jobs", Some(&bad.to_string()));
+    assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(r.json()["field"], "config.method");
+    let r = server.request("POST", "/v1/jobs", Some(&spec.to_string()));
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+
+    let (status, events) = follow_sse(
+        &server.addr,
+        "/v1/jobs/sureal-toy/events",
+        TOKEN,
+        None,
+        |_| false,
+    );
+    assert_eq!(status, 200);
+    let states: Vec<&str> = events
+        .iter()
+        .filter(|e| e.data["type"] == "state")
+        .filter_map(|e| e.data["state"].as_str())
+        .collect();
+    assert_eq!(states, ["queued", "running", "succeeded"], "{events:?}");
+    let series = |name: &str| -> Vec<f64> {
+        events
+            .iter()
+            .filter(|e| e.data["type"] == "metric" && e.data["name"] == name)
+            .filter_map(|e| e.data["value"].as_f64())
+            .collect()
+    };
+    for name in [
+        "rl/mean_return",
+        "rl/success",
+        "rl/policy_loss",
+        "rl/value_loss",
+        "rl/entropy",
+        "rl/approx_kl",
+        "rl/reward/stop",
+        "rl/reward/step",
+    ] {
+        let v = series(name);
+        assert_eq!(v.len(), 6, "{name}: one value per RL iteration, got {v:?}");
+        assert!(v.iter().all(|x| x.is_finite()), "{name}: {v:?}");
+    }
+    let result = events
+        .iter()
+        .find(|e| e.data["type"] == "result")
+        .expect("a result event");
+    assert_eq!(
+        result.data["report"]["sureal"]["rl"]
+            .as_array()
+            .map(Vec::len),
+        Some(6)
+    );
+
+    let cks = server
+        .request("GET", "/v1/jobs/sureal-toy/checkpoints", None)
+        .json();
+    let names: Vec<&str> = cks
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|c| c["name"].as_str())
+        .collect();
+    let device = burn::tensor::Device::flex();
+    for name in ["sureal-stage1", "sureal-control"] {
+        assert!(names.contains(&name), "{names:?}");
+        let local = dir.join("download").join(name);
+        std::fs::create_dir_all(&local).unwrap();
+        let info = cks
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == name)
+            .unwrap();
+        for f in info["files"].as_array().unwrap() {
+            let f = f.as_str().unwrap();
+            let r = server.request(
+                "GET",
+                &format!("/v1/jobs/sureal-toy/checkpoints/{name}?file={f}"),
+                None,
+            );
+            assert_eq!(r.status, 200, "{name}/{f}");
+            std::fs::write(local.join(f), &r.body).unwrap();
+        }
+        if name == "sureal-control" {
+            load_control(&local, &device).unwrap();
+        } else {
+            load_stage1(&local, &device).unwrap();
+        }
+    }
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}

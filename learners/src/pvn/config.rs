@@ -74,7 +74,7 @@ impl Default for Pvn2TrainConfig {
 }
 
 /// `world`'s schema: the arena families only.
-fn arena_world_schema() -> utoipa::openapi::schema::Object {
+pub(crate) fn arena_world_schema() -> utoipa::openapi::schema::Object {
     use utoipa::openapi::schema::{ObjectBuilder, Type};
     ObjectBuilder::new()
         .schema_type(Type::String)

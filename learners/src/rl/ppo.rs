@@ -23,28 +23,39 @@ use crate::LearnError;
 #[schema(default)]
 pub struct PpoConfig {
     /// Clip range of the probability ratio (`1 +- clip`).
+    #[schema(exclusive_minimum = 0)]
     pub clip: f64,
     /// Passes over each iteration's rollouts.
+    #[schema(minimum = 1)]
     pub epochs: usize,
     /// Minibatches per pass (each step lands in exactly one).
+    #[schema(minimum = 1)]
     pub minibatches: usize,
     /// Normalise advantages to zero mean and unit deviation within each minibatch.
     pub normalise_advantages: bool,
     /// Clip range of the value estimate around its rollout-time value (0: no clipping).
+    #[schema(minimum = 0)]
     pub value_clip: f64,
     /// Weight of the value loss.
+    #[schema(minimum = 0)]
     pub value_coef: f64,
     /// Adam's learning rate.
+    #[schema(exclusive_minimum = 0)]
     pub learning_rate: f64,
     /// Adam's epsilon.
+    #[schema(exclusive_minimum = 0)]
     pub adam_epsilon: f64,
     /// Largest global gradient norm; larger gradients are scaled down to it (0: no clipping).
+    #[schema(minimum = 0)]
     pub max_grad_norm: f64,
     /// Discount factor of the returns.
+    #[schema(minimum = 0, maximum = 1)]
     pub gamma: f64,
     /// Entropy bonus weight up to RL epoch `entropy_drop_epoch`.
+    #[schema(minimum = 0)]
     pub entropy_coef: f64,
     /// Entropy bonus weight from RL epoch `entropy_drop_epoch` on.
+    #[schema(minimum = 0)]
     pub entropy_coef_late: f64,
     /// RL epoch at which the entropy weight drops.
     pub entropy_drop_epoch: u64,

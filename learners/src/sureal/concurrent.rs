@@ -42,17 +42,23 @@ pub struct SurealConfig {
     /// The RL learner.
     pub rl: RlLearnerConfig,
     /// PPO iterations the RL learner runs; the run ends when they are done.
+    #[schema(minimum = 1)]
     pub rl_iterations: usize,
     /// The supervised learner's Adam learning rate.
+    #[schema(exclusive_minimum = 0)]
     pub supervised_learning_rate: f64,
     /// Supervised steps between publications of Stage 1 (drif caps a supervised epoch inside
     /// SuReAL at 300 batches).
+    #[schema(minimum = 1)]
     pub supervised_steps_per_epoch: usize,
     /// Threads of the RL learner's pool (rollouts and PPO); 0: share the process's pool.
+    #[schema(maximum = 256)]
     pub rl_threads: usize,
     /// Threads of the supervised learner's pool; 0: share the process's pool.
+    #[schema(maximum = 256)]
     pub supervised_threads: usize,
     /// Visited-state batches queued before the RL learner waits for the supervised one.
+    #[schema(minimum = 1)]
     pub queue: usize,
     /// Seed of the supervised learner's sampling and of PPO.
     pub seed: u64,

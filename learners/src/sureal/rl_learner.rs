@@ -27,11 +27,13 @@ use super::rollout::{RlEpisode, RlRolloutPolicy, RlStep, evaluate_steps};
 #[schema(default)]
 pub struct RlLearnerConfig {
     /// Rollouts (episodes) per PPO iteration (drif: 20).
+    #[schema(minimum = 1)]
     pub rollouts: usize,
     /// PPO iterations per RL epoch (drif: 50); the entropy weight follows the epoch.
+    #[schema(minimum = 1)]
     pub iterations_per_epoch: usize,
     /// The arena family the rollouts fly in.
-    #[schema(value_type = String)]
+    #[schema(schema_with = crate::pvn::config::arena_world_schema)]
     pub world: WorldKind,
     /// First episode seed of the rollouts (iteration `i` flies seeds `first_seed + i *
     /// rollouts ..`); keep it clear of the evaluation's seeds.

@@ -309,8 +309,9 @@ pub async fn logs(
 }
 
 /// The checkpoints of a job's run directory, named for their stage: a stage directory that
-/// is a checkpoint (`segmenter`, `stage2`) by its name, one with step checkpoints
-/// (`student`, `stage1`) as `<stage>-step-N`.
+/// is a checkpoint (`segmenter`, `stage2`) by its name, the checkpoints inside one (step
+/// checkpoints of `student` and `stage1`, SuReAL's `stage1` and `control`) as
+/// `<stage>-<dir>` (`stage1-step-N`, `sureal-control`).
 fn checkpoint_dirs(app: &AppState, id: &str) -> Vec<(String, PathBuf)> {
     let run = app.hub.job_dir(id).join("run");
     let mut stages: Vec<_> = std::fs::read_dir(&run)
@@ -321,7 +322,7 @@ fn checkpoint_dirs(app: &AppState, id: &str) -> Vec<(String, PathBuf)> {
     for stage in stages {
         let name = stage.file_name().to_string_lossy().into_owned();
         let dir = stage.path();
-        if dir.join("config.json").exists() {
+        if is_checkpoint(&dir) {
             out.push((name, dir));
             continue;
         }
@@ -330,10 +331,7 @@ fn checkpoint_dirs(app: &AppState, id: &str) -> Vec<(String, PathBuf)> {
         };
         let mut v: Vec<_> = rd
             .flatten()
-            .filter(|e| {
-                e.file_name().to_string_lossy().starts_with("step-")
-                    && e.path().join("config.json").exists()
-            })
+            .filter(|e| is_checkpoint(&e.path()))
             .map(|e| {
                 (
                     format!("{name}-{}", e.file_name().to_string_lossy()),
@@ -345,6 +343,17 @@ fn checkpoint_dirs(app: &AppState, id: &str) -> Vec<(String, PathBuf)> {
         out.extend(v);
     }
     out
+}
+
+/// Whether `dir` holds a checkpoint (its `config.json` is a checkpoint's, not, say, a
+/// stage's marker).
+fn is_checkpoint(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("config.json"))
+        .ok()
+        .and_then(|t| {
+            serde_json::from_str::<aviary_learners::checkpoint::CheckpointConfig>(&t).ok()
+        })
+        .is_some()
 }
 
 fn info(name: &str, dir: &Path) -> Option<CheckpointInfo> {

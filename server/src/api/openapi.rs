@@ -39,6 +39,13 @@ fn config_schema(kind: JobKind) -> Value {
             "$ref": format!("{SCHEMAS}/{}", <Pvn2TrainConfig as utoipa::ToSchema>::name()),
             "description": "An `aviary train pvn2` config (examples/jobs/pvn2-supervised.json); every field is optional and defaults as shown. The job's `seed` replaces the config's; `data.instructions` is refused (jobs fly generated instructions). Sizes must agree across fields: `stage1.lingunet.input_channels` = `stage1.feature_channels` + 3, `stage1.lingunet.size` = `stage1.ego_cells` (a multiple of 2^levels), `stage1.lingunet.text` = `stage1.embedding`; frame width and height (`vision.intrinsics`) multiples of 4 (422 naming the field otherwise)."
         }),
+        JobKind::Pvn2Sureal => json!({
+            "allOf": [
+                {"$ref": format!("{SCHEMAS}/{}", <Pvn2TrainConfig as utoipa::ToSchema>::name())},
+                {"type": "object", "properties": {"method": {"type": "string", "enum": ["sureal"]}}}
+            ],
+            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-sureal.json) whose `method` is SuReAL (leave it out or say \"sureal\"; anything else is 422); `sureal` holds its settings. Otherwise as for `pvn2-supervised`: every field optional, the job's `seed` replaces the config's, `data.instructions` is refused, and sizes must agree across fields."
+        }),
         JobKind::Rollout => json!({
             "type": "object",
             "additionalProperties": false,
@@ -76,6 +83,7 @@ fn split_job_spec(doc: &mut Value) {
         JobKind::OrchardImitation,
         JobKind::OrchardDagger,
         JobKind::Pvn2Supervised,
+        JobKind::Pvn2Sureal,
     ];
     let mut one_of = Vec::new();
     let mut mapping = serde_json::Map::new();
@@ -123,6 +131,9 @@ fn kind_description(kind: JobKind) -> &'static str {
         JobKind::OrchardDagger => "the orchard learner with asynchronous DAgger after imitation.",
         JobKind::Pvn2Supervised => {
             "PVN2 instruction following trained by supervision (oracle flights, Stage 1 visitation prediction, Stage 2 by behaviour cloning, closed-loop evaluation against the oracle and the instruction-blind baseline)."
+        }
+        JobKind::Pvn2Sureal => {
+            "PVN2 trained by SuReAL: the supervised stages, then Stage 1 by supervision on the oracle data plus the states the RL side visits and Stage 2 by PPO on intrinsic rewards, concurrently; closed-loop evaluation as for pvn2-supervised. Streams RL metrics (`rl/mean_return`, `rl/success`, `rl/policy_loss`, `rl/value_loss`, `rl/entropy`, `rl/approx_kl`, `rl/reward/<component>`)."
         }
     }
 }

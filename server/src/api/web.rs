@@ -62,6 +62,14 @@ const PRESETS: &[Preset] = &[
         spec: include_str!("../../../examples/jobs/pvn2-toy.json"),
     },
     Preset {
+        name: "pvn2-sureal-toy",
+        runs: "The pvn2-toy run followed by SuReAL at toy size: 6 PPO iterations of 4 rollouts \
+               on Stage 2 while Stage 1 keeps training on the oracle flights plus the visited \
+               states; streams the RL metrics. For trying SuReAL, not for results.",
+        duration: "about two minutes on 2 cores",
+        spec: include_str!("../../../examples/jobs/pvn2-sureal-toy.json"),
+    },
+    Preset {
         name: "rollout",
         runs: "The expert flies 16 orchard episodes with the fruit hidden; every episode is \
                logged (MCAP) to open in the episode viewer.",
@@ -90,6 +98,16 @@ const PRESETS: &[Preset] = &[
                instruction-blind baseline (BENCHMARKS.md has its numbers).",
         duration: "about an hour on 2 cores",
         spec: include_str!("../../../examples/jobs/pvn2-supervised.json"),
+    },
+    Preset {
+        name: "pvn2-sureal",
+        runs: "PVN2 at drif's sizes trained by SuReAL: the pvn2-supervised stages, then 150 PPO \
+               iterations of 20 rollouts on Stage 2 (intrinsic rewards) while Stage 1 keeps \
+               training on the oracle flights plus every visited state, then the same \
+               evaluation.",
+        duration: "not measured yet: the supervised stages take about an hour on 2 cores, \
+                   SuReAL's iterations come on top",
+        spec: include_str!("../../../examples/jobs/pvn2-sureal.json"),
     },
 ];
 

@@ -64,6 +64,16 @@ pub fn pvn2_config(spec: &JobSpec) -> Result<Pvn2TrainConfig, FieldError> {
     let mut cfg: Pvn2TrainConfig =
         serde_path_to_error::deserialize(&value).map_err(|e| field_error("config", e))?;
     cfg.seed = spec.seed;
+    if spec.kind == JobKind::Pvn2Sureal {
+        // The kind says the method; a config that says otherwise is a contradiction.
+        if spec.config.get("method").is_some_and(|m| m != "sureal") {
+            return Err(FieldError::new(
+                "config.method",
+                "a pvn2-sureal job trains by SuReAL: leave method out or say \"sureal\"",
+            ));
+        }
+        cfg.method = aviary_learners::pvn::config::Pvn2Method::Sureal;
+    }
     if cfg.data.instructions.is_some() {
         return Err(FieldError::new(
             "config.data.instructions",
@@ -124,7 +134,7 @@ pub fn parse_spec(value: &serde_json::Value) -> Result<JobSpec, FieldError> {
         JobKind::OrchardImitation | JobKind::OrchardDagger => {
             orchard_config(&spec)?;
         }
-        JobKind::Pvn2Supervised => {
+        JobKind::Pvn2Supervised | JobKind::Pvn2Sureal => {
             pvn2_config(&spec)?;
         }
         JobKind::Rollout => {
@@ -152,7 +162,7 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     match ctx.job.kind {
         JobKind::OrchardImitation | JobKind::OrchardDagger => run_orchard(ctx),
         JobKind::Rollout => run_rollout(ctx),
-        JobKind::Pvn2Supervised => super::pvn2_job::run(ctx),
+        JobKind::Pvn2Supervised | JobKind::Pvn2Sureal => super::pvn2_job::run(ctx),
     }
 }
 
