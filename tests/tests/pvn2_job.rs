@@ -216,6 +216,22 @@ fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
         .iter()
         .filter_map(|c| c["name"].as_str())
         .collect();
+    // After the four evaluation episodes come two rollouts with their rewards and values.
+    let ep = server.request("GET", "/v1/jobs/sureal-toy/episodes/4", None);
+    assert_eq!(ep.status, 200);
+    let file = dir.join("rollout-4.mcap");
+    std::fs::write(&file, &ep.body).unwrap();
+    let log = aviary_server::episode_log::read_mcap(&file).unwrap();
+    aviary_tests::episode_log::check_episode_log(&log, "arena-cage");
+    let actions = log.channels["/actions"].messages;
+    for topic in ["/rl/reward", "/rl/value"] {
+        let c = &log.channels[topic];
+        assert!(
+            c.messages >= 1 && c.messages <= actions,
+            "{topic}: {} messages for {actions} actions",
+            c.messages
+        );
+    }
     let device = burn::tensor::Device::flex();
     for name in ["sureal-stage1", "sureal-control"] {
         assert!(names.contains(&name), "{names:?}");

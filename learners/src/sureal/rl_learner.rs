@@ -318,6 +318,7 @@ mod tests {
     fn probe() -> crate::pvn::control::ControlInput {
         let device = Device::flex();
         let step = RlStep {
+            t: 0.0,
             visitation: (0..512).map(|i| (i % 7) as f32 / 7.0).collect(),
             structure: vec![0.5; 512],
             outside: [0.1, 0.2],

@@ -34,6 +34,8 @@ use super::rewards::{RewardBreakdown, RewardConfig, RewardTracker, StepInput};
 /// One decision of a rollout.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RlStep {
+    /// Sim time of the decision, seconds.
+    pub t: f64,
     /// Stage 2's visitation crop, `[2, 16, 16]` row-major.
     pub visitation: Vec<f32>,
     /// Stage 2's structure map, `[2, 16, 16]`.
@@ -337,6 +339,7 @@ impl RlRolloutPolicy {
             }
             let [v, w, s] = [actions[3 * k], actions[3 * k + 1], actions[3 * k + 2]];
             self.tracks[id].episode.steps.push(RlStep {
+                t: ep.time(),
                 visitation: vis[k * plane..(k + 1) * plane].to_vec(),
                 structure: st[k * plane..(k + 1) * plane].to_vec(),
                 outside: [out[2 * k], out[2 * k + 1]],
@@ -404,6 +407,32 @@ impl BatchImagePolicy for RlRolloutPolicy {
             }
         }
     }
+}
+
+/// Flies the first `n` episodes of `cfg`'s evaluation set with `nets`, Stage 2 sampling its
+/// actions as in training: each episode's record (what jobs log) with its rollout (the
+/// per-step rewards and value estimates).
+pub fn record_rl_episodes(
+    cfg: &crate::pvn::config::Pvn2TrainConfig,
+    nets: &Pvn2Networks,
+    n: usize,
+    device: &Device,
+) -> Result<Vec<(aviary_proto::EpisodeRecord, RlEpisode)>, LearnError> {
+    let mut renderer =
+        aviary_sim::render::Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+    let cases = crate::pvn::pipeline::eval_set(cfg, n).cases(0..n)?;
+    let episodes: Vec<Episode> = cases.into_iter().map(|c| c.episode).collect();
+    let mut policy = RlRolloutPolicy::new(
+        nets.clone(),
+        cfg.vision.clone(),
+        cfg.sureal.rl.rewards.clone(),
+        aviary_sim::rng::stream(cfg.seed, 0x10c),
+        device.clone(),
+        episodes.len(),
+    );
+    let flown = crate::pvn::eval::fly(&mut renderer, episodes, &cfg.vision, &mut policy)?;
+    let rollouts = policy.finish(&flown)?;
+    Ok(flown.iter().map(Episode::record).zip(rollouts).collect())
 }
 
 #[cfg(test)]

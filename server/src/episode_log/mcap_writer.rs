@@ -253,6 +253,21 @@ pub fn write_mcap_with_layers(
     layers: &[MapLayer],
     path: &Path,
 ) -> Result<TopicCounts, EpisodeLogError> {
+    let extras = super::LogExtras {
+        layers: layers.to_vec(),
+        series: Vec::new(),
+    };
+    write_mcap_with_extras(record, frames, vision, &extras, path)
+}
+
+/// [`write_mcap`] with map layers and JSON series (SuReAL's `/rl/reward`), one channel each.
+pub fn write_mcap_with_extras(
+    record: &EpisodeRecord,
+    frames: &[LoggedFrame],
+    vision: &VisionConfig,
+    extras: &super::LogExtras,
+    path: &Path,
+) -> Result<TopicCounts, EpisodeLogError> {
     let io = |p: &Path| {
         let p = p.display().to_string();
         move |source| EpisodeLogError::Io { path: p, source }
@@ -263,7 +278,7 @@ pub fn write_mcap_with_layers(
     );
     let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     let file = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-    let result = write_to(record, frames, vision, layers, BufWriter::new(file));
+    let result = write_to(record, frames, vision, extras, BufWriter::new(file));
     match result {
         Ok((counts, file)) => {
             file.sync_all().map_err(io(&tmp))?;
@@ -281,9 +296,10 @@ fn write_to(
     record: &EpisodeRecord,
     frames: &[LoggedFrame],
     vision: &VisionConfig,
-    layers: &[MapLayer],
+    extras: &super::LogExtras,
     out: BufWriter<std::fs::File>,
 ) -> Result<(TopicCounts, std::fs::File), EpisodeLogError> {
+    let layers = &extras.layers;
     let opts = mcap::WriteOptions::new()
         .compression(None)
         .profile("")
@@ -306,6 +322,9 @@ fn write_to(
     }
     for l in layers {
         log.channel::<Grid>(l.topic)?;
+    }
+    for s in &extras.series {
+        log.json_channel(s.topic)?;
     }
 
     let mut entities: Vec<SceneEntity> = record.objects.iter().filter_map(entity).collect();
@@ -404,6 +423,11 @@ fn write_to(
     for l in layers {
         for (t, values) in &l.frames {
             log.write(l.topic, *t, &l.grid(values, stamp(*t)))?;
+        }
+    }
+    for s in &extras.series {
+        for (t, v) in &s.frames {
+            log.write_json(s.topic, *t, v)?;
         }
     }
     for a in &record.actions {

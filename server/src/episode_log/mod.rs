@@ -26,14 +26,16 @@
 //! `camera` is the optical frame Foxglove expects (x right, y down, z forward).
 
 pub mod frames;
+pub mod json_series;
 pub mod map_layers;
 pub mod mcap_reader;
 pub mod mcap_writer;
 
 pub use frames::{LoggedFrame, render_frames};
+pub use json_series::{JsonSeries, LogExtras};
 pub use map_layers::MapLayer;
 pub use mcap_reader::{McapContents, read_mcap};
-pub use mcap_writer::{write_mcap, write_mcap_with_layers};
+pub use mcap_writer::{write_mcap, write_mcap_with_extras, write_mcap_with_layers};
 
 /// Errors of episode logging.
 #[derive(Debug, thiserror::Error)]

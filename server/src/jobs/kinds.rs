@@ -17,7 +17,7 @@ use aviary_sim::render::Renderer;
 
 use super::progress::JobProgress;
 use super::scheduler::JobContext;
-use crate::episode_log::{MapLayer, render_frames, write_mcap_with_layers};
+use crate::episode_log::{LogExtras, render_frames, write_mcap_with_extras};
 use crate::storage::now;
 
 /// Why a job did not succeed.
@@ -200,15 +200,18 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
         aviary_learners::orchard::pipeline::load_networks(&ctx.dir.join("run"), &device)?;
     let records =
         aviary_learners::orchard::pipeline::record_student_episodes(&cfg, &nets, 1, &device)?;
-    let logged: Vec<_> = records.into_iter().map(|r| (r, Vec::new())).collect();
+    let logged: Vec<_> = records
+        .into_iter()
+        .map(|r| (r, LogExtras::default()))
+        .collect();
     finish_training_job(ctx, &logged, &cfg.vision, &report)
 }
 
-/// The end of a training job: logs its final episodes (`(record, map layers)`, numbered in
+/// The end of a training job: logs its final episodes (`(record, extra channels)`, numbered in
 /// order) as MCAP with an `episode` event each, then emits the report as the `result` event.
 pub(super) fn finish_training_job<R: serde::Serialize>(
     ctx: &JobContext,
-    episodes: &[(aviary_proto::EpisodeRecord, Vec<MapLayer>)],
+    episodes: &[(aviary_proto::EpisodeRecord, LogExtras)],
     vision: &VisionConfig,
     report: &R,
 ) -> Result<(), JobError> {
@@ -216,12 +219,12 @@ pub(super) fn finish_training_job<R: serde::Serialize>(
     std::fs::create_dir_all(&dir)
         .map_err(|e| JobError::Failed(format!("{}: {e}", dir.display())))?;
     let mut renderer = Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?;
-    for (i, (rec, layers)) in episodes.iter().enumerate() {
-        log_episode_with_layers(
+    for (i, (rec, extras)) in episodes.iter().enumerate() {
+        log_episode_with_extras(
             &mut renderer,
             rec,
             vision,
-            layers,
+            extras,
             &dir.join(format!("{i:06}.mcap")),
         )?;
         ctx.emit(&JobEvent::Episode {
@@ -248,20 +251,20 @@ fn log_episode(
     vision: &VisionConfig,
     path: &std::path::Path,
 ) -> Result<(), JobError> {
-    log_episode_with_layers(renderer, rec, vision, &[], path)
+    log_episode_with_extras(renderer, rec, vision, &LogExtras::default(), path)
 }
 
-/// [`log_episode`] with map layers (PVN2's predicted distributions).
-fn log_episode_with_layers(
+/// [`log_episode`] with extra channels (PVN2's predicted distributions, SuReAL's rewards).
+fn log_episode_with_extras(
     renderer: &mut Renderer,
     rec: &aviary_proto::EpisodeRecord,
     vision: &VisionConfig,
-    layers: &[MapLayer],
+    extras: &LogExtras,
     path: &std::path::Path,
 ) -> Result<(), JobError> {
     let failed = |e: crate::episode_log::EpisodeLogError| JobError::Failed(e.to_string());
     let frames = render_frames(rec, vision, renderer, 1, MAX_LOGGED_FRAMES).map_err(failed)?;
-    write_mcap_with_layers(rec, &frames, vision, layers, path).map_err(failed)?;
+    write_mcap_with_extras(rec, &frames, vision, extras, path).map_err(failed)?;
     Ok(())
 }
 

@@ -1,22 +1,60 @@
 //! `pvn2-supervised` jobs: the PVN2 learner (`aviary train pvn2`) in the job's directory, so a
 //! restarted job resumes from its checkpoints. Streams its stages, Stage 1's losses and EMD,
 //! Stage 2's loss and the evaluation as metrics; logs a few evaluation episodes with the
-//! predicted visitation distributions as map layers (`/pvn/visitation`, `/pvn/goal`).
+//! predicted visitation distributions as map layers (`/pvn/visitation`, `/pvn/goal`). Jobs
+//! trained by SuReAL (`pvn2-sureal`) also log rollouts with Stage 2 sampling as in training,
+//! with each decision's reward by component (`/rl/reward`) and value estimate (`/rl/value`).
 
 use std::sync::atomic::Ordering;
 
 use aviary_learners::pipeline::Progress;
+use aviary_learners::pvn::config::Pvn2Method;
 use aviary_learners::pvn::eval::EvalReport;
 use aviary_learners::pvn::pipeline::{load_networks, record_student_episodes, train_pvn2};
 use aviary_learners::pvn::policy::VisitationTrace;
+use aviary_learners::sureal::rollout::{RlEpisode, record_rl_episodes};
 
 use super::kinds::{JobError, finish_training_job, pvn2_config};
 use super::progress::JobProgress;
 use super::scheduler::JobContext;
-use crate::episode_log::MapLayer;
+use crate::episode_log::{JsonSeries, LogExtras, MapLayer};
 
 /// Evaluation episodes logged with their maps at the end of a job.
 const LOGGED_EPISODES: usize = 4;
+
+/// SuReAL rollouts (sampled actions) logged with their rewards at the end of a SuReAL job.
+const LOGGED_ROLLOUTS: usize = 2;
+
+/// The reward and value channels of one rollout: a message per decision.
+fn rl_series(rollout: &RlEpisode) -> Vec<JsonSeries> {
+    let reward = rollout
+        .steps
+        .iter()
+        .map(|s| (s.t, serde_json::to_value(s.reward).unwrap_or_default()))
+        .collect();
+    let value = rollout
+        .steps
+        .iter()
+        .map(|s| {
+            let v = serde_json::json!({
+                "value": s.value,
+                "log_prob": s.log_prob,
+                "action": {"v": s.action[0], "w": s.action[1], "stop": s.action[2]},
+            });
+            (s.t, v)
+        })
+        .collect();
+    vec![
+        JsonSeries {
+            topic: "/rl/reward",
+            frames: reward,
+        },
+        JsonSeries {
+            topic: "/rl/value",
+            frames: value,
+        },
+    ]
+}
 
 /// The two layers of one flight's trace.
 fn layers(trace: &VisitationTrace) -> [MapLayer; 2] {
@@ -81,12 +119,24 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     let plain = aviary_learners::device::Device::flex();
     let (_, nets) = load_networks(&run_dir, &plain)?;
     let flown = record_student_episodes(&cfg, &nets, LOGGED_EPISODES, &plain)?;
-    let logged: Vec<_> = flown
+    let mut logged: Vec<_> = flown
         .into_iter()
         .map(|(rec, trace)| {
-            let layers = layers(&trace).to_vec();
-            (rec, layers)
+            let extras = LogExtras {
+                layers: layers(&trace).to_vec(),
+                series: Vec::new(),
+            };
+            (rec, extras)
         })
         .collect();
+    if cfg.method == Pvn2Method::Sureal {
+        for (rec, rollout) in record_rl_episodes(&cfg, &nets, LOGGED_ROLLOUTS, &plain)? {
+            let extras = LogExtras {
+                layers: Vec::new(),
+                series: rl_series(&rollout),
+            };
+            logged.push((rec, extras));
+        }
+    }
     finish_training_job(ctx, &logged, &cfg.vision, &report)
 }
