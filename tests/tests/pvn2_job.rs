@@ -196,6 +196,10 @@ fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
         assert_eq!(v.len(), 6, "{name}: one value per RL iteration, got {v:?}");
         assert!(v.iter().all(|x| x.is_finite()), "{name}: {v:?}");
     }
+    // The greedy policy's held-out success every third iteration: the learning curve.
+    let curve = series("rl/eval_success");
+    assert_eq!(curve.len(), 2, "{curve:?}");
+    assert!(curve.iter().all(|s| (0.0..=1.0).contains(s)), "{curve:?}");
     let result = events
         .iter()
         .find(|e| e.data["type"] == "result")

@@ -60,6 +60,12 @@ pub struct SurealConfig {
     /// Visited-state batches queued before the RL learner waits for the supervised one.
     #[schema(minimum = 1)]
     pub queue: usize,
+    /// Every this many RL iterations the greedy policy flies `eval_episodes` held-out
+    /// instructions (the learning curve's success); 0: never.
+    pub eval_every: usize,
+    /// Held-out instructions of each periodic evaluation (the first of the run's evaluation
+    /// set).
+    pub eval_episodes: usize,
     /// Seed of the supervised learner's sampling and of PPO.
     pub seed: u64,
 }
@@ -74,6 +80,8 @@ impl Default for SurealConfig {
             rl_threads: 1,
             supervised_threads: 1,
             queue: 4,
+            eval_every: 25,
+            eval_episodes: 20,
             seed: 1,
         }
     }
@@ -193,6 +201,51 @@ fn header(r: &RlIterationReport) -> Result<Vec<u8>, LearnError> {
     })
 }
 
+/// When and on what the RL side evaluates its greedy policy.
+#[derive(Debug, Clone, Copy)]
+struct PeriodicEval {
+    every: usize,
+    episodes: usize,
+}
+
+/// The greedy policy's success rate and mean EMD on the first `episodes` held-out
+/// instructions of `world`.
+fn greedy_eval(
+    renderer: &mut Renderer,
+    nets: &Pvn2Networks,
+    world: aviary_proto::WorldKind,
+    episodes: usize,
+    vision: &VisionConfig,
+    device: &Device,
+) -> Result<(f64, f64), LearnError> {
+    let set = crate::pvn::eval::EvalSet::Generated {
+        world,
+        first_seed: crate::pvn::pipeline::EVAL_SEED_BASE,
+        episodes,
+    };
+    let mut make =
+        |n: usize| -> Result<Box<dyn aviary_sim::episode::vision::BatchImagePolicy>, LearnError> {
+            Ok(Box::new(crate::pvn::policy::Pvn2Policy::new(
+                nets.clone(),
+                vision.clone(),
+                0.5,
+                device.clone(),
+                n,
+                false,
+            )))
+        };
+    let r = crate::pvn::eval::evaluate(
+        renderer,
+        &set,
+        vision,
+        episodes,
+        "sureal",
+        &mut make,
+        &mut |_| {},
+    )?;
+    Ok((r.all.success_rate, r.all.emd_m))
+}
+
 /// The RL side: from the newest Stage 1 publication, `iterations` PPO iterations, each
 /// sending its visited states.
 #[allow(clippy::too_many_arguments)]
@@ -200,6 +253,7 @@ fn rl_side(
     mut learner: RlLearner,
     mut nets: Pvn2Networks,
     iterations: usize,
+    eval: PeriodicEval,
     vision: &VisionConfig,
     weights: &dyn WeightChannel,
     samples: &dyn SampleChannel,
@@ -236,7 +290,21 @@ fn rl_side(
         let Some(v) = version else {
             return Err(LearnError::Sim("no Stage 1 weights were published".into()));
         };
-        let (report, rollouts) = learner.iteration(&mut renderer, &nets, vision, true)?;
+        let (mut report, rollouts) = learner.iteration(&mut renderer, &nets, vision, true)?;
+        if eval.every > 0
+            && eval.episodes > 0
+            && (report.iteration + 1).is_multiple_of(eval.every as u64)
+        {
+            let greedy = Pvn2Networks {
+                control: learner.control(),
+                ..nets.clone()
+            };
+            let world = learner.world();
+            let (success, emd) =
+                greedy_eval(&mut renderer, &greedy, world, eval.episodes, vision, device)?;
+            report.eval_success = Some(success);
+            report.eval_emd_m = Some(emd);
+        }
         let visited: Vec<OracleEpisode> = rollouts.into_iter().filter_map(|e| e.visited).collect();
         let batch = SampleBatch {
             worker: "sureal-rl".into(),
@@ -320,12 +388,17 @@ pub fn run_sureal(
         let (w, s, c) = (weights.clone(), samples.clone(), cancel.clone());
         let rl_pool = &rl_pool;
         let iterations = cfg.rl_iterations;
+        let eval = PeriodicEval {
+            every: cfg.eval_every,
+            episodes: cfg.eval_episodes,
+        };
         let rl = scope.spawn(move || {
             let r = in_pool(rl_pool, || {
                 rl_side(
                     learner,
                     nets,
                     iterations,
+                    eval,
                     vision,
                     w.as_ref(),
                     s.as_ref(),
@@ -368,6 +441,10 @@ pub fn run_sureal(
             progress.metric("rl/value_loss", i, r.ppo.value_loss);
             progress.metric("rl/entropy", i, r.ppo.entropy);
             progress.metric("rl/approx_kl", i, r.ppo.approx_kl);
+            if let (Some(s), Some(e)) = (r.eval_success, r.eval_emd_m) {
+                progress.metric("rl/eval_success", i, s);
+                progress.metric("rl/eval_emd_m", i, e);
+            }
             for (name, v) in [
                 "visitation",
                 "exploration",
@@ -556,6 +633,10 @@ mod tests {
             learner,
             nets,
             2,
+            PeriodicEval {
+                every: 2,
+                episodes: 2,
+            },
             &vision,
             &weights,
             &samples,
@@ -569,6 +650,11 @@ mod tests {
         for (i, b) in batches.iter().enumerate() {
             assert_eq!((b.round, b.weights_version), (i as u64, 1));
             assert_eq!(decode_shard(&b.payload).map_err(LearnError::Sim)?.len(), 2);
+            let r: RlIterationReport =
+                serde_json::from_slice(&b.header).map_err(|e| LearnError::Sim(e.to_string()))?;
+            // Evaluated every second iteration only.
+            assert_eq!(r.eval_success.is_some(), i == 1, "{r:?}");
+            assert!(r.eval_success.is_none_or(|s| (0.0..=1.0).contains(&s)));
         }
         Ok(())
     }

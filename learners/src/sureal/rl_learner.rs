@@ -79,6 +79,13 @@ pub struct RlIterationReport {
     pub components: [f64; 6],
     /// The PPO update's statistics.
     pub ppo: PpoStats,
+    /// Success rate of the greedy policy (Normal means, stop at P > 0.5) on held-out
+    /// instructions, on the iterations SuReAL evaluates (`eval_every`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_success: Option<f64>,
+    /// Its mean EMD to the ground-truth path, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_emd_m: Option<f64>,
 }
 
 /// The RL learner's state: Stage 2 under training, PPO's optimiser, the counters.
@@ -133,6 +140,11 @@ impl RlLearner {
     /// PPO's resumable state.
     pub fn ppo_state(&self) -> Result<PpoState, LearnError> {
         self.ppo.state()
+    }
+
+    /// The arena family its rollouts fly in.
+    pub fn world(&self) -> WorldKind {
+        self.cfg.world
     }
 
     /// Iterations done.
