@@ -200,6 +200,25 @@ impl ControlNet {
         }
     }
 
+    /// The same network with both action standard deviations set to `std` (normalised units)
+    /// for every input: the heads' speed and yaw-rate std columns get zero weights and the
+    /// bias whose softplus (plus the 1e-3 floor) is `std`. Behaviour cloning fits only the
+    /// means, so a cloned network's stds are whatever its trained features make of random
+    /// weights (several units: most samples then fall outside the action range); PPO should
+    /// start from a known exploration noise instead.
+    pub fn with_action_std(mut self, std: f64) -> Self {
+        let device = self.heads.weight.val().device();
+        // softplus^-1(y) = ln(e^y - 1), exact enough in f64 for y in (0, ~30].
+        let raw = ((std - 1e-3).max(1e-6).exp_m1()).ln() as f32;
+        let keep =
+            Tensor::<1>::from_data(TensorData::new(vec![1f32, 0., 1., 0., 1.], [5]), &device);
+        let set = keep.clone().neg().add_scalar(1.0).mul_scalar(raw);
+        let keep_rows = keep.clone().reshape([1, 5]);
+        self.heads.weight = self.heads.weight.map(|w| w * keep_rows);
+        self.heads.bias = self.heads.bias.map(|b| b.map(|b| b * keep + set));
+        self
+    }
+
     /// The value estimate of each input, `[b]`.
     pub fn value(&self, x: &ControlInput) -> Tensor<1> {
         let b = x.visitation.dims()[0];
@@ -307,6 +326,33 @@ mod tests {
             }
         }
         assert_eq!(net.value(&x).dims(), [6]);
+    }
+
+    /// After behaviour cloning the stds are arbitrary; the reset makes both exactly the asked
+    /// value for every input and leaves the means, the stop logit and the value alone.
+    #[test]
+    fn the_action_std_reset_sets_both_stds_and_keeps_the_rest() -> Result<(), crate::LearnError> {
+        let device = Device::flex();
+        let net = crate::seeded_init::seeded(&device, 12, ControlNet::new);
+        let (x, _) = batch(6, 1, &device);
+        let before = net.forward(&x);
+        let value = to_vec(net.value(&x))?;
+        let net = net.with_action_std(0.2);
+        let after = net.forward(&x);
+        for std in [after.v_std.clone(), after.w_std.clone()] {
+            for s in to_vec(std)? {
+                assert!((s - 0.2).abs() < 1e-5, "std {s}");
+            }
+        }
+        for (a, b) in [
+            (before.v_mean, after.v_mean),
+            (before.w_mean, after.w_mean),
+            (before.stop_logit, after.stop_logit),
+        ] {
+            assert_eq!(to_vec(a)?, to_vec(b)?);
+        }
+        assert_eq!(to_vec(net.value(&x))?, value);
+        Ok(())
     }
 
     #[test]

@@ -25,7 +25,8 @@ const DIGEST: usize = 32;
 pub struct SampleJournal {
     path: PathBuf,
     file: File,
-    records: usize,
+    /// File offset just past each record.
+    ends: Vec<u64>,
 }
 
 fn err(path: &Path, problem: impl std::fmt::Display) -> RuntimeError {
@@ -95,7 +96,7 @@ impl SampleJournal {
             let j = Self {
                 path: path.to_path_buf(),
                 file,
-                records: 0,
+                ends: Vec::new(),
             };
             return Ok((j, Vec::new()));
         }
@@ -103,6 +104,7 @@ impl SampleJournal {
             return Err(err(path, "not a sample journal (bad magic)"));
         }
         let mut batches = Vec::new();
+        let mut ends = Vec::new();
         let mut at = MAGIC.len();
         let mut good_end = at;
         while at < bytes.len() {
@@ -132,6 +134,7 @@ impl SampleJournal {
                 return Err(corrupt("malformed body", batches.len()));
             };
             batches.push(batch);
+            ends.push(end as u64);
             at = end;
             good_end = end;
         }
@@ -144,7 +147,7 @@ impl SampleJournal {
         let j = Self {
             path: path.to_path_buf(),
             file,
-            records: batches.len(),
+            ends,
         };
         Ok((j, batches))
     }
@@ -160,18 +163,38 @@ impl SampleJournal {
             .write_all(&record)
             .map_err(|e| err(&self.path, e))?;
         self.file.sync_data().map_err(|e| err(&self.path, e))?;
-        self.records += 1;
+        let end = self.ends.last().copied().unwrap_or(MAGIC.len() as u64) + record.len() as u64;
+        self.ends.push(end);
+        Ok(())
+    }
+
+    /// Keeps only the first `n` batches (a learner resuming from a state older than the
+    /// journal's end drops what it will produce again); durable when it returns.
+    pub fn truncate(&mut self, n: usize) -> Result<(), RuntimeError> {
+        if n >= self.ends.len() {
+            return Ok(());
+        }
+        let end = match n {
+            0 => MAGIC.len() as u64,
+            n => self.ends[n - 1],
+        };
+        self.file.set_len(end).map_err(|e| err(&self.path, e))?;
+        self.file.sync_data().map_err(|e| err(&self.path, e))?;
+        self.file
+            .seek(SeekFrom::Start(end))
+            .map_err(|e| err(&self.path, e))?;
+        self.ends.truncate(n);
         Ok(())
     }
 
     /// Batches in the journal.
     pub fn len(&self) -> usize {
-        self.records
+        self.ends.len()
     }
 
     /// Whether the journal holds no batch.
     pub fn is_empty(&self) -> bool {
-        self.records == 0
+        self.ends.is_empty()
     }
 
     /// The journal's file.
@@ -196,6 +219,30 @@ mod tests {
 
     fn temp(name: &str) -> PathBuf {
         std::env::temp_dir().join(format!("aviary-journal-{name}-{}", std::process::id()))
+    }
+
+    /// Truncating keeps the first batches, and appending after it continues from there; the
+    /// file reopens with exactly what was kept plus what was appended.
+    #[test]
+    fn truncation_keeps_the_first_batches() -> Result<(), RuntimeError> {
+        let path = temp("truncate");
+        let _ = std::fs::remove_file(&path);
+        let (mut j, _) = SampleJournal::open(&path)?;
+        for r in 0..4 {
+            j.append(&batch(r, 300 + r as usize))?;
+        }
+        j.truncate(2)?;
+        assert_eq!(j.len(), 2);
+        j.append(&batch(9, 10))?;
+        drop(j);
+        let (mut j, got) = SampleJournal::open(&path)?;
+        assert_eq!(got, vec![batch(0, 300), batch(1, 301), batch(9, 10)]);
+        j.truncate(0)?;
+        drop(j);
+        let (_, got) = SampleJournal::open(&path)?;
+        assert!(got.is_empty());
+        let _ = std::fs::remove_file(&path);
+        Ok(())
     }
 
     /// After a kill in the middle of an append (the file ends in part of a record), the

@@ -21,7 +21,7 @@ use crate::LearnError;
 use crate::orchard::tensors::{weights_from_bytes, weights_to_bytes};
 use crate::pipeline::Progress;
 use crate::pvn::control::ControlNet;
-use crate::pvn::oracle_data::{OracleEpisode, decode_shard, encode_shard};
+use crate::pvn::oracle_data::{OracleEpisode, encode_shard};
 use crate::pvn::policy::Pvn2Networks;
 use crate::pvn::stage1::{Stage1Example, Stage1Trainer};
 use crate::pvn::text::Vocabulary;
@@ -30,6 +30,7 @@ use crate::runtime::samples::{LocalSamples, SampleBatch, SampleChannel};
 use crate::runtime::weights::{LocalWeights, WeightChannel, Weights};
 
 use super::rl_learner::{RlIterationReport, RlLearner, RlLearnerConfig};
+use super::state::{RlCheckpoints, SupervisedProgress, SurealState, unpack};
 
 /// Name of Stage 1's part in a publication.
 pub const STAGE1: &str = "stage1";
@@ -68,6 +69,10 @@ pub struct SurealConfig {
     pub eval_episodes: usize,
     /// Seed of the supervised learner's sampling and of PPO.
     pub seed: u64,
+    /// RL iterations between checkpoints of the RL learner (with a state directory; the
+    /// supervised learner checkpoints at every publication).
+    #[schema(minimum = 1)]
+    pub checkpoint_every: usize,
 }
 
 impl Default for SurealConfig {
@@ -83,6 +88,7 @@ impl Default for SurealConfig {
             eval_every: 25,
             eval_episodes: 20,
             seed: 1,
+            checkpoint_every: 10,
         }
     }
 }
@@ -104,6 +110,7 @@ impl SurealConfig {
                 self.supervised_steps_per_epoch,
             ),
             ("queue", self.queue),
+            ("checkpoint_every", self.checkpoint_every),
         ];
         for (field, v) in at_least_one {
             if v == 0 {
@@ -120,6 +127,12 @@ impl SurealConfig {
             return Err(FieldError::new(
                 "rl.world",
                 "SuReAL flies instructions: an arena",
+            ));
+        }
+        if !(0.0..=5.0).contains(&self.rl.initial_action_std) {
+            return Err(FieldError::new(
+                "rl.initial_action_std",
+                "must be between 0 and 5 (normalised action units)",
             ));
         }
         if self.rl_threads > 256 || self.supervised_threads > 256 {
@@ -193,6 +206,16 @@ fn describe(threads: usize) -> String {
     }
 }
 
+/// The supervised learner's progress as its checkpoint records it.
+fn supervised_progress(report: &SurealReport, version: u64) -> SupervisedProgress {
+    SupervisedProgress {
+        version,
+        published: report.published,
+        steps: report.supervised_steps,
+        losses: report.supervised_loss.clone(),
+    }
+}
+
 /// Header of a visited-state batch: the RL iteration's report.
 fn header(r: &RlIterationReport) -> Result<Vec<u8>, LearnError> {
     serde_json::to_vec(r).map_err(|e| LearnError::Data {
@@ -201,11 +224,17 @@ fn header(r: &RlIterationReport) -> Result<Vec<u8>, LearnError> {
     })
 }
 
-/// When and on what the RL side evaluates its greedy policy.
+/// How long the RL side runs, when it evaluates its greedy policy and when it checkpoints.
 #[derive(Debug, Clone, Copy)]
-struct PeriodicEval {
-    every: usize,
-    episodes: usize,
+struct RlSchedule {
+    /// Iterations of the whole run (a resumed learner has done some already).
+    iterations: usize,
+    /// Evaluate every this many iterations (0: never)...
+    eval_every: usize,
+    /// ...on this many held-out instructions.
+    eval_episodes: usize,
+    /// Checkpoint every this many iterations (with a state directory).
+    checkpoint_every: usize,
 }
 
 /// The greedy policy's success rate and mean EMD on the first `episodes` held-out
@@ -246,14 +275,15 @@ fn greedy_eval(
     Ok((r.all.success_rate, r.all.emd_m))
 }
 
-/// The RL side: from the newest Stage 1 publication, `iterations` PPO iterations, each
-/// sending its visited states.
+/// The RL side: from the newest Stage 1 publication, PPO iterations until the learner has
+/// done `schedule.iterations`, each sending its visited states; checkpointed into
+/// `checkpoints` on schedule and when it stops.
 #[allow(clippy::too_many_arguments)]
 fn rl_side(
     mut learner: RlLearner,
     mut nets: Pvn2Networks,
-    iterations: usize,
-    eval: PeriodicEval,
+    schedule: RlSchedule,
+    checkpoints: Option<&RlCheckpoints>,
     vision: &VisionConfig,
     weights: &dyn WeightChannel,
     samples: &dyn SampleChannel,
@@ -263,7 +293,7 @@ fn rl_side(
     let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
     let mut version: Option<u64> = None;
     let mut used = Vec::new();
-    for _ in 0..iterations {
+    while learner.iterations() < schedule.iterations as u64 {
         if cancel.is_cancelled() {
             break;
         }
@@ -291,17 +321,23 @@ fn rl_side(
             return Err(LearnError::Sim("no Stage 1 weights were published".into()));
         };
         let (mut report, rollouts) = learner.iteration(&mut renderer, &nets, vision, true)?;
-        if eval.every > 0
-            && eval.episodes > 0
-            && (report.iteration + 1).is_multiple_of(eval.every as u64)
+        if schedule.eval_every > 0
+            && schedule.eval_episodes > 0
+            && (report.iteration + 1).is_multiple_of(schedule.eval_every as u64)
         {
             let greedy = Pvn2Networks {
                 control: learner.control(),
                 ..nets.clone()
             };
             let world = learner.world();
-            let (success, emd) =
-                greedy_eval(&mut renderer, &greedy, world, eval.episodes, vision, device)?;
+            let (success, emd) = greedy_eval(
+                &mut renderer,
+                &greedy,
+                world,
+                schedule.eval_episodes,
+                vision,
+                device,
+            )?;
             report.eval_success = Some(success);
             report.eval_emd_m = Some(emd);
         }
@@ -324,20 +360,166 @@ fn rl_side(
             Err(crate::runtime::RuntimeError::Cancelled) => break,
             Err(e) => return Err(e.into()),
         }
+        if let Some(c) = checkpoints
+            && learner
+                .iterations()
+                .is_multiple_of(schedule.checkpoint_every.max(1) as u64)
+        {
+            c.save(&learner)?;
+        }
+    }
+    if let Some(c) = checkpoints {
+        c.save(&learner)?;
     }
     Ok((learner, used))
 }
 
+/// Takes one visited-state batch in: journalled first (with a state directory, so a resumed
+/// run has exactly the data this one had), then added to the dataset and the report, its
+/// metrics sent.
+fn take_batch(
+    batch: SampleBatch,
+    report: &mut SurealReport,
+    dataset: &mut Vec<OracleEpisode>,
+    state: &mut Option<SurealState>,
+    progress: &mut dyn Progress,
+) -> Result<(), LearnError> {
+    let (r, visited) = unpack(&batch)?;
+    if let Some(s) = state.as_mut() {
+        s.record(&batch)?;
+    }
+    report.visited_episodes += visited.len();
+    report.stage1_versions.push(batch.weights_version);
+    dataset.extend(visited);
+    progress.update(
+        r.iteration + 1,
+        &format!(
+            "RL return {:.3}, Stage 1 v{}",
+            r.mean_return, batch.weights_version
+        ),
+    );
+    rl_metrics(&r, progress);
+    report.rl.push(r);
+    Ok(())
+}
+
+/// One RL iteration's metrics (the job page's charts).
+fn rl_metrics(r: &RlIterationReport, progress: &mut dyn Progress) {
+    let i = r.iteration;
+    progress.metric("rl/mean_return", i, r.mean_return);
+    progress.metric("rl/success", i, r.success);
+    progress.metric("rl/policy_loss", i, r.ppo.policy_loss);
+    progress.metric("rl/value_loss", i, r.ppo.value_loss);
+    progress.metric("rl/entropy", i, r.ppo.entropy);
+    progress.metric("rl/approx_kl", i, r.ppo.approx_kl);
+    if let (Some(s), Some(e)) = (r.eval_success, r.eval_emd_m) {
+        progress.metric("rl/eval_success", i, s);
+        progress.metric("rl/eval_emd_m", i, e);
+    }
+    for (name, v) in [
+        "visitation",
+        "exploration",
+        "stop",
+        "step",
+        "action",
+        "off_path",
+    ]
+    .iter()
+    .zip(r.components)
+    {
+        progress.metric(&format!("rl/reward/{name}"), i, v);
+    }
+}
+
+/// Where both learners start: from what `state_dir` holds (the batches taken in are added
+/// back to `dataset` and `report`, without their metrics again: a job's event stream has
+/// them already), else from the given `stage1` and `control`. Returns the state, the
+/// supervised learner, its newest published version and the RL learner.
+#[allow(clippy::too_many_arguments)]
+fn starting_learners(
+    cfg: &SurealConfig,
+    stage1: Stage1Trainer,
+    control: ControlNet,
+    vocab: &Vocabulary,
+    state_dir: Option<&std::path::Path>,
+    report: &mut SurealReport,
+    dataset: &mut Vec<OracleEpisode>,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<(Option<SurealState>, Stage1Trainer, u64, RlLearner), LearnError> {
+    let Some(dir) = state_dir else {
+        report.published = 1;
+        let learner = fresh_rl_learner(cfg, control, device)?;
+        return Ok((None, stage1, 0, learner));
+    };
+    let (state, resumed) =
+        SurealState::open(dir, &cfg.rl, &stage1.cfg, vocab.len(), cfg.seed, device)?;
+    let (stage1, version) = match resumed.supervised {
+        Some((trainer, p)) => {
+            progress.log(&format!(
+                "SuReAL: resuming the supervised learner at step {} (Stage 1 v{})",
+                trainer.step, p.version
+            ));
+            report.published = p.published;
+            report.supervised_steps = p.steps;
+            report.supervised_loss = p.losses;
+            (trainer, p.version)
+        }
+        None => {
+            report.published = 1;
+            (stage1, 0)
+        }
+    };
+    for b in &resumed.batches {
+        let (r, visited) = unpack(b)?;
+        report.visited_episodes += visited.len();
+        report.stage1_versions.push(b.weights_version);
+        dataset.extend(visited);
+        report.rl.push(r);
+    }
+    let learner = match resumed.rl {
+        Some(l) => {
+            progress.log(&format!(
+                "SuReAL: resuming the RL learner after {} iterations ({} visited episodes kept)",
+                l.iterations(),
+                report.visited_episodes
+            ));
+            l
+        }
+        None => fresh_rl_learner(cfg, control, device)?,
+    };
+    Ok((Some(state), stage1, version, learner))
+}
+
+/// A new RL learner on `control`, its action spread reset first (`rl.initial_action_std`):
+/// behaviour cloning fits only the means.
+fn fresh_rl_learner(
+    cfg: &SurealConfig,
+    control: ControlNet,
+    device: &Device,
+) -> Result<RlLearner, LearnError> {
+    let control = if cfg.rl.initial_action_std > 0.0 {
+        control.with_action_std(cfg.rl.initial_action_std)
+    } else {
+        control
+    };
+    RlLearner::new(cfg.rl.clone(), control, device, cfg.seed)
+}
+
 /// Runs SuReAL from `stage1` (a supervised start, or fresh) and `control` until
-/// `cfg.rl_iterations` RL iterations are done or `progress` cancels.
+/// `cfg.rl_iterations` RL iterations are done or `progress` cancels. With `state_dir` both
+/// learners and the grown dataset are kept there as they go ([`super::state`]) and a run
+/// that finds state there continues from it (the given `stage1` and `control` are then only
+/// used for what was not saved yet).
 #[allow(clippy::too_many_arguments)]
 pub fn run_sureal(
     cfg: &SurealConfig,
-    mut stage1: Stage1Trainer,
+    stage1: Stage1Trainer,
     vocab: &Vocabulary,
     control: ControlNet,
     oracle: Vec<OracleEpisode>,
     vision: &VisionConfig,
+    state_dir: Option<&std::path::Path>,
     device: &Device,
     progress: &mut dyn Progress,
 ) -> Result<SurealOutcome, LearnError> {
@@ -372,9 +554,20 @@ pub fn run_sureal(
         })?;
         Ok(())
     };
-    publish(&stage1, 0)?;
-    report.published = 1;
-    let learner = RlLearner::new(cfg.rl.clone(), control, device, cfg.seed)?;
+    let (mut state, mut stage1, mut version, learner) = starting_learners(
+        cfg,
+        stage1,
+        control,
+        vocab,
+        state_dir,
+        &mut report,
+        &mut dataset,
+        device,
+        progress,
+    )?;
+    publish(&stage1, version)?;
+    let rl_checkpoints = state.as_ref().map(SurealState::rl_checkpoints);
+    let mut used_before: Vec<u64> = report.stage1_versions.clone();
     let nets = Pvn2Networks {
         cfg: stage1.cfg.clone(),
         stage1: stage1.inference(),
@@ -382,23 +575,26 @@ pub fn run_sureal(
         vocab: vocab.clone(),
     };
     progress.stage("sureal", cfg.rl_iterations as u64);
+    progress.update(learner.iterations(), "resumed");
     let ad = device.clone().autodiff();
-    let mut rng = aviary_sim::rng::stream(cfg.seed, 0x5e);
+    let mut rng = aviary_sim::rng::stream(cfg.seed ^ stage1.step, 0x5e);
     let outcome = std::thread::scope(|scope| -> Result<_, LearnError> {
         let (w, s, c) = (weights.clone(), samples.clone(), cancel.clone());
         let rl_pool = &rl_pool;
-        let iterations = cfg.rl_iterations;
-        let eval = PeriodicEval {
-            every: cfg.eval_every,
-            episodes: cfg.eval_episodes,
+        let schedule = RlSchedule {
+            iterations: cfg.rl_iterations,
+            eval_every: cfg.eval_every,
+            eval_episodes: cfg.eval_episodes,
+            checkpoint_every: cfg.checkpoint_every,
         };
+        let rl_checkpoints = rl_checkpoints.as_ref();
         let rl = scope.spawn(move || {
             let r = in_pool(rl_pool, || {
                 rl_side(
                     learner,
                     nets,
-                    iterations,
-                    eval,
+                    schedule,
+                    rl_checkpoints,
                     vision,
                     w.as_ref(),
                     s.as_ref(),
@@ -411,56 +607,7 @@ pub fn run_sureal(
             r
         });
         let mut epoch_loss = (0.0, 0usize);
-        let mut version = 0u64;
         let mut result: Result<(), LearnError> = Ok(());
-        let take = |batch: SampleBatch,
-                    report: &mut SurealReport,
-                    dataset: &mut Vec<OracleEpisode>,
-                    progress: &mut dyn Progress|
-         -> Result<(), LearnError> {
-            let r: RlIterationReport =
-                serde_json::from_slice(&batch.header).map_err(|e| LearnError::Data {
-                    path: format!("sureal batch {}", batch.round),
-                    problem: e.to_string(),
-                })?;
-            let visited = decode_shard(&batch.payload).map_err(LearnError::Sim)?;
-            report.visited_episodes += visited.len();
-            report.stage1_versions.push(batch.weights_version);
-            dataset.extend(visited);
-            let i = r.iteration;
-            progress.update(
-                i + 1,
-                &format!(
-                    "RL return {:.3}, Stage 1 v{}",
-                    r.mean_return, batch.weights_version
-                ),
-            );
-            progress.metric("rl/mean_return", i, r.mean_return);
-            progress.metric("rl/success", i, r.success);
-            progress.metric("rl/policy_loss", i, r.ppo.policy_loss);
-            progress.metric("rl/value_loss", i, r.ppo.value_loss);
-            progress.metric("rl/entropy", i, r.ppo.entropy);
-            progress.metric("rl/approx_kl", i, r.ppo.approx_kl);
-            if let (Some(s), Some(e)) = (r.eval_success, r.eval_emd_m) {
-                progress.metric("rl/eval_success", i, s);
-                progress.metric("rl/eval_emd_m", i, e);
-            }
-            for (name, v) in [
-                "visitation",
-                "exploration",
-                "stop",
-                "step",
-                "action",
-                "off_path",
-            ]
-            .iter()
-            .zip(r.components)
-            {
-                progress.metric(&format!("rl/reward/{name}"), i, v);
-            }
-            report.rl.push(r);
-            Ok(())
-        };
         while !cancel.is_cancelled() {
             if progress.cancelled() {
                 cancel.cancel();
@@ -469,7 +616,9 @@ pub fn run_sureal(
             match samples.drain() {
                 Ok(batches) => {
                     for b in batches {
-                        if let Err(e) = take(b, &mut report, &mut dataset, progress) {
+                        if let Err(e) =
+                            take_batch(b, &mut report, &mut dataset, &mut state, progress)
+                        {
                             result = Err(e);
                         }
                     }
@@ -509,6 +658,14 @@ pub fn run_sureal(
                     break;
                 }
                 report.published += 1;
+                if let Some(s) = &state
+                    && let Err(e) =
+                        s.save_supervised(&stage1, vocab, &supervised_progress(&report, version))
+                {
+                    result = Err(e);
+                    cancel.cancel();
+                    break;
+                }
             }
         }
         let rl = rl
@@ -516,13 +673,17 @@ pub fn run_sureal(
             .map_err(|_| LearnError::Sim("the RL learner panicked".into()))?;
         // Batches the RL side sent after the supervised side's last look.
         for b in samples.drain()? {
-            take(b, &mut report, &mut dataset, progress)?;
+            take_batch(b, &mut report, &mut dataset, &mut state, progress)?;
         }
         result?;
+        if let Some(s) = &state {
+            s.save_supervised(&stage1, vocab, &supervised_progress(&report, version))?;
+        }
         rl
     })?;
     let (rl, used) = outcome;
-    debug_assert_eq!(used, report.stage1_versions);
+    used_before.extend(used);
+    debug_assert_eq!(used_before, report.stage1_versions);
     if progress.cancelled() {
         return Err(LearnError::Cancelled);
     }
@@ -541,27 +702,43 @@ mod tests {
 
     use super::*;
     use crate::pipeline::Silent;
+    use crate::pvn::oracle_data::decode_shard;
     use crate::pvn::oracle_data::{oracle_specs, record_oracle};
     use crate::pvn::stage1::Stage1Config;
     use crate::seeded_init::seeded;
+
+    /// Two oracle flights of the generated `arena-cage` instructions from `first_seed` and
+    /// their vocabulary.
+    fn two_oracle_flights(
+        first_seed: u64,
+        vision: &VisionConfig,
+    ) -> Result<(Vec<OracleEpisode>, Vocabulary), LearnError> {
+        let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+        let oracle = record_oracle(
+            &mut renderer,
+            &oracle_specs(WorldKind::ArenaCage, first_seed, 2),
+            vision,
+        )?;
+        let vocab = Vocabulary::build(oracle.iter().map(|e| e.instruction.as_str()), 1);
+        Ok((oracle, vocab))
+    }
+
+    /// Fresh networks, the same each call: Stage 1 seeded 3, Stage 2 seeded 4.
+    fn untrained(vocab: &Vocabulary, device: &Device) -> (Stage1Trainer, ControlNet) {
+        (
+            Stage1Trainer::new(&Stage1Config::default(), vocab.len(), 3, device),
+            seeded(device, 4, ControlNet::new),
+        )
+    }
 
     /// Both learners at once on one core each: every RL iteration's visited states reach the
     /// supervised learner's dataset, the RL side flies Stage 1 versions in publication order,
     /// and the run ends when the RL iterations are done.
     #[test]
     fn both_learners_run_and_exchange_weights_and_states() -> Result<(), LearnError> {
-        let device = Device::flex();
-        let vision = VisionConfig::default();
-        let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
-        let oracle = record_oracle(
-            &mut renderer,
-            &oracle_specs(WorldKind::ArenaCage, 90, 2),
-            &vision,
-        )?;
-        let vocab = Vocabulary::build(oracle.iter().map(|e| e.instruction.as_str()), 1);
-        let s1 = Stage1Config::default();
-        let stage1 = Stage1Trainer::new(&s1, vocab.len(), 3, &device);
-        let control = seeded(&device, 4, ControlNet::new);
+        let (device, vision) = (Device::flex(), VisionConfig::default());
+        let (oracle, vocab) = two_oracle_flights(90, &vision)?;
+        let (stage1, control) = untrained(&vocab, &device);
         let cfg = SurealConfig {
             rl: RlLearnerConfig {
                 rollouts: 2,
@@ -578,6 +755,7 @@ mod tests {
             control,
             oracle,
             &vision,
+            None,
             &device,
             &mut Silent,
         )?;
@@ -596,6 +774,96 @@ mod tests {
         assert!(r.supervised_steps >= 1 && out.stage1.step == r.supervised_steps);
         assert_eq!(r.published, 1 + r.supervised_loss.len() as u64);
         assert_eq!(r.cores, "rl 1 thread, supervised 1 thread");
+        Ok(())
+    }
+
+    /// Cancels once the supervised learner has taken in `after` RL iterations.
+    struct CancelAfter {
+        after: u64,
+        seen: u64,
+    }
+
+    impl Progress for CancelAfter {
+        fn stage(&mut self, _: &str, _: u64) {}
+        fn update(&mut self, done: u64, _: &str) {
+            self.seen = self.seen.max(done);
+        }
+        fn log(&mut self, _: &str) {}
+        fn cancelled(&self) -> bool {
+            self.seen >= self.after
+        }
+    }
+
+    /// A run stopped after two RL iterations continues from its state directory: the RL
+    /// learner's iterations go on from where its checkpoint was (none flown twice, none
+    /// missing), the visited states of the first run are still in the dataset, and the
+    /// supervised learner continues from its own checkpoint's step.
+    #[test]
+    fn a_stopped_run_resumes_both_learners_and_the_dataset() -> Result<(), LearnError> {
+        let (device, vision) = (Device::flex(), VisionConfig::default());
+        let (oracle, vocab) = two_oracle_flights(95, &vision)?;
+        let cfg = SurealConfig {
+            rl: RlLearnerConfig {
+                rollouts: 2,
+                ..RlLearnerConfig::default()
+            },
+            rl_iterations: 4,
+            supervised_steps_per_epoch: 1,
+            checkpoint_every: 1,
+            eval_every: 0,
+            ..SurealConfig::default()
+        };
+        let dir = std::env::temp_dir().join(format!("aviary-sureal-state-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (stage1, control) = untrained(&vocab, &device);
+        let first = run_sureal(
+            &cfg,
+            stage1,
+            &vocab,
+            control,
+            oracle.clone(),
+            &vision,
+            Some(&dir),
+            &device,
+            &mut CancelAfter { after: 2, seen: 0 },
+        );
+        assert!(
+            matches!(first, Err(LearnError::Cancelled)),
+            "{:?}",
+            first.err()
+        );
+        let stopped_at = crate::checkpoint::latest(&dir.join("stage1"))
+            .and_then(|d| crate::checkpoint::load_config(&d).ok())
+            .map(|c| c.step)
+            .ok_or(LearnError::Sim("no supervised checkpoint".into()))?;
+        let (stage1, control) = untrained(&vocab, &device);
+        let out = run_sureal(
+            &cfg,
+            stage1,
+            &vocab,
+            control,
+            oracle,
+            &vision,
+            Some(&dir),
+            &device,
+            &mut Silent,
+        )?;
+        let iterations: Vec<u64> = out.report.rl.iter().map(|r| r.iteration).collect();
+        assert_eq!(iterations, vec![0, 1, 2, 3]);
+        assert_eq!(out.rl.iterations(), 4);
+        assert_eq!(out.report.visited_episodes, 8);
+        assert_eq!(out.dataset.len(), 2 + 8);
+        assert!(
+            out.stage1.step > stopped_at,
+            "{} <= {stopped_at}",
+            out.stage1.step
+        );
+        assert_eq!(out.report.supervised_steps, out.stage1.step);
+        let (journal, batches) =
+            crate::runtime::journal::SampleJournal::open(&dir.join("visited.journal"))?;
+        assert_eq!(journal.len(), 4);
+        assert!(batches.iter().enumerate().all(|(i, b)| b.round == i as u64));
+        let _ = std::fs::remove_dir_all(&dir);
         Ok(())
     }
 
@@ -632,11 +900,13 @@ mod tests {
         let (learner, used) = rl_side(
             learner,
             nets,
-            2,
-            PeriodicEval {
-                every: 2,
-                episodes: 2,
+            RlSchedule {
+                iterations: 2,
+                eval_every: 2,
+                eval_episodes: 2,
+                checkpoint_every: 1,
             },
+            None,
             &vision,
             &weights,
             &samples,

@@ -11,6 +11,7 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use crate::checkpoint::{self, Architecture, CheckpointConfig};
 use crate::pvn::control::ControlNet;
 use crate::pvn::eval::fly;
 use crate::pvn::oracle_data::oracle_specs;
@@ -42,6 +43,11 @@ pub struct RlLearnerConfig {
     pub ppo: PpoConfig,
     /// The intrinsic rewards.
     pub rewards: RewardConfig,
+    /// Standard deviation of both Normal action heads (normalised units) when SuReAL starts
+    /// from a behaviour-cloned Stage 2, whose stds behaviour cloning never fitted; 0 keeps
+    /// the network's own.
+    #[schema(minimum = 0, maximum = 5)]
+    pub initial_action_std: f64,
 }
 
 impl Default for RlLearnerConfig {
@@ -53,6 +59,7 @@ impl Default for RlLearnerConfig {
             first_seed: 3_000_000,
             ppo: PpoConfig::default(),
             rewards: RewardConfig::default(),
+            initial_action_std: 0.2,
         }
     }
 }
@@ -130,6 +137,42 @@ impl RlLearner {
         l.ppo = Ppo::resume(cfg.ppo, seed, state)?;
         l.iteration = iteration;
         Ok(l)
+    }
+
+    /// Saves the learner into checkpoint `dir`: Stage 2 (with its parameter ids), PPO's Adam
+    /// state and update count, the iterations done.
+    pub fn save(&self, dir: &std::path::Path) -> Result<(), LearnError> {
+        let state = self.ppo.state()?;
+        let mut ck = CheckpointConfig::new(Architecture::Pvn2Control, self.iteration);
+        ck.metadata = serde_json::json!({ "ppo_updates": state.updates });
+        checkpoint::save(dir, &ck, &self.net, Some(state.optimizer))
+    }
+
+    /// The learner saved in `dir` by [`RlLearner::save`], continuing with `cfg` and `seed`.
+    pub fn load(
+        cfg: RlLearnerConfig,
+        dir: &std::path::Path,
+        device: &Device,
+        seed: u64,
+    ) -> Result<Self, LearnError> {
+        let bad = |problem: &str| LearnError::Checkpoint {
+            path: dir.display().to_string(),
+            problem: problem.into(),
+        };
+        let ck = checkpoint::load_config(dir)?;
+        if ck.model != Architecture::Pvn2Control {
+            return Err(bad("is not a Stage 2 checkpoint"));
+        }
+        let updates = ck
+            .metadata
+            .get("ppo_updates")
+            .and_then(serde_json::Value::as_u64)
+            .ok_or_else(|| bad("has no PPO update count"))?;
+        let optimizer =
+            checkpoint::load_optimizer(dir)?.ok_or_else(|| bad("has no PPO optimiser state"))?;
+        let control = checkpoint::load_weights(dir, ControlNet::new(device), true)?;
+        let state = PpoState { updates, optimizer };
+        Self::resume(cfg, control, device, seed, state, ck.step)
     }
 
     /// Stage 2 as it is now, for inference.
@@ -323,6 +366,33 @@ mod tests {
         assert_ne!(before, after, "PPO left Stage 2 unchanged");
         let (b, _) = two_iterations(&nets)?;
         assert_eq!(a, b);
+        Ok(())
+    }
+
+    /// A saved learner loads back with the same weights and PPO state, and its next
+    /// iteration is the one the original would have flown.
+    #[test]
+    fn a_saved_learner_continues_where_it_stopped() -> Result<(), LearnError> {
+        let nets = untrained();
+        let (_, mut learner) = two_iterations(&nets)?;
+        let dir = std::env::temp_dir().join(format!("aviary-rl-save-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        learner.save(&dir)?;
+        let device = Device::flex();
+        let mut back = RlLearner::load(learner.cfg.clone(), &dir, &device, 5)?;
+        assert_eq!(back.iterations(), 2);
+        assert_eq!(back.ppo_state()?.updates, learner.ppo_state()?.updates);
+        let v = |l: &RlLearner| crate::orchard::tensors::to_vec(l.control().value(&probe()));
+        assert!(v(&back)? == v(&learner)?, "the weights changed");
+        // The third iteration, from the original and from the loaded copy: Adam's moments
+        // came back too, or the updates would differ.
+        let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+        let vision = VisionConfig::default();
+        let (a, _) = learner.iteration(&mut renderer, &nets, &vision, false)?;
+        let (b, _) = back.iteration(&mut renderer, &nets, &vision, false)?;
+        assert_eq!(a, b);
+        assert!(v(&back)? == v(&learner)?, "the third update differs");
+        let _ = std::fs::remove_dir_all(&dir);
         Ok(())
     }
 
