@@ -144,6 +144,13 @@ pub struct JobSpec {
     /// Rollout settings (`rollout` kind).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rollout: Option<RolloutSpec>,
+    /// PVN2 kinds: the id of a succeeded PVN2 job to continue from. The new job takes over
+    /// its oracle flights and its Stage 1 checkpoint (weights and optimiser state) instead of
+    /// training them again, e.g. a `pvn2-sureal` job after a `pvn2-supervised` one; the two
+    /// configs must agree on the seed, world, vision, data and Stage 1 networks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(pattern = "^[A-Za-z0-9_-]{1,64}$")]
+    pub start_from: Option<String>,
 }
 
 impl JobSpec {
@@ -160,6 +167,25 @@ impl JobSpec {
                 "job_id",
                 "must be 1-64 characters of A-Z, a-z, 0-9, '-' and '_'",
             ));
+        }
+        if let Some(id) = &self.start_from {
+            if !matches!(self.kind, JobKind::Pvn2Supervised | JobKind::Pvn2Sureal) {
+                return Err(FieldError::new(
+                    "start_from",
+                    "only PVN2 jobs continue from another job",
+                ));
+            }
+            if id.is_empty()
+                || id.len() > 64
+                || !id
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                return Err(FieldError::new(
+                    "start_from",
+                    "must be a job id: 1-64 characters of A-Z, a-z, 0-9, '-' and '_'",
+                ));
+            }
         }
         match (self.kind, &self.rollout) {
             (JobKind::Rollout, Some(r)) if !(1..=10_000).contains(&r.episodes) => Err(

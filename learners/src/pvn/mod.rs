@@ -14,6 +14,7 @@
 //! - [`integrator`]: the leaky integrator that accumulates projected features over a flight;
 //! - [`labels`]: visitation labels from ground-truth paths, masked by what has been observed;
 //! - [`oracle_data`]: carrot-planner flights recorded frame by frame, as safetensors shards;
+//! - [`start_from`]: continuing from another run's oracle flights and Stage 1 checkpoint;
 //! - [`stage1`]: the assembled Stage 1 (features, maps, LingUNet) and its training step;
 //! - [`text`]: the tokenizer, vocabulary and LSTM sentence encoder;
 //! - [`visitation`]: distributions over cells plus the outside outcome, and their loss.
@@ -33,5 +34,6 @@ pub mod pipeline;
 pub mod policy;
 pub mod projection;
 pub mod stage1;
+pub mod start_from;
 pub mod text;
 pub mod visitation;

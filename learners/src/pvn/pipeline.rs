@@ -877,8 +877,8 @@ fn train_stage2(
 /// Step 4b (`"method": "sureal"`): SuReAL from the supervised start (Stage 1's newest
 /// checkpoint with its optimizer state, the behaviour-cloned Stage 2), on the training
 /// flights. Saved as `sureal/stage1`, `sureal/control` and `sureal/report.json`; the stage is
-/// finished when `sureal/config.json` exists (an interrupted SuReAL stage starts again from
-/// the supervised start).
+/// finished when `sureal/config.json` exists. While it runs, both learners and the grown
+/// dataset are kept in `sureal/state/`, so an interrupted SuReAL stage continues from there.
 fn train_sureal(
     run: &RunDir,
     cfg: &Pvn2TrainConfig,
@@ -916,6 +916,7 @@ fn train_sureal(
                 control,
                 flights.train.clone(),
                 &cfg.vision,
+                Some(&dir.join("state")),
                 device,
                 progress,
             )?;
@@ -989,9 +990,29 @@ pub fn train_pvn2(
     device: &Device,
     progress: &mut dyn Progress,
 ) -> Result<Pvn2Report, LearnError> {
+    train_pvn2_from(cfg, out, None, device, progress)
+}
+
+/// [`train_pvn2`], first taking over the oracle flights and Stage 1 checkpoint of the
+/// finished run in `start` (see [`super::start_from`]): Stage 1 continues from that step
+/// (to `cfg.stage1_training.steps`), then Stage 2 and the method's stages run as usual.
+pub fn train_pvn2_from(
+    cfg: &Pvn2TrainConfig,
+    out: &Path,
+    start: Option<&Path>,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<Pvn2Report, LearnError> {
     cfg.validate()?;
     let t0 = Instant::now();
     let run = RunDir::open(out, cfg)?;
+    if let Some(start) = start {
+        let rec = super::start_from::seed_run(&run, cfg, start)?;
+        progress.log(&format!(
+            "started from {} (its oracle flights and Stage 1 at step {})",
+            rec.from, rec.stage1_step
+        ));
+    }
     let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
     let flights = record_flights(&run, cfg, &mut renderer, progress)?;
     let (vocab, baseline) = vocabulary_and_baseline(&run, cfg, &flights.train)?;

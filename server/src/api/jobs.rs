@@ -78,6 +78,10 @@ pub async fn submit(
             ))
         };
     }
+    if let Some(start) = &spec.start_from {
+        let job = app.hub.store.job(start).map_err(Error::internal)?;
+        kinds::check_start(&spec, job.as_ref()).map_err(Error::field)?;
+    }
     let queued = app
         .hub
         .store

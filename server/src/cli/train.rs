@@ -9,7 +9,7 @@ use anyhow::Context;
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
-use aviary_learners::pvn::pipeline::train_pvn2;
+use aviary_learners::pvn::pipeline::train_pvn2_from;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::de::DeserializeOwned;
@@ -50,6 +50,11 @@ struct TaskArgs {
     /// Print the final report as JSON on stdout instead of Markdown.
     #[arg(long)]
     json: bool,
+    /// PVN2 only: start from the finished run in this directory (its oracle flights and its
+    /// Stage 1 checkpoint, optimiser included), e.g. SuReAL after a supervised run. The
+    /// configs must agree on the seed, world, vision, data and Stage 1 networks.
+    #[arg(long, value_name = "DIR")]
+    start_from: Option<PathBuf>,
 }
 
 /// Progress bars on stderr (hidden when stderr is not a terminal), plus log lines.
@@ -165,7 +170,8 @@ fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
         return Ok(());
     };
     let mut bars = Bars::new();
-    let report = train_pvn2(&cfg, &out, &device, &mut bars).map_err(super::learn_error)?;
+    let report = train_pvn2_from(&cfg, &out, a.start_from.as_deref(), &device, &mut bars)
+        .map_err(super::learn_error)?;
     bars.finish();
     if a.json {
         println!(
@@ -179,6 +185,12 @@ fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
 }
 
 fn orchard(a: TaskArgs) -> anyhow::Result<()> {
+    if a.start_from.is_some() {
+        return Err(UsageError(
+            "--start-from: only `aviary train pvn2` starts from another run".into(),
+        )
+        .into());
+    }
     let Some((cfg, out, device)) = prepare(&a, OrchardTrainConfig::validate)? else {
         return Ok(());
     };

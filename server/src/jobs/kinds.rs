@@ -85,6 +85,37 @@ pub fn pvn2_config(spec: &JobSpec) -> Result<Pvn2TrainConfig, FieldError> {
     Ok(cfg)
 }
 
+/// Checks that `spec`'s `start_from` names a job it can continue from: `start` is that job
+/// as stored (`None`: no such job), a PVN2 job that succeeded, trained with a compatible
+/// config. Errors name `start_from`.
+pub fn check_start(
+    spec: &JobSpec,
+    start: Option<&aviary_proto::jobs::Job>,
+) -> Result<(), FieldError> {
+    let Some(id) = &spec.start_from else {
+        return Ok(());
+    };
+    let bad = |problem: String| FieldError::new("start_from", problem);
+    let start = start.ok_or_else(|| bad(format!("there is no job {id:?}")))?;
+    if !matches!(start.kind, JobKind::Pvn2Supervised | JobKind::Pvn2Sureal) {
+        return Err(bad(format!(
+            "job {id:?} is a {} job; a PVN2 job continues only from a PVN2 job",
+            start.kind.as_str()
+        )));
+    }
+    if start.state != aviary_proto::jobs::JobState::Succeeded {
+        return Err(bad(format!(
+            "job {id:?} has not succeeded (it is {}); continue from a finished job",
+            start.state.as_str()
+        )));
+    }
+    let (old, new) = (pvn2_config(&start.spec)?, pvn2_config(spec)?);
+    aviary_learners::pvn::start_from::check_compatible(&old, &new).map_err(|e| match e {
+        LearnError::Invalid(f) => f,
+        other => bad(other.to_string()),
+    })
+}
+
 /// The rollout settings of a spec.
 pub fn rollout_config(spec: &JobSpec) -> (RolloutSpec, WorldSpec) {
     let r = spec.rollout.clone().unwrap_or_default();

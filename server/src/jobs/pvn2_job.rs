@@ -10,7 +10,7 @@ use std::sync::atomic::Ordering;
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2Method;
 use aviary_learners::pvn::eval::EvalReport;
-use aviary_learners::pvn::pipeline::{load_networks, record_student_episodes, train_pvn2};
+use aviary_learners::pvn::pipeline::{load_networks, record_student_episodes, train_pvn2_from};
 use aviary_learners::pvn::policy::VisitationTrace;
 use aviary_learners::sureal::rollout::{RlEpisode, record_rl_episodes};
 
@@ -104,7 +104,15 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     ctx.log(format!("learner device {label}"));
     let mut progress = JobProgress::new(ctx, 0);
     let run_dir = ctx.dir.join("run");
-    let report = train_pvn2(&cfg, &run_dir, &device, &mut progress)?;
+    // A job that continues from another one takes over that job's run directory's flights
+    // and Stage 1 (hard links and copies: deleting the other job later loses nothing here).
+    let start = ctx
+        .job
+        .spec
+        .start_from
+        .as_ref()
+        .map(|id| ctx.hub.job_dir(id).join("run"));
+    let report = train_pvn2_from(&cfg, &run_dir, start.as_deref(), &device, &mut progress)?;
     let step = report.stage1.steps;
     eval_metrics(&mut progress, "eval", &report.eval, step);
     for r in [report.oracle.as_ref(), report.baseline.as_ref()]
