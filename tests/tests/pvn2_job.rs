@@ -2,7 +2,8 @@
 //! is submitted to a real `aviary serve`, followed over SSE to `succeeded` (its stages, Stage
 //! 1's losses and EMD and the evaluation arrive as events), then both stages' checkpoints are
 //! downloaded and loaded (Stage 1 with its vocabulary) and an episode log is downloaded and
-//! checked for the predicted visitation channels.
+//! checked for the predicted visitation channels. Then a `pvn2-sureal` job continues from
+//! it (`start_from`): SuReAL with its RL metrics, its reward channels and its checkpoints.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use aviary_learners::pvn::pipeline::load_control;
@@ -11,6 +12,47 @@ use aviary_tests::python::workspace_root;
 use aviary_tests::server::{Server, follow_sse};
 
 const TOKEN: &str = "test-token-pvn2-0123456789";
+
+/// Downloads checkpoint `name` of `job` (every file it lists) into `local`.
+fn download_checkpoint(
+    server: &Server,
+    cks: &serde_json::Value,
+    job: &str,
+    name: &str,
+    local: &std::path::Path,
+) {
+    std::fs::create_dir_all(local).unwrap();
+    let info = cks
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == name)
+        .unwrap_or_else(|| panic!("no checkpoint {name} in {cks}"));
+    for f in info["files"].as_array().unwrap() {
+        let f = f.as_str().unwrap();
+        let r = server.request(
+            "GET",
+            &format!("/v1/jobs/{job}/checkpoints/{name}?file={f}"),
+            None,
+        );
+        assert_eq!(r.status, 200, "{name}/{f}");
+        std::fs::write(local.join(f), &r.body).unwrap();
+    }
+}
+
+/// The checkpoint names of `job`, and the listing.
+fn checkpoints(server: &Server, job: &str) -> (Vec<String>, serde_json::Value) {
+    let cks = server
+        .request("GET", &format!("/v1/jobs/{job}/checkpoints"), None)
+        .json();
+    let names = cks
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|c| c["name"].as_str().map(str::to_owned))
+        .collect();
+    (names, cks)
+}
 
 #[test]
 fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
@@ -73,41 +115,17 @@ fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
     assert!(result.data["report"]["eval"]["success_rate"].is_number());
 
     // Both stages' checkpoints download and load; Stage 1 carries its vocabulary.
-    let cks = server
-        .request("GET", "/v1/jobs/pvn2-toy/checkpoints", None)
-        .json();
-    let names: Vec<&str> = cks
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|c| c["name"].as_str())
-        .collect();
+    let (names, cks) = checkpoints(&server, "pvn2-toy");
     let stage1 = names
         .iter()
         .rev()
         .find(|n| n.starts_with("stage1-step-"))
         .unwrap_or_else(|| panic!("no stage1 checkpoint in {names:?}"));
-    assert!(names.contains(&"stage2"), "{names:?}");
+    assert!(names.iter().any(|n| n == "stage2"), "{names:?}");
     let device = burn::tensor::Device::flex();
-    for name in [*stage1, "stage2"] {
+    for name in [stage1.as_str(), "stage2"] {
         let local = dir.join("download").join(name);
-        std::fs::create_dir_all(&local).unwrap();
-        let info = cks
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|c| c["name"] == name)
-            .unwrap();
-        for f in info["files"].as_array().unwrap() {
-            let f = f.as_str().unwrap();
-            let r = server.request(
-                "GET",
-                &format!("/v1/jobs/pvn2-toy/checkpoints/{name}?file={f}"),
-                None,
-            );
-            assert_eq!(r.status, 200, "{name}/{f}");
-            std::fs::write(local.join(f), &r.body).unwrap();
-        }
+        download_checkpoint(&server, &cks, "pvn2-toy", name, &local);
         if name == "stage2" {
             load_control(&local, &device).unwrap();
         } else {
@@ -133,20 +151,19 @@ fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
         assert_eq!(c.schema, "foxglove.Grid", "{topic}");
         assert_eq!(c.messages, actions, "{topic}: one map per action step");
     }
+
+    sureal_continues_from_the_supervised_job(&server, &dir);
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A `pvn2-sureal` job over HTTP: the toy preset (`examples/jobs/pvn2-sureal-toy.json`) runs
-/// the supervised stages and then SuReAL to `succeeded`; its events carry the RL metrics of
-/// every iteration and the report SuReAL's summary, and SuReAL's two networks download as
-/// checkpoints and load.
-#[test]
-fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
-    let dir = std::env::temp_dir().join(format!("aviary-e2e-sureal-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let server = Server::start(&dir, TOKEN, &[]);
+/// A `pvn2-sureal` job over HTTP: the toy preset (`examples/jobs/pvn2-sureal-toy.json`),
+/// continuing from the finished `pvn2-toy` job (`start_from`: its flights and Stage 1, so
+/// no Stage 1 training), runs SuReAL to `succeeded`; its events carry the RL metrics of
+/// every iteration and the report SuReAL's summary, its rollout logs the reward channels,
+/// and SuReAL's two networks download as checkpoints and load. A start that does not exist
+/// or was trained on other data is refused naming `start_from`.
+fn sureal_continues_from_the_supervised_job(server: &Server, dir: &std::path::Path) {
     let preset =
         std::fs::read_to_string(workspace_root().join("examples/jobs/pvn2-sureal-toy.json"))
             .unwrap();
@@ -158,6 +175,22 @@ fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
     let r = server.request("POST", "/v1/jobs", Some(&bad.to_string()));
     assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
     assert_eq!(r.json()["field"], "config.method");
+    for (start, other_data, why) in [
+        ("no-such-job", false, "no job"),
+        ("pvn2-toy", true, "data.episodes"),
+    ] {
+        let mut bad = spec.clone();
+        bad["start_from"] = start.into();
+        if other_data {
+            bad["config"]["data"]["episodes"] = 95.into();
+        }
+        let r = server.request("POST", "/v1/jobs", Some(&bad.to_string()));
+        assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
+        let body = r.json();
+        assert_eq!(body["field"], "start_from", "{body}");
+        assert!(body["message"].as_str().unwrap().contains(why), "{body}");
+    }
+    spec["start_from"] = "pvn2-toy".into();
     let r = server.request("POST", "/v1/jobs", Some(&spec.to_string()));
     assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
 
@@ -175,6 +208,23 @@ fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
         .filter_map(|e| e.data["state"].as_str())
         .collect();
     assert_eq!(states, ["queued", "running", "succeeded"], "{events:?}");
+    let stages: Vec<&str> = events
+        .iter()
+        .filter(|e| e.data["type"] == "stage")
+        .filter_map(|e| e.data["stage"].as_str())
+        .collect();
+    assert!(
+        !stages.contains(&"stage 1"),
+        "Stage 1 was taken over: {stages:?}"
+    );
+    assert!(stages.contains(&"sureal"), "{stages:?}");
+    assert!(
+        events.iter().any(|e| e.data["type"] == "log"
+            && e.data["line"]
+                .as_str()
+                .is_some_and(|l| l.contains("started from"))),
+        "no start log line"
+    );
     let series = |name: &str| -> Vec<f64> {
         events
             .iter()
@@ -211,15 +261,7 @@ fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
         Some(6)
     );
 
-    let cks = server
-        .request("GET", "/v1/jobs/sureal-toy/checkpoints", None)
-        .json();
-    let names: Vec<&str> = cks
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|c| c["name"].as_str())
-        .collect();
+    let (names, cks) = checkpoints(server, "sureal-toy");
     // After the four evaluation episodes come two rollouts with their rewards and values.
     let ep = server.request("GET", "/v1/jobs/sureal-toy/episodes/4", None);
     assert_eq!(ep.status, 200);
@@ -238,31 +280,13 @@ fn the_toy_sureal_preset_trains_over_http_with_rl_metrics() {
     }
     let device = burn::tensor::Device::flex();
     for name in ["sureal-stage1", "sureal-control"] {
-        assert!(names.contains(&name), "{names:?}");
+        assert!(names.iter().any(|n| n == name), "{names:?}");
         let local = dir.join("download").join(name);
-        std::fs::create_dir_all(&local).unwrap();
-        let info = cks
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|c| c["name"] == name)
-            .unwrap();
-        for f in info["files"].as_array().unwrap() {
-            let f = f.as_str().unwrap();
-            let r = server.request(
-                "GET",
-                &format!("/v1/jobs/sureal-toy/checkpoints/{name}?file={f}"),
-                None,
-            );
-            assert_eq!(r.status, 200, "{name}/{f}");
-            std::fs::write(local.join(f), &r.body).unwrap();
-        }
+        download_checkpoint(server, &cks, "sureal-toy", name, &local);
         if name == "sureal-control" {
             load_control(&local, &device).unwrap();
         } else {
             load_stage1(&local, &device).unwrap();
         }
     }
-    drop(server);
-    let _ = std::fs::remove_dir_all(&dir);
 }
