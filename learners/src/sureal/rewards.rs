@@ -41,6 +41,11 @@ pub struct RewardConfig {
     pub off_path_m: f64,
     /// Reward of ending the episode off the path.
     pub off_path_reward: f64,
+    /// Score an episode the simulator ended (time limit, crash) as a stop where it ended.
+    /// Without it never stopping dodges the stop reward, which is never positive, and PPO
+    /// learns exactly that (measured: P(stop) fell from 0.6 to 0.05 over 150 iterations of
+    /// drif's sizes, BENCHMARKS.md's SuReAL section). An aviary addition to A2's rewards.
+    pub stop_at_episode_end: bool,
 }
 
 impl Default for RewardConfig {
@@ -58,6 +63,7 @@ impl Default for RewardConfig {
             action_penalty_cap: 2.0,
             off_path_m: 2.0,
             off_path_reward: -1.0,
+            stop_at_episode_end: true,
         }
     }
 }
@@ -174,6 +180,8 @@ pub struct StepInput<'a> {
     pub action: (f64, f64),
     /// Whether the action stopped the episode.
     pub stopped: bool,
+    /// Whether the simulator ended the episode after this step (time limit, crash).
+    pub ended: bool,
 }
 
 /// One episode's reward state: the cells visited, the last visitation potential and the
@@ -233,7 +241,7 @@ impl RewardTracker {
         r.exploration = exploration_reward(cfg, self.best_observed, observed);
         self.best_observed = self.best_observed.max(observed);
         let mut done = false;
-        if s.stopped {
+        if s.stopped || (s.ended && cfg.stop_at_episode_end) {
             r.stop = stop_reward(cfg, &self.grid, s.goal, s.position, s.p_goal_unobserved);
             done = true;
         } else if distance_to_path(&self.path, s.position) > cfg.off_path_m {
@@ -351,6 +359,7 @@ mod tests {
                 position: DVec2::new(x, 0.5),
                 action: (v, 0.0),
                 stopped: false,
+                ended: false,
             })
         };
         // Step 1 at (0, 0) again: visited {(0,0)}, EMD 3 m, the reference potential.
@@ -374,6 +383,7 @@ mod tests {
             position: DVec2::new(3.5, 3.0),
             action: (0.0, 0.0),
             stopped: false,
+            ended: false,
         });
         assert!(done);
         assert_eq!(r.off_path, -1.0);
@@ -387,9 +397,42 @@ mod tests {
             position: DVec2::new(3.5, 0.5),
             action: (0.0, 0.0),
             stopped: true,
+            ended: false,
         });
         assert!(done);
         assert!((r.stop + 0.3).abs() < 1e-12, "{r:?}");
         assert_eq!(r.off_path, 0.0);
+    }
+
+    /// At the time limit an episode is scored as a stop where it is: 1 m from the predicted
+    /// goal with P(unobserved) 0.5 gives -0.5 x 1 - 3 x 0.5 = -2; with the option off, no
+    /// stop reward at all.
+    #[test]
+    fn the_time_limit_scores_as_a_stop_where_the_drone_is() {
+        let g = grid();
+        let path = vec![DVec2::new(0.5, 0.5), DVec2::new(3.5, 0.5)];
+        let goal = one_hot(3);
+        let end = StepInput {
+            trajectory: &goal,
+            goal: &goal,
+            p_goal_unobserved: 0.5,
+            position: DVec2::new(2.5, 0.5),
+            action: (0.0, 0.0),
+            stopped: false,
+            ended: true,
+        };
+        let cfg = RewardConfig::default();
+        let mut t = RewardTracker::new(cfg.clone(), g, path.clone(), DVec2::new(0.5, 0.5));
+        let (r, done) = t.step(&end);
+        assert!(done);
+        assert!((r.stop + 2.0).abs() < 1e-12, "{r:?}");
+        let off = RewardConfig {
+            stop_at_episode_end: false,
+            ..cfg
+        };
+        let mut t = RewardTracker::new(off, g, path, DVec2::new(0.5, 0.5));
+        let (r, done) = t.step(&end);
+        assert!(!done);
+        assert_eq!(r.stop, 0.0);
     }
 }

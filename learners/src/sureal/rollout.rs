@@ -236,6 +236,7 @@ impl RlRolloutPolicy {
                     position: position(ep),
                     action,
                     stopped: false,
+                    ended: true,
                 },
             );
         }
@@ -330,6 +331,7 @@ impl RlRolloutPolicy {
                         position: pos,
                         action: a,
                         stopped: false,
+                        ended: false,
                     },
                 );
                 if done {
@@ -380,6 +382,7 @@ impl RlRolloutPolicy {
                         position: pos,
                         action: (f64::from(v), f64::from(w)),
                         stopped: true,
+                        ended: false,
                     },
                 );
                 commands.push(stop());
@@ -538,7 +541,8 @@ mod tests {
     }
 
     /// An episode the simulator ends after a decision that did not stop still gets that
-    /// decision's reward, settled from its final pose.
+    /// decision's reward, settled from its final pose, with the stop reward of where it
+    /// ended.
     #[test]
     fn finish_settles_the_last_decision_of_ended_episodes() -> Result<(), LearnError> {
         for seed in [3, 4] {
@@ -546,6 +550,10 @@ mod tests {
                 assert_eq!(ep.steps.len(), 1);
                 assert_eq!(ep.steps[0].reward.step, -0.04);
                 assert_eq!(ep.stopped, ep.steps[0].action[2] == 1.0);
+                // Stopped or not, the end is scored as a stop where it came (unless the
+                // drone left the path).
+                let r = ep.steps[0].reward;
+                assert!(r.stop < 0.0 || r.off_path != 0.0, "{r:?}");
             }
         }
         Ok(())
