@@ -160,6 +160,12 @@ def main():
         choices=["start", "sureal"],
         help="stop after this arm (a later run with the same --out goes on from it)",
     )
+    ap.add_argument(
+        "--bc-minutes-from-budget",
+        action="store_true",
+        help="place BC's points at their share of the budget instead of their wall time "
+        "(for a BC arm run beside other work: its steps, so its results, are the same)",
+    )
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     log = os.path.join(a.out, "train.log")
@@ -237,9 +243,13 @@ def main():
         d = os.path.join(a.out, f"bc-{steps}")
         r, wall = run_pvn2(a.aviary, d, cfg, prev, log)
         used += wall
+        # On a machine shared with other work the wall time says little; the budget's
+        # share then places the point (each segment is sized to an equal share).
+        at = budget * (i + 1) / a.bc_segments if a.bc_minutes_from_budget else used
         bc_curve.append(
             {
-                "minutes": used / 60,
+                "minutes": at / 60,
+                "wall_s": wall,
                 "success": first_n_success(r, a.eval_episodes),
                 "success_all": r["eval"]["success_rate"],
                 "steps": steps,
