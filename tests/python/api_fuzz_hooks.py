@@ -30,6 +30,9 @@ CROSS_FIELD = (
     "config.stage1",
     "config.vision.intrinsics",
     "config.data.instructions",
+    # PVN2 kinds: `start_from` names another job, which must exist, have succeeded and have a
+    # config this one can continue (state no schema can state).
+    "start_from",
 )
 
 # What a valid request may get besides success: wrong token, forbidden, no such resource, an
