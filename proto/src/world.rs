@@ -78,6 +78,32 @@ impl OrchardScenario {
     }
 }
 
+/// Which landmarks an arena draws from. Few-shot grounding splits objects by name: the
+/// held-out novel objects appear only in `unseen` arenas.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LandmarkSet {
+    /// The first `landmark_pool` catalogue entries.
+    #[default]
+    Catalogue,
+    /// The first `landmark_pool` catalogue entries and the novel objects of the training
+    /// split (the objects a few-shot model may be trained on).
+    Seen,
+    /// The held-out novel objects only: objects no training run has seen.
+    Unseen,
+}
+
+impl LandmarkSet {
+    /// The JSON and command-line spelling.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            LandmarkSet::Catalogue => "catalogue",
+            LandmarkSet::Seen => "seen",
+            LandmarkSet::Unseen => "unseen",
+        }
+    }
+}
+
 /// Parameters of a landmark arena. Presets come from [`ArenaConfig::cage`] and
 /// [`ArenaConfig::large`]; every field is a tunable default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -87,6 +113,9 @@ pub struct ArenaConfig {
     pub size_m: f64,
     /// Landmarks are drawn from the first `landmark_pool` entries of the catalogue.
     pub landmark_pool: usize,
+    /// Which objects besides (or instead of) the catalogue's prefix: see [`LandmarkSet`].
+    #[serde(default)]
+    pub landmark_set: LandmarkSet,
     /// Fewest landmarks in a layout.
     pub landmarks_min: usize,
     /// Most landmarks in a layout.
@@ -123,6 +152,7 @@ impl ArenaConfig {
         Self {
             size_m: 4.7,
             landmark_pool: 15,
+            landmark_set: LandmarkSet::Catalogue,
             landmarks_min: 5,
             landmarks_max: 8,
             landmark_scale: 1.0,
@@ -145,6 +175,7 @@ impl ArenaConfig {
         Self {
             size_m: 50.0,
             landmark_pool: 63,
+            landmark_set: LandmarkSet::Catalogue,
             landmarks_min: 6,
             landmarks_max: 13,
             landmark_scale: 4.0,

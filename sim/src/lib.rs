@@ -17,5 +17,6 @@ pub mod episode;
 pub mod experts;
 pub mod instructions;
 pub mod metrics;
+pub mod object_database;
 pub mod path;
 pub mod render;

@@ -25,4 +25,6 @@ pub mod streams {
     pub const POLICY: u64 = 3;
     /// Rendering randomisation.
     pub const RENDER: u64 = 4;
+    /// The procedural novel objects (their colours and sizes).
+    pub const NOVEL_OBJECTS: u64 = 5;
 }

@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::Args;
 
 use aviary_proto::WorldKind;
+use aviary_proto::world::LandmarkSet;
 use aviary_sim::render::Renderer;
 use aviary_sim::render::ar::{ArConfig, write_dataset};
 
@@ -32,6 +33,20 @@ pub struct ArDatasetArgs {
     /// Most objects per image.
     #[arg(long, default_value_t = 3)]
     max_objects: usize,
+    /// Which objects: catalogue (the world's catalogue prefix), seen (that and the novel
+    /// objects of the few-shot training split) or unseen (the held-out novel objects).
+    #[arg(long, default_value = "catalogue", value_parser = parse_landmark_set)]
+    landmarks: LandmarkSet,
+}
+
+/// Parses `--landmarks`.
+fn parse_landmark_set(s: &str) -> Result<LandmarkSet, String> {
+    match s {
+        "catalogue" => Ok(LandmarkSet::Catalogue),
+        "seen" => Ok(LandmarkSet::Seen),
+        "unseen" => Ok(LandmarkSet::Unseen),
+        _ => Err(format!("{s:?}: expected catalogue, seen or unseen")),
+    }
 }
 
 /// Runs `aviary ar-dataset`.
@@ -70,6 +85,7 @@ pub fn run(a: ArDatasetArgs) -> anyhow::Result<()> {
     }
     let config = ArConfig {
         world: a.world,
+        landmark_set: a.landmarks,
         objects: (1, a.max_objects),
         backgrounds,
         ..ArConfig::default()

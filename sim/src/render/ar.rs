@@ -11,13 +11,13 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use aviary_proto::WorldKind;
-use aviary_proto::world::ArenaConfig;
+use aviary_proto::world::{ArenaConfig, LandmarkSet};
 
 use crate::math::{DVec2, DVec3};
 use crate::rng::stream;
 use crate::world::World;
 use crate::world::arena::place_landmark;
-use crate::world::landmarks::CATALOGUE;
+use crate::world::landmarks;
 
 use super::{Camera, Frame, Intrinsics, Randomisation, RenderError, Renderer, Scene};
 
@@ -111,6 +111,8 @@ pub struct ArIndex {
 pub struct ArConfig {
     /// World family (sets the arena size, landmark pool and scale).
     pub world: WorldKind,
+    /// Which objects are composited (with the world family's catalogue prefix).
+    pub landmark_set: LandmarkSet,
     /// Image size and field of view.
     pub intrinsics: Intrinsics,
     /// Fewest and most objects per image.
@@ -129,6 +131,7 @@ impl Default for ArConfig {
     fn default() -> Self {
         Self {
             world: WorldKind::ArenaCage,
+            landmark_set: LandmarkSet::Catalogue,
             intrinsics: Intrinsics::default(),
             objects: (1, 3),
             distance: (0.7, 3.0),
@@ -178,7 +181,7 @@ pub fn render_objects(
     let size = arena_config(world_kind).size_m;
     let mut world = World::without_ground(world_kind, DVec2::ZERO, DVec2::splat(size));
     for o in &rec.objects {
-        if let Some(def) = CATALOGUE.iter().find(|d| d.name == o.name) {
+        if let Some(def) = landmarks::find(&o.name) {
             place_landmark(
                 &mut world,
                 def,
@@ -296,14 +299,14 @@ pub fn generate(
         yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
         pitch: rng.random_range(0.05..0.35),
     };
-    let pool = &CATALOGUE[..arena.landmark_pool];
+    let pool = landmarks::pool(config.landmark_set, arena.landmark_pool);
     let n = rng.random_range(config.objects.0..=config.objects.1.max(config.objects.0));
     let half_fov = 0.5 * config.intrinsics.hfov_rad * 0.8;
     let mut objects: Vec<ArObject> = Vec::new();
     let mut tries = 0;
     while objects.len() < n && tries < 200 {
         tries += 1;
-        let def = &pool[rng.random_range(0..pool.len())];
+        let def = pool[rng.random_range(0..pool.len())];
         if objects.iter().any(|o| o.name == def.name) {
             continue;
         }
@@ -315,10 +318,7 @@ pub fn generate(
         );
         let r = def.footprint_radius() * k;
         let clear = objects.iter().all(|o| {
-            let other = CATALOGUE
-                .iter()
-                .find(|d| d.name == o.name)
-                .map_or(0.0, |d| d.footprint_radius() * k);
+            let other = landmarks::find(&o.name).map_or(0.0, |d| d.footprint_radius() * k);
             (DVec2::from_array(o.position) - p).length() > r + other + 0.05 * k
         });
         if !clear {

@@ -11,7 +11,7 @@ use crate::error::SimError;
 use crate::math::{DVec2, DVec3, rotate2};
 use crate::rng::SimRng;
 
-use super::landmarks::{CATALOGUE, LandmarkDef};
+use super::landmarks::{self, CATALOGUE, LandmarkDef};
 use super::{ObjectClass, World};
 
 /// A landmark placed in an arena.
@@ -118,10 +118,15 @@ pub fn validate_config(c: &ArenaConfig) -> Result<(), FieldError> {
             "must be >= 1 and <= landmarks_max",
         ));
     }
-    if c.landmarks_max > c.landmark_pool {
+    let available = landmarks::pool(c.landmark_set, c.landmark_pool).len();
+    if c.landmarks_max > available {
         return Err(FieldError::new(
             "arena.landmarks_max",
-            "cannot exceed landmark_pool",
+            format!(
+                "cannot exceed the {available} landmarks of landmark_pool {} and landmark_set {}",
+                c.landmark_pool,
+                c.landmark_set.as_str()
+            ),
         ));
     }
     if c.horizon_actions == 0 {
@@ -149,12 +154,11 @@ impl Arena {
         const ATTEMPTS: usize = 200;
         for _ in 0..ATTEMPTS {
             let n = rng.random_range(config.landmarks_min..=config.landmarks_max);
-            let mut pool: Vec<usize> = (0..config.landmark_pool).collect();
+            let mut pool = landmarks::pool(config.landmark_set, config.landmark_pool);
             pool.shuffle(rng);
             let mut placed: Vec<PlacedLandmark> = Vec::with_capacity(n);
             let mut discs: Vec<(DVec2, f64)> = Vec::with_capacity(n);
-            'landmarks: for &idx in pool.iter().take(n) {
-                let def = &CATALOGUE[idx];
+            'landmarks: for &def in pool.iter().take(n) {
                 let r = def.footprint_radius() * config.landmark_scale;
                 let lo = r + config.min_gap_m;
                 let hi = config.size_m - lo;
@@ -200,7 +204,7 @@ impl Arena {
         let mut world = World::new(kind, DVec2::ZERO, DVec2::splat(size), size * 0.5);
         let mut landmarks = Vec::with_capacity(placed.len());
         for (i, p) in placed.iter().enumerate() {
-            let def = CATALOGUE.iter().find(|d| d.name == p.name).ok_or_else(|| {
+            let def = landmarks::find(&p.name).ok_or_else(|| {
                 FieldError::new(
                     format!("landmarks[{i}].name"),
                     format!("unknown landmark {:?}", p.name),

@@ -5,7 +5,10 @@
 //! cage scale (scaled by `ArenaConfig::landmark_scale`); offsets are from the centre of the
 //! object's base on the ground to the centre of each part.
 
+use aviary_proto::world::LandmarkSet;
+
 use super::Primitive;
+use super::novel_objects::{is_held_out, novel_objects};
 
 /// A primitive of a catalogue landmark.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -727,9 +730,48 @@ pub static CATALOGUE: [LandmarkDef; 63] = [
     },
 ];
 
+/// The landmark called `name`: a catalogue entry or a novel object.
+pub fn find(name: &str) -> Option<&'static LandmarkDef> {
+    CATALOGUE
+        .iter()
+        .chain(novel_objects().iter())
+        .find(|d| d.name == name)
+}
+
+/// The landmarks an arena of `set` draws from; `landmark_pool` is the catalogue prefix
+/// (unused by [`LandmarkSet::Unseen`]).
+pub fn pool(set: LandmarkSet, landmark_pool: usize) -> Vec<&'static LandmarkDef> {
+    let catalogue = CATALOGUE[..landmark_pool.min(CATALOGUE.len())].iter();
+    match set {
+        LandmarkSet::Catalogue => catalogue.collect(),
+        LandmarkSet::Seen => catalogue
+            .chain(novel_objects().iter().filter(|d| !is_held_out(d.name)))
+            .collect(),
+        LandmarkSet::Unseen => novel_objects()
+            .iter()
+            .filter(|d| is_held_out(d.name))
+            .collect(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pools_split_the_novel_objects_by_name() {
+        let seen = pool(LandmarkSet::Seen, 15);
+        let unseen = pool(LandmarkSet::Unseen, 15);
+        assert_eq!(pool(LandmarkSet::Catalogue, 15).len(), 15);
+        assert_eq!(seen.len(), 15 + novel_objects().len() - unseen.len());
+        assert!(unseen.len() >= 8);
+        for u in &unseen {
+            assert!(seen.iter().all(|s| s.name != u.name));
+            assert_eq!(find(u.name).map(|d| d.name), Some(u.name));
+        }
+        assert_eq!(find("planter").map(|d| d.name), Some("planter"));
+        assert!(find("unicorn").is_none());
+    }
 
     #[test]
     fn catalogue_is_well_formed() {

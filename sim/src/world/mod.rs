@@ -8,6 +8,7 @@
 pub mod arena;
 mod geometry;
 pub mod landmarks;
+pub mod novel_objects;
 pub mod occlusion;
 pub mod orchard;
 
