@@ -446,6 +446,54 @@ async function episodePage(id, n) {
   show(0);
 }
 
+// ---- the object database (few-shot grounding): every object with its crops; add one.
+
+// An authorised image: the crops need the bearer token, which an <img src> cannot send.
+function authImage(url, attrs) {
+  const img = el("img", attrs);
+  api("GET", url).then((r) => (r.ok ? r.blob() : null)).then((b) => {
+    if (b) { img.src = URL.createObjectURL(b); img.addEventListener("load", () => URL.revokeObjectURL(img.src), { once: true }); }
+  }).catch(() => {});
+  return img;
+}
+
+async function objectsPage() {
+  const list = el("div", { id: "objects" });
+  const err = el("div", { class: "error", id: "object-error" });
+  const ok = el("div", { class: "muted", id: "object-added" });
+  const name = el("input", { id: "object-name", placeholder: "name (e.g. red-stump)", size: 28 });
+  const phrases = el("textarea", { id: "object-phrases", rows: 5, cols: 40, placeholder: "one phrase per line (at least 5): the red stump" });
+  const files = el("input", { id: "object-images", type: "file", accept: "image/png,image/jpeg", multiple: "" });
+  const refresh = async () => {
+    const objects = await (await api("GET", "/v1/objects")).json();
+    list.replaceChildren(...objects.map((o) => el("div", { class: "object-card", "data-name": o.name },
+      el("div", {}, el("b", {}, o.name), o.builtin ? el("span", { class: "muted" }, " built in") : " ",
+        o.builtin ? "" : el("button", { class: "delete", onclick: async () => { await api("DELETE", `/v1/objects/${o.name}`); refresh(); } }, "Delete")),
+      el("div", { class: "crops" }, o.images.map((u) => authImage(u, { width: 48, height: 48, alt: o.name, loading: "lazy" }))),
+      el("div", { class: "muted" }, o.phrases.join(" · ")))));
+  };
+  const add = async () => {
+    err.textContent = ""; ok.textContent = "";
+    const form = new FormData();
+    form.append("name", name.value.trim());
+    for (const p of phrases.value.split("\n").map((x) => x.trim()).filter(Boolean)) form.append("phrase", p);
+    for (const f of files.files) form.append("image", f, f.name);
+    // No Content-Type here: the browser writes the multipart boundary.
+    const r = await fetch("/v1/objects", { method: "POST", headers: { Authorization: `Bearer ${token()}` }, body: form });
+    const body = await r.json();
+    if (r.ok) { ok.textContent = `Added ${body.name}.`; name.value = ""; phrases.value = ""; files.value = ""; refresh(); }
+    else err.textContent = body.field ? `${body.field}: ${body.message}` : body.message;
+  };
+  main.replaceChildren(el("h2", {}, "Objects"),
+    el("p", { class: "muted" }, "Objects few-shot grounding can recognise without retraining: a few images and phrases each. ",
+      "Render a landmark's crops with ", el("code", {}, "aviary objects render NAME --out DIR"), "."),
+    el("fieldset", { id: "object-form" }, el("legend", {}, "Add an object"),
+      el("p", {}, name), el("p", {}, phrases), el("p", {}, "Images (at least 5, PNG or JPEG): ", files),
+      el("button", { id: "object-add", onclick: add }, "Add"), err, ok),
+    list);
+  await refresh();
+}
+
 // ---- routing
 
 async function route() {
@@ -459,6 +507,7 @@ async function route() {
     if ((m = h.match(/^#\/job\/([\w-]+)\/episode\/(\d+)$/))) return await episodePage(m[1], Number(m[2]));
     if ((m = h.match(/^#\/job\/([\w-]+)$/))) return await jobPage(m[1]);
     if (h === "#/submit") return await submitPage();
+    if (h === "#/objects") return await objectsPage();
     return await jobsPage();
   } catch (e) {
     main.append(el("p", { class: "error" }, String(e)));

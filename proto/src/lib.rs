@@ -25,6 +25,7 @@ pub mod error;
 pub mod events;
 pub mod jobs;
 pub mod metrics;
+pub mod objects;
 pub mod pose;
 pub mod world;
 

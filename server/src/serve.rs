@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use crate::api::{self, App};
 use crate::jobs::{Hub, Scheduler};
-use crate::storage::Store;
+use crate::storage::{ObjectStore, Store};
 
 /// Options of `aviary serve`.
 #[derive(Debug, Clone)]
@@ -43,6 +43,9 @@ pub enum ServeError {
     /// The database failed.
     #[error(transparent)]
     Store(#[from] crate::storage::StoreError),
+    /// The object database's files could not be opened.
+    #[error(transparent)]
+    Objects(#[from] crate::storage::ObjectError),
 }
 
 /// Runs the server until SIGINT/SIGTERM.
@@ -51,7 +54,8 @@ pub async fn serve(opts: ServeOptions) -> Result<(), ServeError> {
     std::fs::create_dir_all(opts.data_dir.join("jobs"))
         .map_err(io(format!("creating {}", opts.data_dir.display())))?;
     let store = Store::open(&opts.data_dir.join("aviary.sqlite3"))?;
-    let hub = Hub::new(store, opts.data_dir.join("jobs"));
+    let objects = ObjectStore::open(&opts.data_dir.join("objects"), &store)?;
+    let hub = Hub::new(store, objects, opts.data_dir.join("jobs"));
     let (token, created) = match &opts.token {
         Some(t) => (t.clone(), false),
         None => crate::token::load_or_create(&opts.data_dir)

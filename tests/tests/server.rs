@@ -192,6 +192,11 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
         ("GET", "/v1/jobs/{id}/metrics"),
         ("POST", "/v1/jobs"),
         ("POST", "/v1/jobs/{id}/cancel"),
+        ("GET", "/v1/objects"),
+        ("POST", "/v1/objects"),
+        ("GET", "/v1/objects/{name}"),
+        ("DELETE", "/v1/objects/{name}"),
+        ("GET", "/v1/objects/{name}/images/{i}"),
         ("GET", "/"),
         ("GET", "/ui/{file}"),
     ];

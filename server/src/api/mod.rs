@@ -5,6 +5,7 @@ pub mod error;
 pub mod events;
 pub mod extract;
 pub mod jobs;
+pub mod objects;
 pub mod openapi;
 pub mod web;
 
@@ -152,7 +153,7 @@ async fn metrics(State(app): State<AppState>) -> Response {
         description = "Training jobs, live events, episode logs and checkpoints of an aviary server. Every `/v1` route needs `Authorization: Bearer <token>`."
     ),
     modifiers(&BearerAuth),
-    tags((name = "jobs", description = "Training and rollout jobs"), (name = "server", description = "Health, metrics, this document"), (name = "web", description = "The browser UI"))
+    tags((name = "jobs", description = "Training and rollout jobs"), (name = "objects", description = "The few-shot object database: objects grounding can recognise, each a few image crops and phrases"), (name = "server", description = "Health, metrics, this document"), (name = "web", description = "The browser UI"))
 )]
 struct ApiDoc;
 
@@ -197,6 +198,14 @@ pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi, Router<AppState>
         .routes(routes!(jobs::checkpoint_file))
         .routes(routes!(jobs::episodes))
         .routes(routes!(jobs::episode_file))
+        .merge(
+            // Uploads of photos need more than a job spec's limit; this inner limit wins.
+            OpenApiRouter::new()
+                .routes(routes!(objects::list, objects::add))
+                .layer(DefaultBodyLimit::max(objects::UPLOAD_LIMIT)),
+        )
+        .routes(routes!(objects::get_object, objects::delete_object))
+        .routes(routes!(objects::image))
         .split_for_parts();
     let (open, mut doc) = OpenApiRouter::<AppState>::with_openapi(ApiDoc::openapi())
         .routes(routes!(healthz))

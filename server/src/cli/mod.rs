@@ -7,6 +7,7 @@ mod eval;
 mod eval_pvn2;
 mod instructions;
 mod metrics;
+mod objects;
 mod remote;
 mod render;
 mod serve;
@@ -54,6 +55,9 @@ enum Command {
     Logs(remote::LogsArgs),
     /// Download a job's checkpoint (weights + config) or one of its episode logs.
     Download(remote::DownloadArgs),
+    /// The few-shot object database: list, add or delete a server's objects; render a
+    /// landmark's crops to add it.
+    Objects(objects::ObjectsArgs),
 }
 
 /// An error the user can fix: printed as `error: <field>: <problem>`, exit code 2.
@@ -116,6 +120,7 @@ pub fn main() -> ExitCode {
         Command::Jobs(a) => remote::jobs(a),
         Command::Logs(a) => remote::logs(a),
         Command::Download(a) => remote::download(a),
+        Command::Objects(a) => objects::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

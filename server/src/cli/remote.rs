@@ -78,17 +78,34 @@ impl Connection {
             })
     }
 
-    fn request(&self, method: &str, path: &str, body: Option<&[u8]>) -> anyhow::Result<Response> {
+    /// One request with the token.
+    pub(super) fn request(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<&[u8]>,
+    ) -> anyhow::Result<Response> {
+        self.request_with(method, path, &[], body)
+    }
+
+    /// One request with the token and extra headers.
+    pub(super) fn request_with(
+        &self,
+        method: &str,
+        path: &str,
+        headers: &[(&str, &str)],
+        body: Option<&[u8]>,
+    ) -> anyhow::Result<Response> {
         let addr = self.addr()?;
         let token = self.token()?;
-        client::request(&addr, method, path, Some(&token), &[], body)
+        client::request(&addr, method, path, Some(&token), headers, body)
             .with_context(|| format!("{method} http://{addr}{path}"))
     }
 }
 
 /// Turns a non-2xx answer into an error that shows the server's JSON error (field and
 /// message); 4xx answers are the user's to fix (exit code 2).
-fn check(r: Response, what: &str) -> anyhow::Result<Response> {
+pub(super) fn check(r: Response, what: &str) -> anyhow::Result<Response> {
     if (200..300).contains(&r.status) {
         return Ok(r);
     }

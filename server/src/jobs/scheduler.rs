@@ -13,7 +13,7 @@ use aviary_proto::events::JobEvent;
 use aviary_proto::jobs::{Job, JobState};
 use tokio::sync::{Notify, broadcast};
 
-use crate::storage::{Store, now};
+use crate::storage::{ObjectStore, Store, now};
 
 use super::kinds;
 
@@ -32,6 +32,8 @@ pub struct LiveEvent {
 pub struct Hub {
     /// The database.
     pub store: Store,
+    /// The few-shot object database (rows in `store`, crops in `<data>/objects/`).
+    pub objects: ObjectStore,
     /// Where job directories live (`<data>/jobs/<id>/`).
     pub jobs_dir: PathBuf,
     /// Live events of every job.
@@ -48,11 +50,12 @@ pub struct Hub {
 }
 
 impl Hub {
-    /// A hub over `store`.
-    pub fn new(store: Store, jobs_dir: PathBuf) -> Arc<Self> {
+    /// A hub over `store` and `objects`.
+    pub fn new(store: Store, objects: ObjectStore, jobs_dir: PathBuf) -> Arc<Self> {
         let (events, _) = broadcast::channel(65_536);
         Arc::new(Self {
             store,
+            objects,
             jobs_dir,
             events,
             cancel: Mutex::new(HashMap::new()),

@@ -1,8 +1,10 @@
-//! Persistence: the SQLite job database; checkpoints and logs are files in each job's
-//! directory beside it.
+//! Persistence: the SQLite database (jobs, their events, the object database's user
+//! objects); checkpoints, logs and object crops are files beside it.
 
 pub mod atomic;
 pub mod db;
+pub mod objects;
 
 pub use atomic::write_atomic;
 pub use db::{Store, StoreError, StoredEvent, now};
+pub use objects::{ObjectError, ObjectStore};
