@@ -35,6 +35,11 @@ CROSS_FIELD = (
     "start_from",
 )
 
+# POST /v1/objects: what an upload's parts contain (an image must decode as PNG or JPEG) and
+# whether its phrases differ once trimmed and lower-cased are beyond a schema; the 422 names
+# the part (`image[2]`, `phrase[3]`).
+UPLOAD_CONTENT = ("image[", "phrase[")
+
 # What a valid request may get besides success: wrong token, forbidden, no such resource, an
 # id reused with another spec, a full queue (5xx is the not_a_server_error check's).
 ALLOWED = {401, 403, 404, 409, 429}
@@ -55,6 +60,9 @@ def valid_requests_are_accepted(ctx, response, case):
     field = body.get("field") or ""
     submission = case.operation.label == "POST /v1/jobs"
     if submission and response.status_code == 422 and field.startswith(CROSS_FIELD):
+        return None
+    upload = case.operation.label == "POST /v1/objects"
+    if upload and response.status_code == 422 and field.startswith(UPLOAD_CONTENT):
         return None
     raise AssertionError(
         f"a schema-valid request was rejected with {response.status_code} "

@@ -67,7 +67,7 @@ fn the_api_holds_its_openapi_contract_under_property_based_fuzzing() {
     println!("{text}");
     assert!(ok, "schemathesis found contract violations:\n{text}");
     // It really exercised the API: every operation, and the stateful phase.
-    assert!(text.contains("Tested: 16"), "{text}");
+    assert!(text.contains("Tested: 21"), "{text}");
     assert!(text.contains("✅ Stateful"), "{text}");
 }
 
@@ -88,6 +88,10 @@ fn a_generated_python_client_parses_a_whole_job_lifecycle() {
         .current_dir(&dir)
         .env("PATH", std::env::join_paths(dirs).unwrap())
         .args(["generate", "--path", "openapi.json", "--meta", "none"])
+        // The generator reads only a few media types; object crops (image/png) are bytes
+        // to it, as octet-stream downloads are (its documented content_type_overrides).
+        .arg("--config")
+        .arg(workspace_root().join("tests/python/openapi_client_config.json"))
         .args(["--output-path", "aviary_client", "--overwrite"]);
     let (ok, text) = output(generate);
     assert!(ok, "openapi-python-client failed:\n{text}");

@@ -279,7 +279,58 @@ pub fn finish(doc: utoipa::openapi::OpenApi) -> Value {
     document_parameter_errors(&mut v);
     parameters_are_not_null(&mut v);
     unsigned_ranges(&mut v);
+    object_upload_rules(&mut v);
     v
+}
+
+/// States the object upload form's per-field rules in its schema (utoipa cannot put them on
+/// a multipart form's repeated fields): the name's pattern and length, the counts of phrases
+/// and images, each phrase's length and characters. What no schema can state is in the
+/// route's description: images must decode as PNG or JPEG, and phrases must differ once
+/// normalised.
+fn object_upload_rules(v: &mut Value) {
+    use aviary_sim::object_database::{
+        MAX_IMAGES, MAX_NAME_BYTES, MAX_PHRASE_CHARS, MAX_PHRASES, MIN_IMAGES, MIN_PHRASES,
+    };
+    let Some(schema) = v.pointer_mut("/components/schemas/ObjectUpload") else {
+        return;
+    };
+    // Control characters are C0, DEL and C1 (Rust's char::is_control).
+    let no_control = "\\x00-\\x1f\\x7f-\\x9f";
+    *schema = json!({
+        "type": "object",
+        "description": schema.get("description").cloned().unwrap_or(Value::Null),
+        "required": ["name", "phrase", "image"],
+        "additionalProperties": false,
+        "properties": {
+            "name": {
+                "type": "string",
+                "description": "Object name: lower-case letters, digits and single hyphens, starting with a letter.",
+                "minLength": 1,
+                "maxLength": MAX_NAME_BYTES,
+                "pattern": "^[a-z][a-z0-9]*(-[a-z0-9]+)*$"
+            },
+            "phrase": {
+                "type": "array",
+                "description": "Referring phrases (`the red pagoda`), one form field each; stored trimmed, lower-cased and with single spaces, and they must differ once so.",
+                "minItems": MIN_PHRASES,
+                "maxItems": MAX_PHRASES,
+                "items": {
+                    "type": "string",
+                    "minLength": 1,
+                    "maxLength": MAX_PHRASE_CHARS,
+                    "pattern": format!("^[^{no_control}]*[^\\s{no_control}][^{no_control}]*$")
+                }
+            },
+            "image": {
+                "type": "array",
+                "description": "PNG or JPEG files showing the object (each resized to a 32 x 32 crop), one form field each.",
+                "minItems": MIN_IMAGES,
+                "maxItems": MAX_IMAGES,
+                "items": {"type": "string", "format": "binary"}
+            }
+        }
+    });
 }
 
 /// Rewrites numbers with no fractional part (`3.0`) as integers, recursively. JSON Schema's

@@ -28,8 +28,8 @@ pub const MAX_IMAGES: usize = 64;
 pub const MIN_PHRASES: usize = 5;
 /// Most phrases an entry may have.
 pub const MAX_PHRASES: usize = 64;
-/// Longest phrase, bytes.
-pub const MAX_PHRASE_BYTES: usize = 80;
+/// Longest phrase once normalised, characters.
+pub const MAX_PHRASE_CHARS: usize = 80;
 /// Longest name, bytes.
 pub const MAX_NAME_BYTES: usize = 48;
 /// Largest side of an uploaded image before it is cropped to [`CROP_SIZE`], pixels.
@@ -87,19 +87,22 @@ pub fn validate_name(name: &str) -> Result<(), FieldError> {
     Ok(())
 }
 
-/// Normalises a phrase (trimmed, lower-case, single spaces) and checks it.
+/// Normalises a phrase (trimmed, lower-case, single spaces) and checks it: 1 to
+/// [`MAX_PHRASE_CHARS`] characters once normalised, no control characters. Normalising a
+/// normalised phrase returns it unchanged.
 pub fn normalise_phrase(index: usize, phrase: &str) -> Result<String, FieldError> {
     let p = phrase
         .split_whitespace()
         .collect::<Vec<_>>()
         .join(" ")
         .to_lowercase();
-    if p.is_empty() || p.len() > MAX_PHRASE_BYTES {
+    let n = p.chars().count();
+    if n == 0 || n > MAX_PHRASE_CHARS {
         return Err(FieldError::new(
             format!("phrase[{index}]"),
             format!(
-                "must be 1-{MAX_PHRASE_BYTES} bytes of text, got {} bytes",
-                p.len()
+                "must be 1-{MAX_PHRASE_CHARS} characters of text once trimmed and lower-cased, \
+                 got {n}"
             ),
         ));
     }
