@@ -469,7 +469,7 @@ async function objectsPage() {
     list.replaceChildren(...objects.map((o) => el("div", { class: "object-card", "data-name": o.name },
       el("div", {}, el("b", {}, o.name), o.builtin ? el("span", { class: "muted" }, " built in") : " ",
         o.builtin ? "" : el("button", { class: "delete", onclick: async () => { await api("DELETE", `/v1/objects/${o.name}`); refresh(); } }, "Delete")),
-      el("div", { class: "crops" }, o.images.map((u) => authImage(u, { width: 48, height: 48, alt: o.name, loading: "lazy" }))),
+      el("div", { class: "crops" }, o.images.map((u) => authImage(u, { width: 48, height: 48, alt: o.name }))),
       el("div", { class: "muted" }, o.phrases.join(" · ")))));
   };
   const add = async () => {

@@ -1,8 +1,8 @@
 //! The web UI in headless Chromium (WebDriver): sign in with the startup URL's token, submit a
 //! job from the form (a bad one first, whose error must appear beside its field), watch it
 //! reach `succeeded` with points on a metric chart, download a checkpoint, open an episode
-//! and scrub it. Screenshots of each page go to `target/web-screenshots/`, and to
-//! `docs/images/` when `AVIARY_UPDATE_SCREENSHOTS=1`.
+//! and scrub it, list the object database with its crops. Screenshots of each page go to
+//! `target/web-screenshots/`, and to `docs/images/` when `AVIARY_UPDATE_SCREENSHOTS=1`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
@@ -320,6 +320,24 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "return document.querySelector(\".job-row[data-id='web-ui-job']\") !== null",
     );
     shot(&b, "web-jobs");
+
+    // The object database: built-in objects with their crops (rendered on request, fetched
+    // with the token); adding one without a name shows the server's error naming it.
+    b.goto(&format!("{base}/#/objects"));
+    let crops = b.wait_for(
+        "the planter's crops",
+        Duration::from_secs(60),
+        "const imgs = [...document.querySelectorAll(\".object-card[data-name='planter'] img\")]; return imgs.length === 5 && imgs.every(i => i.complete && i.naturalWidth === 32) && imgs.length",
+    );
+    assert_eq!(crops, 5);
+    b.click("#object-add");
+    let err = b.wait_for(
+        "the refused add",
+        Duration::from_secs(20),
+        "const e = document.getElementById('object-error'); return e && e.textContent",
+    );
+    assert!(err.as_str().unwrap().starts_with("name:"), "{err}");
+    shot(&b, "web-objects");
     drop(b);
     let _ = std::fs::remove_dir_all(&dir);
 }
