@@ -7,6 +7,7 @@ pub mod bench;
 pub mod bins;
 pub mod checkpoint;
 pub mod device;
+pub mod grounding;
 pub mod kernels;
 pub mod layers;
 pub mod lingunet;
