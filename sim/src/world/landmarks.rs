@@ -53,7 +53,8 @@ impl LandmarkDef {
     }
 }
 
-const fn bx(hx: f64, hy: f64, hz: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
+/// A cuboid part (half extents and offset in metres, linear RGB colour).
+pub(crate) const fn bx(hx: f64, hy: f64, hz: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
     PartDef {
         shape: Primitive::Cuboid {
             half_extents: [hx, hy, hz],
@@ -62,7 +63,8 @@ const fn bx(hx: f64, hy: f64, hz: f64, at: [f64; 3], colour: [f32; 3]) -> PartDe
         colour,
     }
 }
-const fn cyl(radius: f64, half_height: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
+/// A cylinder part (dimensions and offset in metres, linear RGB colour).
+pub(crate) const fn cyl(radius: f64, half_height: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
     PartDef {
         shape: Primitive::Cylinder {
             radius,
@@ -72,14 +74,16 @@ const fn cyl(radius: f64, half_height: f64, at: [f64; 3], colour: [f32; 3]) -> P
         colour,
     }
 }
-const fn ball(radius: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
+/// A sphere part (dimensions and offset in metres, linear RGB colour).
+pub(crate) const fn ball(radius: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
     PartDef {
         shape: Primitive::Sphere { radius },
         at,
         colour,
     }
 }
-const fn cone(radius: f64, half_height: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
+/// A cone part (dimensions and offset in metres, linear RGB colour).
+pub(crate) const fn cone(radius: f64, half_height: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
     PartDef {
         shape: Primitive::Cone {
             radius,

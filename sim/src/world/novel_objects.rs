@@ -12,8 +12,7 @@ use std::sync::LazyLock;
 
 use rand::RngExt;
 
-use super::Primitive;
-use super::landmarks::{LandmarkDef, PartDef};
+use super::landmarks::{LandmarkDef, PartDef, ball, bx, cone, cyl};
 use crate::rng::stream;
 
 /// Seed of the set every run uses ([`novel_objects`]).
@@ -102,56 +101,27 @@ struct Archetype {
     build: fn(&Style) -> Vec<PartDef>,
 }
 
-fn bx(h: [f64; 3], at: [f64; 3], colour: [f32; 3]) -> PartDef {
-    PartDef {
-        shape: Primitive::Cuboid { half_extents: h },
-        at,
-        colour,
-    }
-}
-fn cyl(radius: f64, half_height: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
-    PartDef {
-        shape: Primitive::Cylinder {
-            radius,
-            half_height,
-        },
-        at,
-        colour,
-    }
-}
-fn ball(radius: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
-    PartDef {
-        shape: Primitive::Sphere { radius },
-        at,
-        colour,
-    }
-}
-fn cone(radius: f64, half_height: f64, at: [f64; 3], colour: [f32; 3]) -> PartDef {
-    PartDef {
-        shape: Primitive::Cone {
-            radius,
-            half_height,
-        },
-        at,
-        colour,
-    }
-}
-
 fn pagoda(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     vec![
         bx(
-            [0.22 * s, 0.22 * s, 0.07 * s],
+            0.22 * s,
+            0.22 * s,
+            0.07 * s,
             [0.0, 0.0, 0.07 * s],
             t.band(0),
         ),
         bx(
-            [0.17 * s, 0.17 * s, 0.07 * s],
+            0.17 * s,
+            0.17 * s,
+            0.07 * s,
             [0.0, 0.0, 0.21 * s],
             t.band(1),
         ),
         bx(
-            [0.12 * s, 0.12 * s, 0.07 * s],
+            0.12 * s,
+            0.12 * s,
+            0.07 * s,
             [0.0, 0.0, 0.35 * s],
             t.band(2),
         ),
@@ -171,7 +141,9 @@ fn totem(t: &Style) -> Vec<PartDef> {
         })
         .collect();
     parts.push(bx(
-        [0.22 * s, 0.04 * s, 0.03 * s],
+        0.22 * s,
+        0.04 * s,
+        0.03 * s,
         [0.0, 0.0, 0.74 * s],
         t.secondary,
     ));
@@ -181,12 +153,16 @@ fn obelisk(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     vec![
         bx(
-            [0.15 * s, 0.15 * s, 0.03 * s],
+            0.15 * s,
+            0.15 * s,
+            0.03 * s,
             [0.0, 0.0, 0.03 * s],
             t.secondary,
         ),
         bx(
-            [0.08 * s, 0.08 * s, 0.45 * s],
+            0.08 * s,
+            0.08 * s,
+            0.45 * s,
             [0.0, 0.0, 0.51 * s],
             t.band(0),
         ),
@@ -197,15 +173,13 @@ fn lantern(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     vec![
         bx(
-            [0.14 * s, 0.14 * s, 0.02 * s],
+            0.14 * s,
+            0.14 * s,
+            0.02 * s,
             [0.0, 0.0, 0.02 * s],
             t.secondary,
         ),
-        bx(
-            [0.12 * s, 0.12 * s, 0.16 * s],
-            [0.0, 0.0, 0.2 * s],
-            t.band(0),
-        ),
+        bx(0.12 * s, 0.12 * s, 0.16 * s, [0.0, 0.0, 0.2 * s], t.band(0)),
         cone(0.16 * s, 0.07 * s, [0.0, 0.0, 0.43 * s], t.secondary),
         ball(0.03 * s, [0.0, 0.0, 0.52 * s], t.band(1)),
     ]
@@ -221,18 +195,18 @@ fn buoy(t: &Style) -> Vec<PartDef> {
 fn kiosk(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     vec![
+        bx(0.2 * s, 0.16 * s, 0.25 * s, [0.0, 0.0, 0.25 * s], t.primary),
         bx(
-            [0.2 * s, 0.16 * s, 0.25 * s],
-            [0.0, 0.0, 0.25 * s],
-            t.primary,
-        ),
-        bx(
-            [0.26 * s, 0.22 * s, 0.03 * s],
+            0.26 * s,
+            0.22 * s,
+            0.03 * s,
             [0.0, 0.0, 0.53 * s],
             t.secondary,
         ),
         bx(
-            [0.15 * s, 0.01 * s, 0.08 * s],
+            0.15 * s,
+            0.01 * s,
+            0.08 * s,
             [0.0, -0.165 * s, 0.3 * s],
             t.band(1),
         ),
@@ -245,12 +219,16 @@ fn rocket(t: &Style) -> Vec<PartDef> {
         cyl(0.09 * s, 0.15 * s, [0.0, 0.0, 0.51 * s], t.band(1)),
         cone(0.09 * s, 0.12 * s, [0.0, 0.0, 0.78 * s], t.secondary),
         bx(
-            [0.17 * s, 0.015 * s, 0.06 * s],
+            0.17 * s,
+            0.015 * s,
+            0.06 * s,
             [0.0, 0.0, 0.06 * s],
             t.secondary,
         ),
         bx(
-            [0.015 * s, 0.17 * s, 0.06 * s],
+            0.015 * s,
+            0.17 * s,
+            0.06 * s,
             [0.0, 0.0, 0.06 * s],
             t.secondary,
         ),
@@ -287,10 +265,12 @@ fn spool(t: &Style) -> Vec<PartDef> {
 fn chimney(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     vec![
-        bx([0.1 * s, 0.1 * s, 0.2 * s], [0.0, 0.0, 0.2 * s], t.band(0)),
-        bx([0.1 * s, 0.1 * s, 0.2 * s], [0.0, 0.0, 0.6 * s], t.band(1)),
+        bx(0.1 * s, 0.1 * s, 0.2 * s, [0.0, 0.0, 0.2 * s], t.band(0)),
+        bx(0.1 * s, 0.1 * s, 0.2 * s, [0.0, 0.0, 0.6 * s], t.band(1)),
         bx(
-            [0.13 * s, 0.13 * s, 0.03 * s],
+            0.13 * s,
+            0.13 * s,
+            0.03 * s,
             [0.0, 0.0, 0.83 * s],
             t.secondary,
         ),
@@ -300,13 +280,11 @@ fn birdhouse(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     vec![
         cyl(0.025 * s, 0.3 * s, [0.0, 0.0, 0.3 * s], GREY),
+        bx(0.12 * s, 0.12 * s, 0.1 * s, [0.0, 0.0, 0.7 * s], t.band(0)),
         bx(
-            [0.12 * s, 0.12 * s, 0.1 * s],
-            [0.0, 0.0, 0.7 * s],
-            t.band(0),
-        ),
-        bx(
-            [0.04 * s, 0.005 * s, 0.04 * s],
+            0.04 * s,
+            0.005 * s,
+            0.04 * s,
             [0.0, -0.125 * s, 0.72 * s],
             t.band(1),
         ),
@@ -319,17 +297,23 @@ fn robot(t: &Style) -> Vec<PartDef> {
         cyl(0.04 * s, 0.12 * s, [0.07 * s, 0.0, 0.12 * s], GREY),
         cyl(0.04 * s, 0.12 * s, [-0.07 * s, 0.0, 0.12 * s], GREY),
         bx(
-            [0.13 * s, 0.09 * s, 0.14 * s],
+            0.13 * s,
+            0.09 * s,
+            0.14 * s,
             [0.0, 0.0, 0.38 * s],
             t.band(0),
         ),
         bx(
-            [0.08 * s, 0.08 * s, 0.07 * s],
+            0.08 * s,
+            0.08 * s,
+            0.07 * s,
             [0.0, 0.0, 0.6 * s],
             t.secondary,
         ),
         bx(
-            [0.14 * s, 0.095 * s, 0.03 * s],
+            0.14 * s,
+            0.095 * s,
+            0.03 * s,
             [0.0, 0.0, 0.38 * s],
             t.band(1),
         ),
@@ -342,7 +326,9 @@ fn stump(t: &Style) -> Vec<PartDef> {
         cyl(0.17 * s, 0.01 * s, [0.0, 0.0, 0.245 * s], t.secondary),
         cyl(0.185 * s, 0.03 * s, [0.0, 0.0, 0.1 * s], t.band(1)),
         bx(
-            [0.26 * s, 0.04 * s, 0.03 * s],
+            0.26 * s,
+            0.04 * s,
+            0.03 * s,
             [0.0, 0.0, 0.03 * s],
             t.primary,
         ),
@@ -395,7 +381,9 @@ fn gazebo(t: &Style) -> Vec<PartDef> {
 fn container(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     let mut parts = vec![bx(
-        [0.36 * s, 0.15 * s, 0.16 * s],
+        0.36 * s,
+        0.15 * s,
+        0.16 * s,
         [0.0, 0.0, 0.16 * s],
         t.primary,
     )];
@@ -407,7 +395,9 @@ fn container(t: &Style) -> Vec<PartDef> {
             (-0.24 + 0.24 * i as f64) * s
         };
         parts.push(bx(
-            [0.012 * s, 0.155 * s, 0.165 * s],
+            0.012 * s,
+            0.155 * s,
+            0.165 * s,
             [x, 0.0, 0.16 * s],
             t.secondary,
         ));
@@ -418,17 +408,23 @@ fn podium(t: &Style) -> Vec<PartDef> {
     let s = t.s;
     vec![
         bx(
-            [0.12 * s, 0.12 * s, 0.15 * s],
+            0.12 * s,
+            0.12 * s,
+            0.15 * s,
             [0.0, 0.0, 0.15 * s],
             t.primary,
         ),
         bx(
-            [0.12 * s, 0.12 * s, 0.1 * s],
+            0.12 * s,
+            0.12 * s,
+            0.1 * s,
             [0.24 * s, 0.0, 0.1 * s],
             t.band(1),
         ),
         bx(
-            [0.12 * s, 0.12 * s, 0.07 * s],
+            0.12 * s,
+            0.12 * s,
+            0.07 * s,
             [-0.24 * s, 0.0, 0.07 * s],
             t.secondary,
         ),
