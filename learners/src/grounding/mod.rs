@@ -6,8 +6,10 @@
 //! - [`triplet`]: the triplet loss the crop and phrase embeddings are trained with.
 //! - [`char_ngrams`]: the phrase embedding's input, defined for words never seen in
 //!   training; [`phrase_embedding`]: the network over it, trained with the triplet loss.
+//! - [`reference_spotting`]: object references in an instruction replaced by placeholders.
 
 pub mod alignment;
 pub mod char_ngrams;
 pub mod phrase_embedding;
+pub mod reference_spotting;
 pub mod triplet;
