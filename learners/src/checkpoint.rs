@@ -46,6 +46,10 @@ pub enum Architecture {
     Pvn2Stage1(Stage1Config),
     /// PVN2's Stage 2, the control network (fixed sizes).
     Pvn2Control,
+    /// Few-shot grounding's crop embedding (fixed sizes).
+    CropEmbedding,
+    /// Few-shot grounding's phrase embedding over character n-grams (fixed sizes).
+    PhraseEmbedding,
 }
 
 /// A file of a checkpoint and its checksum.

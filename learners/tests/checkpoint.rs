@@ -6,6 +6,8 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use aviary_learners::checkpoint::{self, Architecture, CheckpointConfig};
+use aviary_learners::grounding::crop_embedding::CropEmbedding;
+use aviary_learners::grounding::phrase_embedding::PhraseEmbedding;
 use aviary_learners::losses::binned_cross_entropy;
 use aviary_learners::pvn::control::ControlNet;
 use aviary_learners::pvn::pipeline::load_control;
@@ -205,6 +207,8 @@ fn checkpoints_load_in_python_safetensors() {
         Architecture::Unet(UNetConfig::default()),
         Architecture::Pvn2Stage1(Stage1Config::default()),
         Architecture::Pvn2Control,
+        Architecture::CropEmbedding,
+        Architecture::PhraseEmbedding,
     ] {
         let dir = tmp("python").join(
             format!("{:?}", std::mem::discriminant(&arch))
@@ -232,6 +236,16 @@ fn checkpoints_load_in_python_safetensors() {
                 checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
+            Architecture::CropEmbedding => {
+                let m = CropEmbedding::new(&device);
+                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::tensor_names(&m)
+            }
+            Architecture::PhraseEmbedding => {
+                let m = PhraseEmbedding::new(&device);
+                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::tensor_names(&m)
+            }
         };
         let script = "import json, sys, safetensors.numpy as s\nt = s.load_file(sys.argv[1])\nprint(json.dumps({k: list(v.shape) for k, v in t.items()}))";
         let out = std::process::Command::new(&python)
@@ -253,10 +267,16 @@ fn checkpoints_load_in_python_safetensors() {
         assert_eq!(py, ours);
         assert!(!py.is_empty());
         assert!(
-            py.keys()
-                .any(|k| ["stem.weight", "enc1.a.weight", "lingunet.", "body."]
-                    .iter()
-                    .any(|p| k.starts_with(p))),
+            py.keys().any(|k| [
+                "stem.weight",
+                "enc1.a.weight",
+                "lingunet.",
+                "body.",
+                "conv1.",
+                "fc1."
+            ]
+            .iter()
+            .any(|p| k.starts_with(p))),
             "{:?}",
             py.keys()
         );

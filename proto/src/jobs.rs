@@ -21,6 +21,10 @@ pub enum JobKind {
     /// PVN2 trained by SuReAL: the supervised stages, then Stage 1 by supervision and Stage 2
     /// by PPO at once on intrinsic rewards, closed-loop evaluation.
     Pvn2Sureal,
+    /// Few-shot grounding: the grounding networks trained (or taken from an earlier
+    /// grounding job), then evaluated with the server's object database on AR frames and
+    /// along logged instruction flights.
+    Grounding,
 }
 
 impl JobKind {
@@ -32,6 +36,7 @@ impl JobKind {
             JobKind::Rollout => "rollout",
             JobKind::Pvn2Supervised => "pvn2-supervised",
             JobKind::Pvn2Sureal => "pvn2-sureal",
+            JobKind::Grounding => "grounding",
         }
     }
 
@@ -43,6 +48,7 @@ impl JobKind {
             Self::Rollout,
             Self::Pvn2Supervised,
             Self::Pvn2Sureal,
+            Self::Grounding,
         ]
         .into_iter()
         .find(|k| k.as_str() == s)
@@ -148,6 +154,8 @@ pub struct JobSpec {
     /// its oracle flights and its Stage 1 checkpoint (weights and optimiser state) instead of
     /// training them again, e.g. a `pvn2-sureal` job after a `pvn2-supervised` one; the two
     /// configs must agree on the seed, world, vision, data and Stage 1 networks.
+    /// `grounding`: the id of a succeeded grounding job whose networks this one evaluates
+    /// unchanged (with the object database as it is now) instead of training its own.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(pattern = "^[A-Za-z0-9_-]{1,64}$")]
     pub start_from: Option<String>,
@@ -169,10 +177,13 @@ impl JobSpec {
             ));
         }
         if let Some(id) = &self.start_from {
-            if !matches!(self.kind, JobKind::Pvn2Supervised | JobKind::Pvn2Sureal) {
+            if !matches!(
+                self.kind,
+                JobKind::Pvn2Supervised | JobKind::Pvn2Sureal | JobKind::Grounding
+            ) {
                 return Err(FieldError::new(
                     "start_from",
-                    "only PVN2 jobs continue from another job",
+                    "only PVN2 and grounding jobs continue from another job",
                 ));
             }
             if id.is_empty()

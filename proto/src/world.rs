@@ -80,7 +80,7 @@ impl OrchardScenario {
 
 /// Which landmarks an arena draws from. Few-shot grounding splits objects by name: the
 /// held-out novel objects appear only in `unseen` arenas.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum LandmarkSet {
     /// The first `landmark_pool` catalogue entries.

@@ -7,9 +7,23 @@
 //! - [`char_ngrams`]: the phrase embedding's input, defined for words never seen in
 //!   training; [`phrase_embedding`]: the network over it, trained with the triplet loss.
 //! - [`reference_spotting`]: object references in an instruction replaced by placeholders.
+//! - [`region_proposals`]: an objectness segmenter's connected components as boxes and
+//!   refined masks; [`crop_embedding`]: the network that embeds their crops.
+//! - [`models`]: the three networks as one directory of checkpoints;
+//!   [`grounder`]: references grounded in frames through an embedded database;
+//!   [`training`]: `aviary train grounding`, with its evaluation on held-out objects;
+//!   [`flights`]: grounding along rendered instruction flights, with the grounding map;
+//!   [`job_config`]: a `grounding` job's settings.
 
 pub mod alignment;
 pub mod char_ngrams;
+pub mod crop_embedding;
+pub mod flights;
+pub mod grounder;
+pub mod job_config;
+pub mod models;
 pub mod phrase_embedding;
 pub mod reference_spotting;
+pub mod region_proposals;
+pub mod training;
 pub mod triplet;

@@ -9,6 +9,7 @@
 //!   those parameters do not admit `null`;
 //! - unsigned integers state their exact range (0 ..= 2^64 - 1), which is what serde accepts.
 
+use aviary_learners::grounding::job_config::GroundingJobConfig;
 use aviary_learners::orchard::OrchardTrainConfig;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_proto::events::JobEvent;
@@ -45,6 +46,10 @@ fn config_schema(kind: JobKind) -> Value {
                 {"type": "object", "properties": {"method": {"type": "string", "enum": ["sureal"]}}}
             ],
             "description": "An `aviary train pvn2` config (examples/jobs/pvn2-sureal.json) whose `method` is SuReAL (leave it out or say \"sureal\"; anything else is 422); `sureal` holds its settings. Otherwise as for `pvn2-supervised`: every field optional, the job's `seed` replaces the config's, `data.instructions` is refused, and sizes must agree across fields."
+        }),
+        JobKind::Grounding => json!({
+            "$ref": format!("{SCHEMAS}/{}", <GroundingJobConfig as utoipa::ToSchema>::name()),
+            "description": "A grounding job's config (examples/jobs/grounding.json); every field is optional and defaults as shown. The job's `seed` replaces `train.seed`. With `start_from` (a succeeded grounding job) `train` is not used: that job's networks are evaluated unchanged. The evaluation uses the server's object database as it is when the job runs (`GET /v1/objects`); objects of `landmarks` it does not hold are not asked about."
         }),
         JobKind::Rollout => json!({
             "type": "object",
@@ -84,6 +89,7 @@ fn split_job_spec(doc: &mut Value) {
         JobKind::OrchardDagger,
         JobKind::Pvn2Supervised,
         JobKind::Pvn2Sureal,
+        JobKind::Grounding,
     ];
     let mut one_of = Vec::new();
     let mut mapping = serde_json::Map::new();
@@ -117,6 +123,7 @@ fn split_job_spec(doc: &mut Value) {
     for (name, s) in schemas_of::<OrchardTrainConfig>()
         .into_iter()
         .chain(schemas_of::<Pvn2TrainConfig>())
+        .chain(schemas_of::<GroundingJobConfig>())
     {
         schemas[name.as_str()] = s;
     }
@@ -131,6 +138,9 @@ fn kind_description(kind: JobKind) -> &'static str {
         JobKind::OrchardDagger => "the orchard learner with asynchronous DAgger after imitation.",
         JobKind::Pvn2Supervised => {
             "PVN2 instruction following trained by supervision (oracle flights, Stage 1 visitation prediction, Stage 2 by behaviour cloning, closed-loop evaluation against the oracle and the instruction-blind baseline)."
+        }
+        JobKind::Grounding => {
+            "few-shot object grounding: the objectness segmenter and the crop and phrase embeddings trained on AR frames of the training objects (or taken unchanged from the `start_from` grounding job), then evaluated with the server's object database on AR frames (`eval/proposal_recall`, `eval/mask_iou`, `eval/alignment_accuracy`) and along rendered instruction flights (`flights/reference_accuracy`, `flights/in_view_accuracy`), which are logged with `/grounding/masks`, `/grounding/map` and `/grounding/references`. The result names the database snapshot it used and the networks' file checksums."
         }
         JobKind::Pvn2Sureal => {
             "PVN2 trained by SuReAL: the supervised stages, then Stage 1 by supervision on the oracle data plus the states the RL side visits and Stage 2 by PPO on intrinsic rewards, concurrently; closed-loop evaluation as for pvn2-supervised. Streams RL metrics (`rl/mean_return`, `rl/success`, `rl/policy_loss`, `rl/value_loss`, `rl/entropy`, `rl/approx_kl`, `rl/reward/<component>`)."

@@ -70,6 +70,15 @@ const PRESETS: &[Preset] = &[
         spec: include_str!("../../../examples/jobs/pvn2-sureal-toy.json"),
     },
     Preset {
+        name: "grounding-toy",
+        runs: "Few-shot object grounding at toy size: the objectness segmenter and the crop and \
+               phrase embeddings trained on 120 AR frames, then evaluated with this server's \
+               object database on frames and two logged instruction flights of the held-out \
+               objects (add them on the Objects page first, or they are not asked about).",
+        duration: "about 2 minutes on 2 cores",
+        spec: include_str!("../../../examples/jobs/grounding-toy.json"),
+    },
+    Preset {
         name: "rollout",
         runs: "The expert flies 16 orchard episodes with the fruit hidden; every episode is \
                logged (MCAP) to open in the episode viewer.",

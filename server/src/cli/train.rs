@@ -1,11 +1,13 @@
-//! `aviary train orchard|pvn2 --config FILE.json --out DIR`: a task's learner end to end,
+//! `aviary train orchard|pvn2|grounding --config FILE.json --out DIR`: a task's learner end to end,
 //! resumable from DIR. Orchard: teacher data, segmenter, imitation, DAgger, evaluation. PVN2:
 //! oracle flights, Stage 1, Stage 2 (behaviour cloning), closed-loop evaluation against the
-//! oracle and the instruction-blind baseline.
+//! oracle and the instruction-blind baseline. Grounding: AR frames, the objectness segmenter,
+//! the crop and phrase embeddings, evaluation on held-out objects.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
+use aviary_learners::grounding::training::{GroundingTrainConfig, train_grounding};
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
@@ -30,6 +32,10 @@ enum TrainTask {
     /// Train the PVN2 instruction-following policy (oracle data, Stage 1 visitation
     /// prediction, Stage 2 control by behaviour cloning).
     Pvn2(TaskArgs),
+    /// Train the few-shot grounding networks (objectness segmenter, crop and phrase
+    /// embeddings) on AR frames and the built-in objects; evaluated on held-out objects
+    /// added to the database without retraining.
+    Grounding(TaskArgs),
 }
 
 #[derive(Debug, Args)]
@@ -129,6 +135,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     match args.task {
         TrainTask::Orchard(a) => orchard(a),
         TrainTask::Pvn2(a) => pvn2(a),
+        TrainTask::Grounding(a) => grounding(a),
     }
 }
 
@@ -180,6 +187,32 @@ fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
         );
     } else {
         println!("{}\n{:.0} s", report.markdown(), report.seconds);
+    }
+    Ok(())
+}
+
+fn grounding(a: TaskArgs) -> anyhow::Result<()> {
+    if a.start_from.is_some() {
+        return Err(UsageError(
+            "--start-from: only `aviary train pvn2` starts from another run".into(),
+        )
+        .into());
+    }
+    let Some((cfg, out, device)) = prepare(&a, GroundingTrainConfig::validate)? else {
+        return Ok(());
+    };
+    let mut renderer = aviary_sim::render::Renderer::new().context("renderer")?;
+    let mut bars = Bars::new();
+    let report = train_grounding(&cfg, &out, &mut renderer, &device, &mut bars)
+        .map_err(super::learn_error)?;
+    bars.finish();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).context("report")?
+        );
+    } else {
+        println!("{}", report.markdown());
     }
     Ok(())
 }

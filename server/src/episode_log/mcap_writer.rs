@@ -255,7 +255,7 @@ pub fn write_mcap_with_layers(
 ) -> Result<TopicCounts, EpisodeLogError> {
     let extras = super::LogExtras {
         layers: layers.to_vec(),
-        series: Vec::new(),
+        ..super::LogExtras::default()
     };
     write_mcap_with_extras(record, frames, vision, &extras, path)
 }
@@ -325,6 +325,9 @@ fn write_to(
     }
     for s in &extras.series {
         log.json_channel(s.topic)?;
+    }
+    for s in &extras.images {
+        log.channel::<CompressedImage>(s.topic)?;
     }
 
     let mut entities: Vec<SceneEntity> = record.objects.iter().filter_map(entity).collect();
@@ -428,6 +431,20 @@ fn write_to(
     for s in &extras.series {
         for (t, v) in &s.frames {
             log.write_json(s.topic, *t, v)?;
+        }
+    }
+    for s in &extras.images {
+        for (t, px) in &s.frames {
+            log.write(
+                s.topic,
+                *t,
+                &CompressedImage {
+                    timestamp: stamp(*t),
+                    frame_id: CAMERA_FRAME.into(),
+                    data: png(s.width, s.height, px)?.into(),
+                    format: "png".into(),
+                },
+            )?;
         }
     }
     for a in &record.actions {

@@ -21,6 +21,9 @@
 //! | `/summary` | json | - | the episode summary, at the end |
 //! | `/pvn/visitation` | protobuf | `foxglove.Grid` (RGBA) | PVN2 episodes: the predicted trajectory-visitation distribution on the global map, each action step, in `world` |
 //! | `/pvn/goal` | protobuf | `foxglove.Grid` (RGBA) | PVN2 episodes: the predicted goal distribution, likewise |
+//! | `/grounding/masks` | protobuf | `foxglove.CompressedImage` (PNG) | grounding episodes: the camera image dimmed, each reference's mask over it in its colour, each step |
+//! | `/grounding/map` | protobuf | `foxglove.Grid` (RGBA) | grounding episodes: the references' masks projected on the ground and accumulated by element-wise max, each step, in `world` |
+//! | `/grounding/references` | json | - | grounding episodes: per step, the proposals (box, objectness, most likely object) and per reference its text, named object, best proposal and alignments |
 //!
 //! Frames: `world` is ENU (x east, y north, z up), `base_link` is the body's FLU frame, and
 //! `camera` is the optical frame Foxglove expects (x right, y down, z forward).
@@ -32,7 +35,7 @@ pub mod mcap_reader;
 pub mod mcap_writer;
 
 pub use frames::{LoggedFrame, render_frames};
-pub use json_series::{JsonSeries, LogExtras};
+pub use json_series::{ImageSeries, JsonSeries, LogExtras};
 pub use map_layers::MapLayer;
 pub use mcap_reader::{McapContents, read_mcap};
 pub use mcap_writer::{write_mcap, write_mcap_with_extras, write_mcap_with_layers};

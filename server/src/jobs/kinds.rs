@@ -5,6 +5,7 @@
 use std::sync::atomic::Ordering;
 
 use aviary_learners::LearnError;
+use aviary_learners::grounding::job_config::GroundingJobConfig;
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
@@ -85,6 +86,17 @@ pub fn pvn2_config(spec: &JobSpec) -> Result<Pvn2TrainConfig, FieldError> {
     Ok(cfg)
 }
 
+/// The grounding configuration of a spec (the job's seed replaces the training's).
+pub fn grounding_config(spec: &JobSpec) -> Result<GroundingJobConfig, FieldError> {
+    let value = serde_json::Value::Object(spec.config.clone());
+    let mut cfg: GroundingJobConfig =
+        serde_path_to_error::deserialize(&value).map_err(|e| field_error("config", e))?;
+    cfg.train.seed = spec.seed;
+    cfg.validate()
+        .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
+    Ok(cfg)
+}
+
 /// Checks that `spec`'s `start_from` names a job it can continue from: `start` is that job
 /// as stored (`None`: no such job), a PVN2 job that succeeded, trained with a compatible
 /// config. Errors name `start_from`.
@@ -97,6 +109,21 @@ pub fn check_start(
     };
     let bad = |problem: String| FieldError::new("start_from", problem);
     let start = start.ok_or_else(|| bad(format!("there is no job {id:?}")))?;
+    if spec.kind == JobKind::Grounding {
+        if start.kind != JobKind::Grounding {
+            return Err(bad(format!(
+                "job {id:?} is a {} job; a grounding job evaluates the networks of a grounding job",
+                start.kind.as_str()
+            )));
+        }
+        if start.state != aviary_proto::jobs::JobState::Succeeded {
+            return Err(bad(format!(
+                "job {id:?} has not succeeded (it is {}); start from a finished job",
+                start.state.as_str()
+            )));
+        }
+        return Ok(());
+    }
     if !matches!(start.kind, JobKind::Pvn2Supervised | JobKind::Pvn2Sureal) {
         return Err(bad(format!(
             "job {id:?} is a {} job; a PVN2 job continues only from a PVN2 job",
@@ -168,6 +195,9 @@ pub fn parse_spec(value: &serde_json::Value) -> Result<JobSpec, FieldError> {
         JobKind::Pvn2Supervised | JobKind::Pvn2Sureal => {
             pvn2_config(&spec)?;
         }
+        JobKind::Grounding => {
+            grounding_config(&spec)?;
+        }
         JobKind::Rollout => {
             if !spec.config.is_empty() {
                 return Err(FieldError::new(
@@ -194,6 +224,7 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         JobKind::OrchardImitation | JobKind::OrchardDagger => run_orchard(ctx),
         JobKind::Rollout => run_rollout(ctx),
         JobKind::Pvn2Supervised | JobKind::Pvn2Sureal => super::pvn2_job::run(ctx),
+        JobKind::Grounding => super::grounding_job::run(ctx),
     }
 }
 

@@ -132,7 +132,7 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         .map(|(rec, trace)| {
             let extras = LogExtras {
                 layers: layers(&trace).to_vec(),
-                series: Vec::new(),
+                ..LogExtras::default()
             };
             (rec, extras)
         })
@@ -140,8 +140,8 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     if cfg.method == Pvn2Method::Sureal {
         for (rec, rollout) in record_rl_episodes(&cfg, &nets, LOGGED_ROLLOUTS, &plain)? {
             let extras = LogExtras {
-                layers: Vec::new(),
                 series: rl_series(&rollout),
+                ..LogExtras::default()
             };
             logged.push((rec, extras));
         }

@@ -1,0 +1,298 @@
+//! Grounding along rendered instruction flights: the carrot oracle flies arena episodes, and
+//! at every step the instruction's spotted references are grounded in the drone's frame
+//! through the database. Each reference's mask is projected onto the ground map and
+//! accumulated by element-wise max over the flight (REFERENCE.md A2's object-reference map),
+//! which is what an episode log shows as the grounding map.
+//!
+//! Flights also measure grounding where it matters: whether each reference is read as one
+//! of the objects the instruction is about, and, in frames where that object is in view,
+//! whether the best-aligned proposal is on it.
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use aviary_proto::world::{ArenaConfig, LandmarkSet, WorldKind};
+use aviary_proto::{Action, EpisodeRecord, EpisodeSpec, PolicySpec, VelocityCommand, WorldSpec};
+use aviary_sim::episode::vision::{BatchImagePolicy, VisionConfig};
+use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
+use aviary_sim::math::DVec2;
+use aviary_sim::render::{Frame, Renderer};
+
+use super::grounder::{EmbeddedDatabase, FrameGrounding, ground_frames};
+use super::models::GroundingModels;
+use super::reference_spotting::{ngram_affinity, spot};
+use crate::LearnError;
+use crate::pvn::map::MapGrid;
+use crate::pvn::projection::ProjectionPlan;
+
+/// Affinity a chunk of an instruction needs to the database's phrases to be a reference.
+pub const SPOT_THRESHOLD: f32 = 0.6;
+
+/// Cells along each side of the logged grounding map.
+pub const MAP_CELLS: usize = 48;
+
+/// Visible pixels of a reference's object for a frame to count in the in-view accuracy.
+pub const IN_VIEW_PIXELS: usize = 60;
+
+/// One step of a grounded flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundedStep {
+    /// Sim time, seconds.
+    pub t: f64,
+    /// The frame grounded (RGB8, row-major, the models' frame size).
+    pub rgb: Vec<u8>,
+    /// The frame's grounding (proposals, per-reference alignment and masks).
+    pub grounding: FrameGrounding,
+    /// Per reference, the grounding map so far: `MAP_CELLS^2` values (row-major, row 0 at
+    /// the lowest y), the element-wise max of every frame's projected mask.
+    pub maps: Vec<Vec<f32>>,
+}
+
+/// One grounded flight.
+#[derive(Debug, Clone)]
+pub struct GroundedFlight {
+    /// The episode's record (what a log replays).
+    pub record: EpisodeRecord,
+    /// The instruction.
+    pub instruction: String,
+    /// The instruction with each reference replaced by the placeholder.
+    pub placeholder_text: String,
+    /// The spotted references' texts.
+    pub references: Vec<String>,
+    /// Names of the landmarks the instruction is about.
+    pub landmarks: Vec<String>,
+    /// The map's lower corner (x, y), metres, world ENU.
+    pub map_origin: [f64; 2],
+    /// Map side, metres.
+    pub map_side_m: f64,
+    /// Per step.
+    pub steps: Vec<GroundedStep>,
+    /// References read as one of the instruction's landmarks.
+    pub named: usize,
+    /// `(frames, hits)`: frames where a reference's landmark was in view, and those where
+    /// its best-aligned proposal was on it.
+    pub in_view: (usize, usize),
+}
+
+/// Grounding measured over flights.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FlightGroundingMetrics {
+    /// Episodes flown.
+    pub episodes: usize,
+    /// Frames grounded.
+    pub frames: usize,
+    /// References spotted in the instructions.
+    pub references: usize,
+    /// Fraction of references read as one of their instruction's landmarks.
+    pub reference_accuracy: f64,
+    /// Frames with a reference's landmark in view.
+    pub in_view_frames: usize,
+    /// Fraction of those where the best-aligned proposal was on that landmark.
+    pub in_view_accuracy: f64,
+}
+
+impl FlightGroundingMetrics {
+    /// The metrics of `flights`.
+    pub fn of(flights: &[GroundedFlight]) -> Self {
+        let references: usize = flights.iter().map(|f| f.references.len()).sum();
+        let named: usize = flights.iter().map(|f| f.named).sum();
+        let (frames, hits) = flights
+            .iter()
+            .fold((0, 0), |(a, b), f| (a + f.in_view.0, b + f.in_view.1));
+        let frac = |a: usize, b: usize| if b > 0 { a as f64 / b as f64 } else { 0.0 };
+        Self {
+            episodes: flights.len(),
+            frames: flights.iter().map(|f| f.steps.len()).sum(),
+            references,
+            reference_accuracy: frac(named, references),
+            in_view_frames: frames,
+            in_view_accuracy: frac(hits, frames),
+        }
+    }
+}
+
+/// Arena episode specs whose landmarks come from `set`: `n` seeds from `first_seed`.
+pub fn flight_specs(
+    kind: WorldKind,
+    set: LandmarkSet,
+    first_seed: u64,
+    n: usize,
+) -> Vec<EpisodeSpec> {
+    let mut arena = if kind == WorldKind::ArenaLarge {
+        ArenaConfig::large()
+    } else {
+        ArenaConfig::cage()
+    };
+    arena.landmark_set = set;
+    (0..n as u64)
+        .map(|i| {
+            let mut world = WorldSpec::preset(kind);
+            world.arena = Some(arena.clone());
+            EpisodeSpec::new(world, first_seed.wrapping_add(i), PolicySpec::Expert)
+        })
+        .collect()
+}
+
+/// The oracle, keeping every frame it sees.
+struct Recording {
+    experts: Vec<ExpertPolicy>,
+    frames: Vec<Vec<(f64, Frame, aviary_sim::render::Camera)>>,
+    vision: VisionConfig,
+}
+
+impl BatchImagePolicy for Recording {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        let mut out = Vec::with_capacity(ids.len());
+        for ((&i, ep), frame) in ids.iter().zip(episodes).zip(frames) {
+            let camera = ep.camera(self.vision.intrinsics, &self.vision.mount);
+            self.frames[i].push((ep.time(), frame.clone(), camera));
+            let c = self.experts[i].act(ep);
+            out.push(match c {
+                Command::Action(_) => c,
+                _ => Command::Action(Action::Velocity(VelocityCommand {
+                    v_forward: 0.0,
+                    yaw_rate: 0.0,
+                    stop: true,
+                })),
+            });
+        }
+        out
+    }
+}
+
+/// Flies the oracle on `specs` (arena episodes rendered at the models' frame size) and
+/// grounds every frame's references through `db`.
+pub fn grounded_flights(
+    models: &GroundingModels,
+    db: &EmbeddedDatabase,
+    db_phrases: &[String],
+    specs: &[EpisodeSpec],
+    vision: &VisionConfig,
+    renderer: &mut Renderer,
+    device: &Device,
+) -> Result<Vec<GroundedFlight>, LearnError> {
+    let size = models.frame_size();
+    if (
+        vision.intrinsics.width as usize,
+        vision.intrinsics.height as usize,
+    ) != (size.width, size.height)
+    {
+        return Err(LearnError::Invalid(aviary_proto::FieldError::new(
+            "vision.intrinsics",
+            format!(
+                "frames must be {}x{}, the objectness segmenter's size",
+                size.width, size.height
+            ),
+        )));
+    }
+    let episodes: Vec<Episode> = specs
+        .iter()
+        .map(Episode::new)
+        .collect::<Result<_, _>>()
+        .map_err(|e| LearnError::Sim(e.to_string()))?;
+    let mut policy = Recording {
+        experts: (0..episodes.len()).map(|_| ExpertPolicy::new()).collect(),
+        frames: vec![Vec::new(); episodes.len()],
+        vision: vision.clone(),
+    };
+    let flown = crate::pvn::eval::fly(renderer, episodes, vision, &mut policy)?;
+    let affinity = ngram_affinity(db_phrases);
+    let mut out = Vec::with_capacity(flown.len());
+    for (ep, frames) in flown.iter().zip(policy.frames) {
+        let Task::Arena(a) = ep.task() else {
+            return Err(LearnError::Sim(
+                "grounded flights fly arena episodes".into(),
+            ));
+        };
+        let spotted = spot(&a.instruction.text, &affinity, SPOT_THRESHOLD);
+        let texts: Vec<String> = spotted.references.iter().map(|r| r.text.clone()).collect();
+        let refs: Vec<&str> = texts.iter().map(String::as_str).collect();
+        let posteriors = db.reference_posteriors(models, &refs, device)?;
+        let references: Vec<(String, Vec<f32>)> = texts.iter().cloned().zip(posteriors).collect();
+        let ids: Vec<u32> = a
+            .instruction
+            .segments
+            .iter()
+            .flat_map(|s| s.landmarks.iter().copied())
+            .collect();
+        let about: Vec<(&str, u32)> = a
+            .arena
+            .landmarks
+            .iter()
+            .filter(|l| ids.contains(&l.object_id))
+            .map(|l| (l.def.name, l.object_id))
+            .collect();
+        let mut named = 0;
+        let mut truth: Vec<Option<u32>> = Vec::with_capacity(references.len());
+        for (_, pr) in &references {
+            let best = (0..pr.len()).max_by(|&x, &y| pr[x].total_cmp(&pr[y]));
+            let id = best.and_then(|o| {
+                about
+                    .iter()
+                    .find(|(n, _)| *n == db.names[o])
+                    .map(|(_, id)| *id)
+            });
+            named += usize::from(id.is_some());
+            truth.push(id);
+        }
+        let world = &a.arena.world;
+        let side = (world.bounds_max - world.bounds_min).max_element();
+        let grid = MapGrid::global(world.bounds_min, side, MAP_CELLS);
+        let mut maps = vec![vec![0f32; MAP_CELLS * MAP_CELLS]; references.len()];
+        let mut steps = Vec::with_capacity(frames.len());
+        let mut in_view = (0, 0);
+        for chunk in frames.chunks(32) {
+            let rgbs: Vec<&[u8]> = chunk.iter().map(|(_, f, _)| f.rgb.as_slice()).collect();
+            let grounded = ground_frames(models, db, &rgbs, &references, device)?;
+            for ((t, frame, camera), g) in chunk.iter().zip(grounded) {
+                let plan = ProjectionPlan::new(&grid, camera, (size.width, size.height), 1.0);
+                for (k, r) in g.references.iter().enumerate() {
+                    let cells = plan.sampler.sample_plane(&r.mask);
+                    for (m, v) in maps[k].iter_mut().zip(cells) {
+                        *m = m.max(v);
+                    }
+                    let Some(id) = truth[k] else { continue };
+                    if frame.pixels_of(id) < IN_VIEW_PIXELS {
+                        continue;
+                    }
+                    in_view.0 += 1;
+                    let on = r.best.is_some_and(|b| {
+                        let px = &g.proposals[b].pixels;
+                        let mine = px.iter().filter(|&&i| frame.ids[i as usize] == id).count();
+                        2 * mine > px.len()
+                    });
+                    in_view.1 += usize::from(on);
+                }
+                steps.push(GroundedStep {
+                    t: *t,
+                    rgb: frame.rgb.clone(),
+                    grounding: g,
+                    maps: maps.clone(),
+                });
+            }
+        }
+        out.push(GroundedFlight {
+            record: ep.record(),
+            instruction: a.instruction.text.clone(),
+            placeholder_text: spotted.text,
+            references: texts,
+            landmarks: about.iter().map(|(n, _)| n.to_string()).collect(),
+            map_origin: [world.bounds_min.x, world.bounds_min.y],
+            map_side_m: side,
+            steps,
+            named,
+            in_view,
+        });
+    }
+    Ok(out)
+}
+
+/// The map cell of a world point (for tests and readers of the maps).
+pub fn map_cell(origin: [f64; 2], side_m: f64, p: DVec2) -> Option<(usize, usize)> {
+    MapGrid::global(DVec2::from_array(origin), side_m, MAP_CELLS).cell_of(p)
+}

@@ -1,0 +1,523 @@
+//! Training and evaluating the grounding networks (`aviary train grounding`):
+//!
+//! 1. AR-composited frames of the training objects (`ar::generate` with the `seen` set:
+//!    the catalogue and the training novel objects) with their exact masks;
+//! 2. the objectness segmenter on those frames (landmark pixels vs the rest);
+//! 3. the crop embedding on crops of every training object: rendered views
+//!    (`render_crops`) and the objects cut out of the AR frames;
+//! 4. the phrase embedding on the built-in database's phrases;
+//! 5. evaluation on AR frames not trained on, of the training objects (`seen`) and of the
+//!    held-out objects (`unseen`), with the database holding the built-in objects plus,
+//!    for `unseen`, the held-out ones added as a user would (rendered crops and phrases, no
+//!    retraining): proposal recall, mask IoU and alignment accuracy.
+
+use std::path::Path;
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use aviary_proto::world::LandmarkSet;
+use aviary_proto::{FieldError, WorldKind};
+use aviary_sim::object_database::ObjectDatabase;
+use aviary_sim::object_database::builtin::{builtin_landmarks, database_phrases, landmark_entry};
+use aviary_sim::object_database::crops::{crop_box, render_crops};
+use aviary_sim::render::Renderer;
+use aviary_sim::render::ar::{self, ArConfig, ArSample};
+use aviary_sim::world::landmarks;
+use aviary_sim::world::novel_objects::{is_held_out, novel_objects};
+
+use super::crop_embedding::{self, CropTraining};
+use super::grounder::{EmbeddedDatabase, ground_frames};
+use super::models::GroundingModels;
+use super::phrase_embedding::{self, PhraseTraining};
+use super::region_proposals::box_iou;
+use crate::LearnError;
+use crate::orchard::config::SegmenterConfig;
+use crate::orchard::sample::{ImageSize, Sample};
+use crate::orchard::segmenter::train_segmenter;
+use crate::pipeline::{Progress, check_cancelled};
+use crate::unet::UNetConfig;
+
+/// Fewest visible pixels for an object in an evaluation frame to be asked about (smaller
+/// ones are a few pixels at the horizon, which no reference in an instruction would mean).
+pub const MIN_VISIBLE_PIXELS: u32 = 60;
+
+/// Box IoU at which a proposal counts as finding an object.
+pub const HIT_IOU: f64 = 0.5;
+
+/// `aviary train grounding` settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct GroundingTrainConfig {
+    /// Seed of the data, the initial weights and the batches.
+    pub seed: u64,
+    /// Arena family of the AR frames.
+    pub world: WorldKind,
+    /// AR frames of the training objects to train on.
+    #[schema(minimum = 4)]
+    pub train_frames: usize,
+    /// AR frames per evaluation split (seen and unseen objects).
+    #[schema(minimum = 1)]
+    pub eval_frames: usize,
+    /// Rendered crops per training object (added to those cut from the AR frames).
+    #[schema(minimum = 2)]
+    pub crops_per_object: usize,
+    /// The objectness segmenter and its training.
+    pub segmenter: SegmenterConfig,
+    /// Crop embedding steps.
+    pub crop_steps: usize,
+    /// Crop embedding learning rate.
+    #[schema(exclusive_minimum = 0)]
+    pub crop_learning_rate: f64,
+    /// Phrase embedding steps.
+    pub phrase_steps: usize,
+    /// Phrase embedding learning rate.
+    #[schema(exclusive_minimum = 0)]
+    pub phrase_learning_rate: f64,
+}
+
+impl Default for GroundingTrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            world: WorldKind::ArenaCage,
+            train_frames: 600,
+            eval_frames: 100,
+            crops_per_object: 8,
+            segmenter: SegmenterConfig {
+                model: UNetConfig {
+                    input_channels: 3,
+                    channels: [8, 16, 32],
+                    height: 96,
+                    width: 128,
+                },
+                steps: 600,
+                batch: 16,
+                learning_rate: 2e-3,
+                dice_weight: 0.5,
+            },
+            crop_steps: 600,
+            crop_learning_rate: 2e-3,
+            phrase_steps: 300,
+            phrase_learning_rate: 3e-3,
+        }
+    }
+}
+
+impl GroundingTrainConfig {
+    /// Checks the settings, naming the first bad field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if !matches!(self.world, WorldKind::ArenaCage | WorldKind::ArenaLarge) {
+            return Err(FieldError::new("world", "must be an arena family"));
+        }
+        if self.train_frames < 4 {
+            return Err(FieldError::new("train_frames", "must be at least 4"));
+        }
+        if self.eval_frames == 0 {
+            return Err(FieldError::new("eval_frames", "must be at least 1"));
+        }
+        if self.crops_per_object < 2 {
+            return Err(FieldError::new("crops_per_object", "must be at least 2"));
+        }
+        self.segmenter
+            .model
+            .validate()
+            .map_err(|e| FieldError::new(format!("segmenter.model.{}", e.field), e.problem))?;
+        if self.segmenter.batch == 0 {
+            return Err(FieldError::new("segmenter.batch", "must be at least 1"));
+        }
+        for (name, lr) in [
+            ("segmenter.learning_rate", self.segmenter.learning_rate),
+            ("crop_learning_rate", self.crop_learning_rate),
+            ("phrase_learning_rate", self.phrase_learning_rate),
+        ] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(FieldError::new(name, "must be positive"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The AR settings of frames with objects of `set` at the segmenter's size.
+    pub fn ar(&self, set: LandmarkSet) -> ArConfig {
+        let mut c = ArConfig {
+            world: self.world,
+            landmark_set: set,
+            ..ArConfig::default()
+        };
+        c.intrinsics.width = self.segmenter.model.width as u32;
+        c.intrinsics.height = self.segmenter.model.height as u32;
+        c
+    }
+
+    fn size(&self) -> ImageSize {
+        ImageSize {
+            width: self.segmenter.model.width,
+            height: self.segmenter.model.height,
+        }
+    }
+}
+
+/// Grounding metrics of one evaluation split.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GroundingMetrics {
+    /// Frames evaluated.
+    pub frames: usize,
+    /// Objects asked about (at least [`MIN_VISIBLE_PIXELS`] visible, and in the database).
+    pub objects: usize,
+    /// Visible objects not asked about because the database does not hold them.
+    #[serde(default)]
+    pub not_in_database: usize,
+    /// Fraction of those objects with a proposal of box IoU >= [`HIT_IOU`].
+    pub proposal_recall: f64,
+    /// Pixel IoU of the objectness mask against every landmark's exact mask, pooled.
+    pub mask_iou: f64,
+    /// Fraction of references (an object's database phrase) whose best-aligned proposal
+    /// is that object's (box IoU >= [`HIT_IOU`]).
+    pub alignment_accuracy: f64,
+    /// Among the objects found by a proposal, the fraction whose proposal's most likely
+    /// database object is the object itself.
+    pub box_identity_accuracy: f64,
+}
+
+/// What [`train_grounding`] measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroundingReport {
+    /// The settings.
+    pub config: GroundingTrainConfig,
+    /// Segmenter loss at the last logged step.
+    pub segmenter_loss: f32,
+    /// Crop embedding triplet loss, mean of the first and of the last 20 steps.
+    pub crop_loss: [f32; 2],
+    /// Phrase embedding triplet loss, mean of the first and of the last 20 steps.
+    pub phrase_loss: [f32; 2],
+    /// Crop exemplars trained on.
+    pub crops: usize,
+    /// On frames of the training objects (not trained on).
+    pub seen: GroundingMetrics,
+    /// On frames of the held-out objects, added to the database without retraining.
+    pub unseen: GroundingMetrics,
+    /// Snapshot id of the database of the `unseen` evaluation.
+    pub unseen_database: String,
+    /// Wall time of the whole run, seconds.
+    pub seconds: f64,
+}
+
+impl GroundingReport {
+    /// The evaluation as a Markdown table.
+    pub fn markdown(&self) -> String {
+        let mut s = String::from(
+            "| objects | frames | asked | proposal recall | mask IoU | alignment accuracy | box identity |\n|---|---|---|---|---|---|---|\n",
+        );
+        for (name, m) in [
+            ("seen", &self.seen),
+            ("unseen (added, no retraining)", &self.unseen),
+        ] {
+            s.push_str(&format!(
+                "| {name} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                m.frames,
+                m.objects,
+                m.proposal_recall,
+                m.mask_iou,
+                m.alignment_accuracy,
+                m.box_identity_accuracy
+            ));
+        }
+        s.push_str(&format!(
+            "\ncrop triplet loss {:.3} -> {:.3} ({} crops); phrase triplet loss {:.3} -> {:.3}; segmenter loss {:.3}; {:.0} s\n",
+            self.crop_loss[0],
+            self.crop_loss[1],
+            self.crops,
+            self.phrase_loss[0],
+            self.phrase_loss[1],
+            self.segmenter_loss,
+            self.seconds
+        ));
+        s
+    }
+}
+
+fn sim_err(e: impl std::fmt::Display) -> LearnError {
+    LearnError::Sim(e.to_string())
+}
+
+/// `n` AR frames of `cfg` from seed `first_seed` on.
+pub fn ar_frames(
+    renderer: &mut Renderer,
+    cfg: &ArConfig,
+    first_seed: u64,
+    n: usize,
+    progress: &mut dyn Progress,
+) -> Result<Vec<ArSample>, LearnError> {
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        if i % 50 == 0 {
+            check_cancelled(progress)?;
+            progress.update(i as u64, "rendering AR frames");
+        }
+        out.push(ar::generate(renderer, cfg, first_seed + i as u64).map_err(sim_err)?);
+    }
+    Ok(out)
+}
+
+fn mean(v: &[f32]) -> f32 {
+    v.iter().sum::<f32>() / v.len().max(1) as f32
+}
+
+fn ends(losses: &[f32]) -> [f32; 2] {
+    let n = losses.len().min(20);
+    [mean(&losses[..n]), mean(&losses[losses.len() - n..])]
+}
+
+/// Seeds of the evaluation frames, far from the training ones.
+const EVAL_SEED_OFFSET: u64 = 1 << 32;
+
+/// Runs the whole pipeline, writing the models to `out`; `device` trains (autodiff is
+/// added here), evaluation runs on the CPU backend.
+pub fn train_grounding(
+    cfg: &GroundingTrainConfig,
+    out: &Path,
+    renderer: &mut Renderer,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<GroundingReport, LearnError> {
+    cfg.validate()?;
+    let started = std::time::Instant::now();
+    let size = cfg.size();
+    let base = cfg.seed.wrapping_mul(1_000_003);
+
+    progress.stage("frames", cfg.train_frames as u64);
+    let train = ar_frames(
+        renderer,
+        &cfg.ar(LandmarkSet::Seen),
+        base,
+        cfg.train_frames,
+        progress,
+    )?;
+
+    progress.stage("objectness", cfg.segmenter.steps as u64);
+    let samples: Vec<Sample> = train
+        .iter()
+        .map(|s| Sample {
+            rgb: s.image.as_raw().clone(),
+            mask: s.mask.as_raw().iter().map(|&v| u8::from(v > 0)).collect(),
+            waypoints: Default::default(),
+            seen: false,
+            seed: s.record.seed,
+        })
+        .collect();
+    let (objectness, segmenter_loss) = train_segmenter(
+        &cfg.segmenter,
+        &samples,
+        size,
+        cfg.seed,
+        device,
+        &mut |step, loss| {
+            progress.update(step as u64, &format!("loss {loss:.4}"));
+            progress.metric("objectness/loss", step as u64, f64::from(loss));
+        },
+    )?;
+    check_cancelled(progress)?;
+
+    progress.stage("crops", builtin_landmarks().len() as u64);
+    let defs = builtin_landmarks();
+    let mut crops: Vec<Vec<image::RgbImage>> = Vec::with_capacity(defs.len());
+    for (i, def) in defs.iter().enumerate() {
+        let seed = base ^ (0x5eed_0000 + i as u64);
+        crops.push(render_crops(renderer, def, 1.0, cfg.crops_per_object, seed).map_err(sim_err)?);
+        progress.update(i as u64 + 1, def.name);
+    }
+    for s in &train {
+        for o in &s.record.objects {
+            if o.pixels < MIN_VISIBLE_PIXELS {
+                continue;
+            }
+            let Some(i) = defs.iter().position(|d| d.name == o.name) else {
+                continue;
+            };
+            if let Some(c) = crop_box(&s.image, o.bbox, 0.1) {
+                crops[i].push(c);
+            }
+        }
+    }
+    let n_crops = crops.iter().map(Vec::len).sum();
+
+    progress.stage("crop_embedding", cfg.crop_steps as u64);
+    let ad = device.clone().autodiff();
+    let crop_cfg = CropTraining {
+        steps: cfg.crop_steps,
+        learning_rate: cfg.crop_learning_rate,
+        seed: cfg.seed,
+        ..CropTraining::default()
+    };
+    let (crop_net, crop_losses) = crop_embedding::train(&crops, &crop_cfg, &ad)?;
+    for (k, l) in crop_losses.iter().enumerate().step_by(50) {
+        progress.metric("crop_embedding/loss", k as u64, f64::from(*l));
+    }
+    check_cancelled(progress)?;
+
+    progress.stage("phrase_embedding", cfg.phrase_steps as u64);
+    let phrase_objects: Vec<Vec<String>> = defs.iter().map(|d| database_phrases(d)).collect();
+    let phrase_cfg = PhraseTraining {
+        steps: cfg.phrase_steps,
+        learning_rate: cfg.phrase_learning_rate,
+        seed: cfg.seed,
+        ..PhraseTraining::default()
+    };
+    let (phrase_net, phrase_losses) = phrase_embedding::train(&phrase_objects, &phrase_cfg, &ad)?;
+    for (k, l) in phrase_losses.iter().enumerate().step_by(50) {
+        progress.metric("phrase_embedding/loss", k as u64, f64::from(*l));
+    }
+
+    // Inference on the plain CPU backend, from the saved files (what every user loads).
+    let trained = GroundingModels {
+        objectness,
+        objectness_config: cfg.segmenter.model.clone(),
+        crops: crop_net,
+        phrases: phrase_net,
+    };
+    let metadata = serde_json::json!({"config": cfg, "crops": n_crops});
+    trained.save(out, &metadata)?;
+    let cpu = Device::flex();
+    let models = GroundingModels::load(out, &cpu)?;
+
+    progress.stage("evaluation", 2 * cfg.eval_frames as u64);
+    let mut db = built_in_database(renderer)?;
+    let seen_frames = ar_frames(
+        renderer,
+        &cfg.ar(LandmarkSet::Seen),
+        base + EVAL_SEED_OFFSET,
+        cfg.eval_frames,
+        progress,
+    )?;
+    let seen = evaluate(
+        &models,
+        &EmbeddedDatabase::new(&models, &db, &cpu)?,
+        &seen_frames,
+        &cpu,
+    )?;
+    for def in novel_objects().iter().filter(|d| is_held_out(d.name)) {
+        db.insert(landmark_entry(renderer, def, false).map_err(sim_err)?)?;
+    }
+    let unseen_frames = ar_frames(
+        renderer,
+        &cfg.ar(LandmarkSet::Unseen),
+        base + 2 * EVAL_SEED_OFFSET,
+        cfg.eval_frames,
+        progress,
+    )?;
+    let embedded = EmbeddedDatabase::new(&models, &db, &cpu)?;
+    let unseen = evaluate(&models, &embedded, &unseen_frames, &cpu)?;
+    for (split, m) in [("seen", &seen), ("unseen", &unseen)] {
+        for (name, v) in [
+            ("proposal_recall", m.proposal_recall),
+            ("mask_iou", m.mask_iou),
+            ("alignment_accuracy", m.alignment_accuracy),
+            ("box_identity_accuracy", m.box_identity_accuracy),
+        ] {
+            progress.metric(&format!("eval/{split}/{name}"), 0, v);
+        }
+    }
+    let report = GroundingReport {
+        config: cfg.clone(),
+        segmenter_loss,
+        crop_loss: ends(&crop_losses),
+        phrase_loss: ends(&phrase_losses),
+        crops: n_crops,
+        seen,
+        unseen,
+        unseen_database: embedded.snapshot,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    let path = out.join("report.json");
+    let json = serde_json::to_string_pretty(&report).map_err(sim_err)?;
+    std::fs::write(&path, json).map_err(|e| LearnError::Data {
+        path: path.display().to_string(),
+        problem: e.to_string(),
+    })?;
+    Ok(report)
+}
+
+/// The built-in database, rendered.
+pub fn built_in_database(renderer: &mut Renderer) -> Result<ObjectDatabase, LearnError> {
+    aviary_sim::object_database::builtin::builtin_database(renderer).map_err(sim_err)
+}
+
+/// Grounding metrics of `models` with database `db` on AR `frames`: every object with
+/// [`MIN_VISIBLE_PIXELS`] that the database holds is referred to by its first database
+/// phrase.
+pub fn evaluate(
+    models: &GroundingModels,
+    db: &EmbeddedDatabase,
+    frames: &[ArSample],
+    device: &Device,
+) -> Result<GroundingMetrics, LearnError> {
+    let mut m = GroundingMetrics {
+        frames: frames.len(),
+        ..GroundingMetrics::default()
+    };
+    let (mut inter, mut union) = (0u64, 0u64);
+    let (mut found, mut aligned, mut identified) = (0usize, 0usize, 0usize);
+    for s in frames {
+        let visible = s
+            .record
+            .objects
+            .iter()
+            .filter(|o| o.pixels >= MIN_VISIBLE_PIXELS);
+        let (asked, absent): (Vec<_>, Vec<_>) =
+            visible.partition(|o| db.names.contains(&o.name));
+        m.not_in_database += absent.len();
+        let texts: Vec<String> = asked
+            .iter()
+            .map(|o| {
+                landmarks::find(&o.name)
+                    .and_then(|d| database_phrases(d).into_iter().next())
+                    .unwrap_or_else(|| o.name.clone())
+            })
+            .collect();
+        let refs: Vec<&str> = texts.iter().map(String::as_str).collect();
+        let posteriors = db.reference_posteriors(models, &refs, device)?;
+        let references: Vec<(String, Vec<f32>)> = texts.into_iter().zip(posteriors).collect();
+        let g = ground_frames(models, db, &[s.image.as_raw()], &references, device)?;
+        let Some(g) = g.into_iter().next() else {
+            continue;
+        };
+        let mut predicted = vec![false; g.width * g.height];
+        for p in &g.proposals {
+            for &i in &p.pixels {
+                predicted[i as usize] = true;
+            }
+        }
+        for (t, p) in s.mask.as_raw().iter().zip(&predicted) {
+            inter += u64::from(*t > 0 && *p);
+            union += u64::from(*t > 0 || *p);
+        }
+        for (o, r) in asked.iter().zip(&g.references) {
+            m.objects += 1;
+            let hit = g
+                .proposals
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| box_iou(p.bbox, o.bbox) >= HIT_IOU)
+                .max_by(|a, b| box_iou(a.1.bbox, o.bbox).total_cmp(&box_iou(b.1.bbox, o.bbox)));
+            if let Some((k, _)) = hit {
+                found += 1;
+                identified += usize::from(g.box_objects[k].0 == o.name);
+            }
+            if let Some(b) = r.best {
+                aligned += usize::from(box_iou(g.proposals[b].bbox, o.bbox) >= HIT_IOU);
+            }
+        }
+    }
+    let frac = |a: usize, b: usize| if b > 0 { a as f64 / b as f64 } else { 0.0 };
+    m.proposal_recall = frac(found, m.objects);
+    m.alignment_accuracy = frac(aligned, m.objects);
+    m.box_identity_accuracy = frac(identified, found);
+    m.mask_iou = if union > 0 {
+        inter as f64 / union as f64
+    } else {
+        0.0
+    };
+    Ok(m)
+}
