@@ -30,6 +30,9 @@ CROSS_FIELD = (
     "config.stage1",
     "config.vision.intrinsics",
     "config.data.instructions",
+    # grounding: the objectness segmenter reads RGB frames (3 input channels) whose sides are
+    # multiples of 4 (the U-Net pools twice), the frames the AR data is rendered at.
+    "config.train.segmenter.model",
     # PVN2 kinds: `start_from` names another job, which must exist, have succeeded and have a
     # config this one can continue (state no schema can state).
     "start_from",

@@ -52,7 +52,8 @@ pub const HIT_IOU: f64 = 0.5;
 pub struct GroundingTrainConfig {
     /// Seed of the data, the initial weights and the batches.
     pub seed: u64,
-    /// Arena family of the AR frames.
+    /// Arena family of the AR frames (`arena-cage` or `arena-large`).
+    #[schema(schema_with = crate::pvn::config::arena_world_schema)]
     pub world: WorldKind,
     /// AR frames of the training objects to train on.
     #[schema(minimum = 4)]

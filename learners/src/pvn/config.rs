@@ -81,7 +81,7 @@ pub(crate) fn arena_world_schema() -> utoipa::openapi::schema::Object {
         .enum_values(Some(["arena-cage", "arena-large"]))
         .default(Some(serde_json::json!("arena-cage")))
         .description(Some(
-            "The arena family the oracle flies and the evaluation uses.",
+            "An arena family: `arena-cage` or `arena-large`.",
         ))
         .build()
 }
