@@ -348,6 +348,8 @@ async function episodePage(id, n) {
   const ep = decodeEpisode(await r.arrayBuffer());
   const img = el("img", { id: "frame-img", alt: "first-person view" });
   const mask = el("img", { id: "mask-img", alt: "mask" });
+  // Grounding episodes: the references' masks over the camera image, at their own steps.
+  const gimg = el("img", { id: "grounding-img", alt: "grounded references" });
   const map = el("canvas", { id: "top-down", width: 384, height: 384 });
   // One canvas per map layer the log has (PVN2's predicted distributions), same bounds.
   const layerViews = Object.keys(MAP_LAYERS).filter((k) => ep.layers[k]?.length)
@@ -357,6 +359,7 @@ async function episodePage(id, n) {
   const play = el("button", { id: "play" }, "Play");
   const urls = ep.images.map((f) => URL.createObjectURL(f.blob));
   const murls = ep.masks.map((f) => URL.createObjectURL(f.blob));
+  const gurls = ep.grounding.map((f) => URL.createObjectURL(f.blob));
   const s = ep.summary || {};
   const objs = ep.objects;
   const pts = [...ep.path.map((p) => [p.x, p.y]), ...objs.map((o) => [o.centre[0], o.centre[1]])];
@@ -413,6 +416,8 @@ async function episodePage(id, n) {
     if (!urls.length) { drawMap(Infinity); label.textContent = "no frames in this log"; return; }
     img.src = urls[i]; if (murls[i]) mask.src = murls[i];
     const t = ep.images[i].t;
+    const g = layerAt(ep.grounding, t);
+    if (g) gimg.src = gurls[ep.grounding.indexOf(g)];
     label.textContent = ` frame ${i + 1}/${urls.length}, t = ${t.toFixed(2)} s`;
     label.setAttribute("data-frame", String(i));
     drawMap(t);
@@ -427,7 +432,7 @@ async function episodePage(id, n) {
       scrub.value = i; show(i);
     }, 100);
   });
-  const stopPlaying = () => { if (timer) clearInterval(timer); urls.concat(murls).forEach((u) => URL.revokeObjectURL(u)); };
+  const stopPlaying = () => { if (timer) clearInterval(timer); urls.concat(murls, gurls).forEach((u) => URL.revokeObjectURL(u)); };
   window.addEventListener("hashchange", stopPlaying, { once: true });
   main.replaceChildren(
     el("p", {}, el("a", { href: `#/job/${id}` }, `← job ${id}`)),
@@ -439,6 +444,7 @@ async function episodePage(id, n) {
     el("div", { class: "viewer" },
       el("div", {}, el("div", { class: "muted" }, "first person"), img),
       el("div", {}, el("div", { class: "muted" }, "mask"), mask),
+      gurls.length ? el("div", {}, el("div", { class: "muted" }, "grounded references (/grounding/masks)"), gimg) : "",
       el("div", {}, el("div", { class: "muted" }, "top down: objects, flown path (red)", ep.lines.some((l) => l.id === "ground-truth-path") ? ", ground truth (green)" : ""), map),
       ...layerViews.map((v) => el("div", {}, el("div", { class: "muted" }, `${MAP_LAYERS[v.topic]} (${v.topic})`), v.canvas))),
     el("p", {}, play, " ", scrub, label),

@@ -105,20 +105,25 @@ function grid(bytes) {
 }
 
 // Map layers of the viewer (topic -> label), drawn over the top-down map.
-export const MAP_LAYERS = { "/pvn/visitation": "predicted trajectory", "/pvn/goal": "predicted goal" };
+export const MAP_LAYERS = {
+  "/pvn/visitation": "predicted trajectory",
+  "/pvn/goal": "predicted goal",
+  "/grounding/map": "grounded references on the ground",
+};
 
 // The viewer's model of an episode log.
 export function decodeEpisode(buffer) {
   const { channels, messages } = readMcap(buffer);
-  const images = [], masks = [], path = [], objects = [], lines = [];
+  const images = [], masks = [], grounding = [], path = [], objects = [], lines = [];
   const layers = {};
   let summary = null, instruction = null;
   const text = new TextDecoder();
   for (const m of messages) {
-    if (m.topic === "/camera/image" || m.topic === "/camera/mask") {
+    if (m.topic === "/camera/image" || m.topic === "/camera/mask" || m.topic === "/grounding/masks") {
       const f = pb(m.data);
       const blob = new Blob([one(f, 2, new Uint8Array())], { type: "image/" + text.decode(one(f, 3, new Uint8Array())) });
-      (m.topic === "/camera/image" ? images : masks).push({ t: m.logTime / 1e9, blob });
+      const to = m.topic === "/camera/image" ? images : m.topic === "/camera/mask" ? masks : grounding;
+      to.push({ t: m.logTime / 1e9, blob });
     } else if (m.topic === "/drone/pose") {
       const p = pose(one(pb(m.data), 3, null));
       path.push({ t: m.logTime / 1e9, x: p[0], y: p[1], z: p[2] });
@@ -145,5 +150,5 @@ export function decodeEpisode(buffer) {
       instruction = JSON.parse(text.decode(m.data)).text;
     }
   }
-  return { channels: [...channels.values()], images, masks, path, objects, lines, layers, summary, instruction };
+  return { channels: [...channels.values()], images, masks, grounding, path, objects, lines, layers, summary, instruction };
 }

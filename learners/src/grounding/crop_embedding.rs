@@ -244,6 +244,12 @@ mod tests {
         };
         let (net, losses) = train(&objects, &cfg, &device)?;
         assert!(losses.len() == 60 && losses.iter().all(|l| l.is_finite()));
+        // The same seed trains the same network, bit for bit.
+        let (_, again) = train(&objects, &cfg, &device)?;
+        assert_eq!(
+            losses.iter().map(|l| l.to_bits()).collect::<Vec<_>>(),
+            again.iter().map(|l| l.to_bits()).collect::<Vec<_>>()
+        );
         let exemplars: Vec<Vec<Vec<f32>>> = objects
             .iter()
             .map(|o| net.embed(&o.iter().collect::<Vec<_>>(), &device))

@@ -466,8 +466,7 @@ pub fn evaluate(
             .objects
             .iter()
             .filter(|o| o.pixels >= MIN_VISIBLE_PIXELS);
-        let (asked, absent): (Vec<_>, Vec<_>) =
-            visible.partition(|o| db.names.contains(&o.name));
+        let (asked, absent): (Vec<_>, Vec<_>) = visible.partition(|o| db.names.contains(&o.name));
         m.not_in_database += absent.len();
         let texts: Vec<String> = asked
             .iter()

@@ -80,9 +80,7 @@ pub(crate) fn arena_world_schema() -> utoipa::openapi::schema::Object {
         .schema_type(Type::String)
         .enum_values(Some(["arena-cage", "arena-large"]))
         .default(Some(serde_json::json!("arena-cage")))
-        .description(Some(
-            "An arena family: `arena-cage` or `arena-large`.",
-        ))
+        .description(Some("An arena family: `arena-cage` or `arena-large`."))
         .build()
 }
 

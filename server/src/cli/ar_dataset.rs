@@ -40,7 +40,7 @@ pub struct ArDatasetArgs {
 }
 
 /// Parses `--landmarks`.
-fn parse_landmark_set(s: &str) -> Result<LandmarkSet, String> {
+pub(super) fn parse_landmark_set(s: &str) -> Result<LandmarkSet, String> {
     match s {
         "catalogue" => Ok(LandmarkSet::Catalogue),
         "seen" => Ok(LandmarkSet::Seen),

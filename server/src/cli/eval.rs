@@ -1,6 +1,6 @@
-//! `aviary eval orchard|pvn2 --checkpoint DIR [--json]`: closed-loop evaluation of a trained
+//! `aviary eval orchard|pvn2 --checkpoint DIR [--json]` (and `aviary eval grounding`): closed-loop evaluation of a trained
 //! policy (or of its task's baselines). Orchard: by scenario, start occlusion and without
-//! fruit. PVN2: see `eval_pvn2.rs`.
+//! fruit. PVN2: see `eval_pvn2.rs`; grounding: `eval_grounding.rs`.
 
 use std::path::PathBuf;
 
@@ -23,6 +23,8 @@ enum EvalTask {
     Orchard(OrchardEvalArgs),
     /// Evaluate a PVN2 instruction-following policy (or the oracle, or the average baseline).
     Pvn2(super::eval_pvn2::Pvn2EvalArgs),
+    /// Evaluate the few-shot grounding networks on AR frames with an object database.
+    Grounding(super::eval_grounding::GroundingEvalArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -65,6 +67,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let a = match args.task {
         EvalTask::Orchard(a) => a,
         EvalTask::Pvn2(a) => return super::eval_pvn2::run(a),
+        EvalTask::Grounding(a) => return super::eval_grounding::run(a),
     };
     // Inference runs on the CPU backend: batches are small and frames come from the CPU.
     let (device, _) = aviary_learners::device::select(Some("flex")).map_err(super::learn_error)?;

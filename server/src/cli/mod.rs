@@ -4,6 +4,7 @@ mod ar_dataset;
 mod bench;
 mod episode;
 mod eval;
+mod eval_grounding;
 mod eval_pvn2;
 mod instructions;
 mod metrics;
@@ -45,7 +46,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Train a policy (`aviary train orchard --config FILE.json --out DIR`).
     Train(train::TrainArgs),
-    /// Evaluate a trained policy (`aviary eval orchard|pvn2 --checkpoint DIR`).
+    /// Evaluate a trained policy (`aviary eval orchard|pvn2 --checkpoint DIR`) or the
+    /// grounding networks (`aviary eval grounding --models DIR`).
     Eval(eval::EvalArgs),
     /// Submit a job spec (JSON) to a running server; prints the job.
     Submit(remote::SubmitArgs),
