@@ -76,6 +76,11 @@ pub struct GroundingTrainConfig {
     /// Phrase embedding learning rate.
     #[schema(exclusive_minimum = 0)]
     pub phrase_learning_rate: f64,
+    /// Train the segmenter to leave a gap where two objects touch in the image (their
+    /// boundary pixels are not objectness targets), so touching objects can become separate
+    /// proposals instead of one component spanning both. Off by default: on these frames it
+    /// measured worse (BENCHMARKS.md).
+    pub separate_touching: bool,
 }
 
 impl Default for GroundingTrainConfig {
@@ -102,6 +107,7 @@ impl Default for GroundingTrainConfig {
             crop_learning_rate: 2e-3,
             phrase_steps: 300,
             phrase_learning_rate: 3e-3,
+            separate_touching: false,
         }
     }
 }
@@ -124,7 +130,13 @@ impl GroundingTrainConfig {
         self.segmenter
             .model
             .validate()
-            .map_err(|e| FieldError::new(format!("segmenter.model.{}", e.field), e.problem))?;
+            .map_err(|e| FieldError::new(format!("segmenter.{}", e.field), e.problem))?;
+        if self.segmenter.model.input_channels != 3 {
+            return Err(FieldError::new(
+                "segmenter.model.input_channels",
+                "must be 3: the objectness segmenter reads RGB frames",
+            ));
+        }
         if self.segmenter.batch == 0 {
             return Err(FieldError::new("segmenter.batch", "must be at least 1"));
         }
@@ -271,6 +283,32 @@ fn ends(losses: &[f32]) -> [f32; 2] {
     [mean(&losses[..n]), mean(&losses[losses.len() - n..])]
 }
 
+/// The objectness target of an AR mask (object index per pixel): 1 on objects; with
+/// `separate`, 0 on every object pixel with a 4-neighbour of another object, a 2-pixel gap
+/// between touching objects.
+pub fn objectness_target(mask: &image::GrayImage, separate: bool) -> Vec<u8> {
+    let (w, h) = (mask.width() as usize, mask.height() as usize);
+    let m = mask.as_raw();
+    (0..w * h)
+        .map(|i| {
+            let v = m[i];
+            if v == 0 {
+                return 0;
+            }
+            if !separate {
+                return 1;
+            }
+            let (x, y) = (i % w, i / w);
+            let other = |j: usize| m[j] != 0 && m[j] != v;
+            let touching = (x > 0 && other(i - 1))
+                || (x + 1 < w && other(i + 1))
+                || (y > 0 && other(i - w))
+                || (y + 1 < h && other(i + w));
+            u8::from(!touching)
+        })
+        .collect()
+}
+
 /// Seeds of the evaluation frames, far from the training ones.
 const EVAL_SEED_OFFSET: u64 = 1 << 32;
 
@@ -302,7 +340,7 @@ pub fn train_grounding(
         .iter()
         .map(|s| Sample {
             rgb: s.image.as_raw().clone(),
-            mask: s.mask.as_raw().iter().map(|&v| u8::from(v > 0)).collect(),
+            mask: objectness_target(&s.mask, cfg.separate_touching),
             waypoints: Default::default(),
             seen: false,
             seed: s.record.seed,
@@ -520,4 +558,40 @@ pub fn evaluate(
         0.0
     };
     Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn touching_objects_get_a_gap_in_the_objectness_target() {
+        // A 6 x 1 strip: object 1 on x = 0..3, object 2 on x = 3..5, background at x = 5.
+        let mask = image::GrayImage::from_raw(6, 1, vec![1, 1, 1, 2, 2, 0]).expect("size");
+        assert_eq!(objectness_target(&mask, false), vec![1, 1, 1, 1, 1, 0]);
+        // The two pixels where 1 meets 2 drop out; an object's edge against the background
+        // stays.
+        assert_eq!(objectness_target(&mask, true), vec![1, 1, 0, 0, 1, 0]);
+    }
+
+    #[test]
+    fn bad_settings_name_their_field() {
+        let mut c = GroundingTrainConfig {
+            world: WorldKind::Orchard,
+            ..GroundingTrainConfig::default()
+        };
+        assert_eq!(c.validate().map_err(|e| e.field), Err("world".into()));
+        c.world = WorldKind::ArenaCage;
+        c.segmenter.model.width = 130;
+        assert_eq!(
+            c.validate().map_err(|e| e.field),
+            Err("segmenter.model.width".into())
+        );
+        c.segmenter.model.width = 128;
+        c.segmenter.model.input_channels = 4;
+        assert_eq!(
+            c.validate().map_err(|e| e.field),
+            Err("segmenter.model.input_channels".into())
+        );
+    }
 }

@@ -1,5 +1,5 @@
 //! `aviary eval grounding --models DIR [--objects DB] [--landmarks unseen|seen|catalogue]
-//! [--frames N] [--seed S] [--json]`: the grounding networks of `aviary train grounding`
+//! [--frames N] [--seed S] [--flights N] [--json]`: the grounding networks of `aviary train grounding`
 //! (or of a grounding job's `models/`) on fresh AR frames, with an object database: by
 //! default the built-in objects plus the 12 held-out ones, rendered as a user would add
 //! them; with `--objects`, a saved database (a grounding job's `database/`). The networks
@@ -8,12 +8,14 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use aviary_learners::grounding::flights::{FlightGroundingMetrics, flight_specs, grounded_flights};
 use aviary_learners::grounding::grounder::EmbeddedDatabase;
 use aviary_learners::grounding::models::{GroundingModels, model_checksums};
 use aviary_learners::grounding::training::{
     GroundingTrainConfig, ar_frames, built_in_database, evaluate,
 };
 use aviary_learners::pipeline::Silent;
+use aviary_proto::WorldKind;
 use aviary_proto::world::LandmarkSet;
 use aviary_sim::object_database::ObjectDatabase;
 use aviary_sim::object_database::builtin::landmark_entry;
@@ -38,9 +40,13 @@ pub struct GroundingEvalArgs {
     /// AR frames to evaluate on.
     #[arg(long, default_value_t = 100)]
     frames: usize,
-    /// Seed of the frames.
+    /// Seed of the frames (and of the flights' layouts).
     #[arg(long, default_value_t = 7)]
     seed: u64,
+    /// Also fly this many oracle instruction episodes in arenas of `--landmarks` objects,
+    /// grounding the instruction's references at every step.
+    #[arg(long, default_value_t = 0)]
+    flights: usize,
     /// Print one JSON object instead of Markdown.
     #[arg(long)]
     json: bool,
@@ -78,6 +84,31 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
     let frames = ar_frames(&mut renderer, &cfg.ar(set), a.seed, a.frames, &mut Silent)
         .map_err(super::learn_error)?;
     let m = evaluate(&models, &embedded, &frames, &device).map_err(super::learn_error)?;
+    let flights = if a.flights > 0 {
+        let mut vision = aviary_sim::episode::vision::VisionConfig::default();
+        let size = models.frame_size();
+        vision.intrinsics.width = size.width as u32;
+        vision.intrinsics.height = size.height as u32;
+        let specs = flight_specs(WorldKind::ArenaCage, set, a.seed, a.flights);
+        let phrases: Vec<String> = db
+            .entries()
+            .iter()
+            .flat_map(|e| e.phrases().iter().cloned())
+            .collect();
+        let flown = grounded_flights(
+            &models,
+            &embedded,
+            &phrases,
+            &specs,
+            &vision,
+            &mut renderer,
+            &device,
+        )
+        .map_err(super::learn_error)?;
+        Some(FlightGroundingMetrics::of(&flown))
+    } else {
+        None
+    };
     let after = model_checksums(&a.models).map_err(super::learn_error)?;
     anyhow::ensure!(
         after == before,
@@ -88,6 +119,7 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
             "database_snapshot": embedded.snapshot,
             "database_objects": db.len(),
             "metrics": m,
+            "flights": flights,
         });
         println!("{}", serde_json::to_string_pretty(&v).context("report")?);
     } else {
@@ -103,6 +135,17 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
             embedded.snapshot,
             db.len()
         );
+        if let Some(f) = flights {
+            println!(
+                "\n{} flights, {} frames: {} references spotted, {:.3} read as one of their instruction's landmarks; {} frames with such a landmark in view, best-aligned proposal on it in {:.3}",
+                f.episodes,
+                f.frames,
+                f.references,
+                f.reference_accuracy,
+                f.in_view_frames,
+                f.in_view_accuracy
+            );
+        }
     }
     Ok(())
 }
