@@ -69,6 +69,8 @@ pub struct GroundedFlight {
     pub steps: Vec<GroundedStep>,
     /// References read as one of the instruction's landmarks.
     pub named: usize,
+    /// The instruction's landmarks that some reference was read as.
+    pub landmarks_named: usize,
     /// `(frames, hits)`: frames where a reference's landmark was in view, and those where
     /// its best-aligned proposal was on it.
     pub in_view: (usize, usize),
@@ -85,6 +87,13 @@ pub struct FlightGroundingMetrics {
     pub references: usize,
     /// Fraction of references read as one of their instruction's landmarks.
     pub reference_accuracy: f64,
+    /// Landmarks the instructions are about (per instruction, each once).
+    #[serde(default)]
+    pub landmarks: usize,
+    /// Fraction of those that some spotted reference of their instruction was read as
+    /// (the spotting's and the phrase embedding's recall together).
+    #[serde(default)]
+    pub landmark_recall: f64,
     /// Frames with a reference's landmark in view.
     pub in_view_frames: usize,
     /// Fraction of those where the best-aligned proposal was on that landmark.
@@ -96,6 +105,8 @@ impl FlightGroundingMetrics {
     pub fn of(flights: &[GroundedFlight]) -> Self {
         let references: usize = flights.iter().map(|f| f.references.len()).sum();
         let named: usize = flights.iter().map(|f| f.named).sum();
+        let landmarks: usize = flights.iter().map(|f| f.landmarks.len()).sum();
+        let landmarks_named: usize = flights.iter().map(|f| f.landmarks_named).sum();
         let (frames, hits) = flights
             .iter()
             .fold((0, 0), |(a, b), f| (a + f.in_view.0, b + f.in_view.1));
@@ -105,6 +116,8 @@ impl FlightGroundingMetrics {
             frames: flights.iter().map(|f| f.steps.len()).sum(),
             references,
             reference_accuracy: frac(named, references),
+            landmarks,
+            landmark_recall: frac(landmarks_named, landmarks),
             in_view_frames: frames,
             in_view_accuracy: frac(hits, frames),
         }
@@ -286,6 +299,10 @@ pub fn grounded_flights(
             map_side_m: side,
             steps,
             named,
+            landmarks_named: about
+                .iter()
+                .filter(|(_, id)| truth.contains(&Some(*id)))
+                .count(),
             in_view,
         });
     }

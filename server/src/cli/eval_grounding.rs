@@ -137,11 +137,13 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
         );
         if let Some(f) = flights {
             println!(
-                "\n{} flights, {} frames: {} references spotted, {:.3} read as one of their instruction's landmarks; {} frames with such a landmark in view, best-aligned proposal on it in {:.3}",
+                "\n{} flights, {} frames: {} references spotted, {:.3} read as one of their instruction's landmarks; {:.3} of the {} landmarks named by a reference; {} frames with such a landmark in view, best-aligned proposal on it in {:.3}",
                 f.episodes,
                 f.frames,
                 f.references,
                 f.reference_accuracy,
+                f.landmark_recall,
+                f.landmarks,
                 f.in_view_frames,
                 f.in_view_accuracy
             );
