@@ -265,6 +265,7 @@ pub fn grounded_flights(
             for ((t, frame, camera), g) in chunk.iter().zip(grounded) {
                 let plan = ProjectionPlan::new(&grid, camera, (size.width, size.height), 1.0);
                 for (k, r) in g.references.iter().enumerate() {
+                    // As project_mask, with the frame's plan shared by its references.
                     let cells = plan.sampler.sample_plane(&r.mask);
                     for (m, v) in maps[k].iter_mut().zip(cells) {
                         *m = m.max(v);
@@ -309,7 +310,93 @@ pub fn grounded_flights(
     Ok(out)
 }
 
+/// A per-pixel mask (row-major, `size` = (width, height)) seen by `camera`, projected onto
+/// the ground cells of `grid`: each cell's centre projected into the image and the mask
+/// read there bilinearly (0 where the cell is out of view). What a flight accumulates per
+/// reference.
+pub fn project_mask(
+    grid: &MapGrid,
+    camera: &aviary_sim::render::Camera,
+    mask: &[f32],
+    size: (usize, usize),
+) -> Vec<f32> {
+    ProjectionPlan::new(grid, camera, size, 1.0)
+        .sampler
+        .sample_plane(mask)
+}
+
 /// The map cell of a world point (for tests and readers of the maps).
 pub fn map_cell(origin: [f64; 2], side_m: f64, p: DVec2) -> Option<(usize, usize)> {
     MapGrid::global(DVec2::from_array(origin), side_m, MAP_CELLS).cell_of(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aviary_sim::math::DVec3;
+    use aviary_sim::render::{Camera, Intrinsics, Randomisation, Scene};
+    use aviary_sim::world::World;
+    use aviary_sim::world::arena::place_landmark;
+    use aviary_sim::world::landmarks::CATALOGUE;
+
+    /// A landmark's exact mask, projected onto the ground map, covers the landmark's base
+    /// and what it hides behind it from the camera, and nothing beside it.
+    #[test]
+    fn a_projected_mask_lands_on_its_object() -> Result<(), LearnError> {
+        let size = 4.7;
+        let mut world = World::new(WorldKind::ArenaCage, DVec2::ZERO, DVec2::splat(size), size);
+        let base = DVec2::new(3.0, 2.35);
+        let id = place_landmark(&mut world, &CATALOGUE[0], base, 0.0, 1.0);
+        world.finish();
+        let intrinsics = Intrinsics::default();
+        let eye = DVec3::new(1.0, 2.35, 0.7);
+        let camera = Camera::looking(intrinsics, eye, 0.0, 0.25);
+        let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+        let scene = Scene::new(&world, 1, &Randomisation::default());
+        let frame = renderer
+            .render_one(&scene, camera)
+            .map_err(|e| LearnError::Sim(e.to_string()))?;
+        assert!(frame.pixels_of(id) > 100, "the landmark is in view");
+        let mask: Vec<f32> = frame
+            .ids
+            .iter()
+            .map(|&i| f32::from(u8::from(i == id)))
+            .collect();
+        let grid = MapGrid::global(DVec2::ZERO, size, MAP_CELLS);
+        let cells = project_mask(
+            &grid,
+            &camera,
+            &mask,
+            (intrinsics.width as usize, intrinsics.height as usize),
+        );
+        let (r, c) = grid
+            .cell_of(base)
+            .ok_or_else(|| LearnError::Sim("off the map".into()))?;
+        assert!(
+            cells[r * MAP_CELLS + c] > 0.5,
+            "the base cell: {}",
+            cells[r * MAP_CELLS + c]
+        );
+        let radius = CATALOGUE[0].footprint_radius();
+        for row in 0..MAP_CELLS {
+            for col in 0..MAP_CELLS {
+                if cells[row * MAP_CELLS + col] <= 0.5 {
+                    continue;
+                }
+                let p = grid.cell_centre(row, col);
+                // Nothing nearer the camera than the object's front, nothing off to the side
+                // of its silhouette's shadow.
+                assert!(
+                    p.x >= base.x - radius - 0.15,
+                    "cell at {p:?} in front of the object"
+                );
+                let spread = (radius + 0.15) * (p.x - eye.x) / (base.x - eye.x);
+                assert!(
+                    (p.y - base.y).abs() <= spread,
+                    "cell at {p:?} beside the object"
+                );
+            }
+        }
+        Ok(())
+    }
 }
