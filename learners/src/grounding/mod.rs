@@ -14,6 +14,8 @@
 //!   [`training`]: `aviary train grounding`, with its evaluation on held-out objects;
 //!   [`flights`]: grounding along rendered instruction flights, with the grounding map;
 //!   [`job_config`]: a `grounding` job's settings.
+//! - [`placeholder_context`]: the bi-LSTM context vector of each placeholder and the
+//!   context-grounding map, the few-shot PVN2's input.
 
 pub mod alignment;
 pub mod char_ngrams;
@@ -23,6 +25,7 @@ pub mod grounder;
 pub mod job_config;
 pub mod models;
 pub mod phrase_embedding;
+pub mod placeholder_context;
 pub mod reference_spotting;
 pub mod region_proposals;
 pub mod training;
