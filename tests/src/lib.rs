@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod episode_log;
+pub mod multipart;
 pub mod openapi;
 pub mod python;
 pub mod server;

@@ -12,34 +12,11 @@ use std::io::Cursor;
 use aviary_sim::object_database::builtin::landmark_entry;
 use aviary_sim::render::Renderer;
 use aviary_sim::world::novel_objects::{is_held_out, novel_objects};
+use aviary_tests::multipart::form;
 use aviary_tests::python::workspace_root;
 use aviary_tests::server::{Server, follow_sse, request};
 
 const TOKEN: &str = "test-token-grounding-0123";
-
-/// A multipart body of text fields and PNG files, and its content type.
-fn form(fields: &[(&str, &str)], files: &[Vec<u8>]) -> (Vec<u8>, String) {
-    let boundary = "grounding-test-boundary-2718";
-    let mut b = Vec::new();
-    for (k, v) in fields {
-        b.extend_from_slice(
-            format!("--{boundary}\r\nContent-Disposition: form-data; name=\"{k}\"\r\n\r\n{v}\r\n")
-                .as_bytes(),
-        );
-    }
-    for (i, bytes) in files.iter().enumerate() {
-        b.extend_from_slice(
-            format!(
-                "--{boundary}\r\nContent-Disposition: form-data; name=\"image\"; filename=\"{i}.png\"\r\nContent-Type: image/png\r\n\r\n"
-            )
-            .as_bytes(),
-        );
-        b.extend_from_slice(bytes);
-        b.extend_from_slice(b"\r\n");
-    }
-    b.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
-    (b, format!("multipart/form-data; boundary={boundary}"))
-}
 
 /// Submits `spec` and follows it to its end; returns the events.
 fn run_job(server: &Server, spec: &serde_json::Value) -> Vec<aviary_tests::server::SseEvent> {
@@ -105,13 +82,13 @@ fn an_object_added_over_http_is_grounded_by_the_next_evaluation() {
         .collect();
     for def in &held {
         let e = landmark_entry(&mut renderer, def, false).unwrap();
-        let pngs: Vec<Vec<u8>> = e
+        let pngs: Vec<(&str, Vec<u8>)> = e
             .images()
             .iter()
             .map(|img| {
                 let mut buf = Cursor::new(Vec::new());
                 img.write_to(&mut buf, image::ImageFormat::Png).unwrap();
-                buf.into_inner()
+                ("image", buf.into_inner())
             })
             .collect();
         let mut fields = vec![("name", def.name)];

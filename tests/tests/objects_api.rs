@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use aviary_tests::multipart::form;
 use aviary_tests::openapi::Spec;
 use aviary_tests::server::{Response, Server, aviary_bin, request};
 
@@ -18,30 +19,6 @@ fn tmp(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// A multipart body of text fields and PNG files, and its content type.
-fn form(fields: &[(&str, &str)], files: &[(&str, Vec<u8>)]) -> (Vec<u8>, String) {
-    let boundary = "objects-test-boundary-12345";
-    let mut b = Vec::new();
-    for (k, v) in fields {
-        b.extend_from_slice(
-            format!("--{boundary}\r\nContent-Disposition: form-data; name=\"{k}\"\r\n\r\n{v}\r\n")
-                .as_bytes(),
-        );
-    }
-    for (i, (k, bytes)) in files.iter().enumerate() {
-        b.extend_from_slice(
-            format!(
-                "--{boundary}\r\nContent-Disposition: form-data; name=\"{k}\"; filename=\"{i}.png\"\r\nContent-Type: image/png\r\n\r\n"
-            )
-            .as_bytes(),
-        );
-        b.extend_from_slice(bytes);
-        b.extend_from_slice(b"\r\n");
-    }
-    b.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
-    (b, format!("multipart/form-data; boundary={boundary}"))
 }
 
 fn post(server: &Server, body: &[u8], content_type: &str) -> Response {

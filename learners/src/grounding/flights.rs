@@ -16,6 +16,7 @@ use aviary_proto::{Action, EpisodeRecord, EpisodeSpec, PolicySpec, VelocityComma
 use aviary_sim::episode::vision::{BatchImagePolicy, VisionConfig};
 use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
 use aviary_sim::math::DVec2;
+use aviary_sim::object_database::ObjectDatabase;
 use aviary_sim::render::{Frame, Renderer};
 
 use super::grounder::{EmbeddedDatabase, FrameGrounding, ground_frames};
@@ -178,31 +179,39 @@ impl BatchImagePolicy for Recording {
     }
 }
 
-/// Flies the oracle on `specs` (arena episodes rendered at the models' frame size) and
-/// grounds every frame's references through `db`.
+/// The camera of grounded flights: the default mount and field of view at the models'
+/// frame size.
+pub fn flight_vision(models: &GroundingModels) -> VisionConfig {
+    let mut vision = VisionConfig::default();
+    let size = models.frame_size();
+    vision.intrinsics.width = size.width as u32;
+    vision.intrinsics.height = size.height as u32;
+    vision
+}
+
+/// Flies the oracle on `n` arena-cage instructions (seeds from `first_seed`) whose arenas
+/// hold objects of `set`, seen through [`flight_vision`], and grounds every frame's
+/// references through `db`, the embedding of `database` (whose phrases spot the
+/// references).
+#[allow(clippy::too_many_arguments)]
 pub fn grounded_flights(
     models: &GroundingModels,
     db: &EmbeddedDatabase,
-    db_phrases: &[String],
-    specs: &[EpisodeSpec],
-    vision: &VisionConfig,
+    database: &ObjectDatabase,
+    set: LandmarkSet,
+    first_seed: u64,
+    n: usize,
     renderer: &mut Renderer,
     device: &Device,
 ) -> Result<Vec<GroundedFlight>, LearnError> {
     let size = models.frame_size();
-    if (
-        vision.intrinsics.width as usize,
-        vision.intrinsics.height as usize,
-    ) != (size.width, size.height)
-    {
-        return Err(LearnError::Invalid(aviary_proto::FieldError::new(
-            "vision.intrinsics",
-            format!(
-                "frames must be {}x{}, the objectness segmenter's size",
-                size.width, size.height
-            ),
-        )));
-    }
+    let vision = flight_vision(models);
+    let specs = flight_specs(WorldKind::ArenaCage, set, first_seed, n);
+    let db_phrases: Vec<String> = database
+        .entries()
+        .iter()
+        .flat_map(|e| e.phrases().iter().cloned())
+        .collect();
     let episodes: Vec<Episode> = specs
         .iter()
         .map(Episode::new)
@@ -213,8 +222,8 @@ pub fn grounded_flights(
         frames: vec![Vec::new(); episodes.len()],
         vision: vision.clone(),
     };
-    let flown = crate::pvn::eval::fly(renderer, episodes, vision, &mut policy)?;
-    let affinity = ngram_affinity(db_phrases);
+    let flown = crate::pvn::eval::fly(renderer, episodes, &vision, &mut policy)?;
+    let affinity = ngram_affinity(&db_phrases);
     let mut out = Vec::with_capacity(flown.len());
     for (ep, frames) in flown.iter().zip(policy.frames) {
         let Task::Arena(a) = ep.task() else {

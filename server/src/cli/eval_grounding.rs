@@ -8,14 +8,13 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use aviary_learners::grounding::flights::{FlightGroundingMetrics, flight_specs, grounded_flights};
+use aviary_learners::grounding::flights::{FlightGroundingMetrics, grounded_flights};
 use aviary_learners::grounding::grounder::EmbeddedDatabase;
 use aviary_learners::grounding::models::{GroundingModels, model_checksums};
 use aviary_learners::grounding::training::{
     GroundingTrainConfig, ar_frames, built_in_database, evaluate,
 };
 use aviary_learners::pipeline::Silent;
-use aviary_proto::WorldKind;
 use aviary_proto::world::LandmarkSet;
 use aviary_sim::object_database::ObjectDatabase;
 use aviary_sim::object_database::builtin::landmark_entry;
@@ -85,22 +84,13 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
         .map_err(super::learn_error)?;
     let m = evaluate(&models, &embedded, &frames, &device).map_err(super::learn_error)?;
     let flights = if a.flights > 0 {
-        let mut vision = aviary_sim::episode::vision::VisionConfig::default();
-        let size = models.frame_size();
-        vision.intrinsics.width = size.width as u32;
-        vision.intrinsics.height = size.height as u32;
-        let specs = flight_specs(WorldKind::ArenaCage, set, a.seed, a.flights);
-        let phrases: Vec<String> = db
-            .entries()
-            .iter()
-            .flat_map(|e| e.phrases().iter().cloned())
-            .collect();
         let flown = grounded_flights(
             &models,
             &embedded,
-            &phrases,
-            &specs,
-            &vision,
+            &db,
+            set,
+            a.seed,
+            a.flights,
             &mut renderer,
             &device,
         )

@@ -16,7 +16,7 @@ use std::sync::atomic::Ordering;
 use serde::Serialize;
 
 use aviary_learners::grounding::flights::{
-    FlightGroundingMetrics, GroundedFlight, MAP_CELLS, flight_specs, grounded_flights,
+    FlightGroundingMetrics, GroundedFlight, MAP_CELLS, flight_vision, grounded_flights,
 };
 use aviary_learners::grounding::grounder::EmbeddedDatabase;
 use aviary_learners::grounding::job_config::GroundingJobConfig;
@@ -25,8 +25,6 @@ use aviary_learners::grounding::training::{
     GroundingMetrics, GroundingReport, ar_frames, evaluate, train_grounding,
 };
 use aviary_learners::pipeline::Progress;
-use aviary_proto::WorldKind;
-use aviary_sim::episode::vision::VisionConfig;
 use aviary_sim::render::Renderer;
 
 use super::kinds::{JobError, finish_training_job, grounding_config};
@@ -235,22 +233,14 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         return Err(JobError::Cancelled);
     }
 
-    let mut vision = VisionConfig::default();
-    let size = models.frame_size();
-    vision.intrinsics.width = size.width as u32;
-    vision.intrinsics.height = size.height as u32;
-    let specs = flight_specs(WorldKind::ArenaCage, cfg.landmarks, base, cfg.flights);
-    let phrases: Vec<String> = db
-        .entries()
-        .iter()
-        .flat_map(|e| e.phrases().iter().cloned())
-        .collect();
+    let vision = flight_vision(&models);
     let flown = grounded_flights(
         &models,
         &embedded,
-        &phrases,
-        &specs,
-        &vision,
+        &db,
+        cfg.landmarks,
+        base,
+        cfg.flights,
         &mut renderer,
         &cpu,
     )?;
