@@ -361,25 +361,14 @@ pub fn train_grounding(
 
     progress.stage("crops", builtin_landmarks().len() as u64);
     let defs = builtin_landmarks();
-    let mut crops: Vec<Vec<image::RgbImage>> = Vec::with_capacity(defs.len());
-    for (i, def) in defs.iter().enumerate() {
-        let seed = base ^ (0x5eed_0000 + i as u64);
-        crops.push(render_crops(renderer, def, 1.0, cfg.crops_per_object, seed).map_err(sim_err)?);
-        progress.update(i as u64 + 1, def.name);
-    }
-    for s in &train {
-        for o in &s.record.objects {
-            if o.pixels < MIN_VISIBLE_PIXELS {
-                continue;
-            }
-            let Some(i) = defs.iter().position(|d| d.name == o.name) else {
-                continue;
-            };
-            if let Some(c) = crop_box(&s.image, o.bbox, 0.1) {
-                crops[i].push(c);
-            }
-        }
-    }
+    let crops = training_crops(
+        renderer,
+        &defs,
+        &train,
+        cfg.crops_per_object,
+        base,
+        progress,
+    )?;
     let n_crops = crops.iter().map(Vec::len).sum();
 
     progress.stage("crop_embedding", cfg.crop_steps as u64);
@@ -476,6 +465,39 @@ pub fn train_grounding(
         problem: e.to_string(),
     })?;
     Ok(report)
+}
+
+/// The crop embedding's training data, per object of `defs`: `per_object` rendered views
+/// (seeded from `base` and the object's index) and the object cut out of every AR frame of
+/// `train` that shows at least [`MIN_VISIBLE_PIXELS`] of it.
+fn training_crops(
+    renderer: &mut Renderer,
+    defs: &[&'static aviary_sim::world::landmarks::LandmarkDef],
+    train: &[ArSample],
+    per_object: usize,
+    base: u64,
+    progress: &mut dyn Progress,
+) -> Result<Vec<Vec<image::RgbImage>>, LearnError> {
+    let mut crops: Vec<Vec<image::RgbImage>> = Vec::with_capacity(defs.len());
+    for (i, def) in defs.iter().enumerate() {
+        let seed = base ^ (0x5eed_0000 + i as u64);
+        crops.push(render_crops(renderer, def, 1.0, per_object, seed).map_err(sim_err)?);
+        progress.update(i as u64 + 1, def.name);
+    }
+    for s in train {
+        for o in &s.record.objects {
+            if o.pixels < MIN_VISIBLE_PIXELS {
+                continue;
+            }
+            let Some(i) = defs.iter().position(|d| d.name == o.name) else {
+                continue;
+            };
+            if let Some(c) = crop_box(&s.image, o.bbox, 0.1) {
+                crops[i].push(c);
+            }
+        }
+    }
+    Ok(crops)
 }
 
 /// The built-in database, rendered.
