@@ -127,7 +127,7 @@ fn stage1_latency(device: &Device, seconds: f64) -> f64 {
     latency(seconds, || {
         let out = model.forward(
             &cfg,
-            ex.frames.clone(),
+            &ex.observations,
             &ex.geometry,
             ex.start_pose,
             &ex.words,

@@ -1,22 +1,29 @@
 //! Few-shot grounding end to end at CI size: the networks trained on the training objects,
 //! then an object they never saw added to the database, and grounded in a rendered frame
-//! with no model file changed.
+//! with no model file changed; and a toy few-shot PVN2 trained on those networks, flying
+//! instructions about the held-out objects once they are in the database.
 
 use std::path::PathBuf;
+use std::sync::OnceLock;
 
 use aviary_learners::LearnError;
 use aviary_learners::grounding::grounder::{EmbeddedDatabase, ground_frames};
 use aviary_learners::grounding::models::{GroundingModels, model_checksums};
 use aviary_learners::grounding::region_proposals::box_iou;
 use aviary_learners::grounding::training::{
-    GroundingTrainConfig, built_in_database, train_grounding,
+    GroundingReport, GroundingTrainConfig, built_in_database, train_grounding,
 };
 use aviary_learners::pipeline::Silent;
+use aviary_learners::pvn::config::Pvn2TrainConfig;
+use aviary_learners::pvn::pipeline::{
+    Pvn2EvalPolicy, eval_set, evaluate_policy, load_networks_with, train_pvn2,
+};
 use aviary_proto::world::LandmarkSet;
 use aviary_sim::object_database::builtin::{database_phrases, landmark_entry};
 use aviary_sim::render::Renderer;
 use aviary_sim::render::ar::{self, ArConfig};
 use aviary_sim::world::landmarks;
+use aviary_sim::world::novel_objects::{is_held_out, novel_objects};
 use burn::tensor::Device;
 
 fn tmp(name: &str) -> PathBuf {
@@ -40,11 +47,23 @@ fn small() -> GroundingTrainConfig {
     c
 }
 
+/// The CI-sized networks, trained once for the tests of this file.
+fn trained() -> &'static (PathBuf, GroundingReport) {
+    static MODELS: OnceLock<(PathBuf, GroundingReport)> = OnceLock::new();
+    MODELS.get_or_init(|| {
+        let out = tmp("models");
+        let mut renderer = Renderer::new().unwrap_or_else(|e| panic!("renderer: {e}"));
+        let report = train_grounding(&small(), &out, &mut renderer, &Device::flex(), &mut Silent)
+            .unwrap_or_else(|e| panic!("training the grounding networks: {e}"));
+        (out, report)
+    })
+}
+
 #[test]
 fn an_added_object_is_grounded_without_retraining() -> Result<(), LearnError> {
-    let out = tmp("added");
+    let (out, report) = trained();
+    let out = out.clone();
     let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
-    let report = train_grounding(&small(), &out, &mut renderer, &Device::flex(), &mut Silent)?;
     println!("{}", report.markdown());
     // What the small run reaches on frames of held-out objects, added without retraining
     // (BENCHMARKS.md has the full-size run).
@@ -134,6 +153,90 @@ fn an_added_object_is_grounded_without_retraining() -> Result<(), LearnError> {
         .fold(0.0, f32::max);
     assert!(r.mask.iter().all(|&v| v <= on));
     assert_eq!(model_checksums(&out)?, before, "a model file changed");
+    Ok(())
+}
+
+/// A toy few-shot PVN2 on the CI networks: trained on arenas of seen objects, it learns to
+/// predict visitation from grounded masks alone, and flies arenas of held-out objects once
+/// they are added to the database, with no network file changed.
+#[test]
+fn a_few_shot_pvn2_trains_and_flies_unseen_objects() -> Result<(), LearnError> {
+    let (models, _) = trained();
+    let before = model_checksums(models)?;
+    let mut cfg: Pvn2TrainConfig = serde_json::from_value(serde_json::json!({
+        "seed": 3,
+        "grounding": "few-shot",
+        "data": {"episodes": 48, "held_out": 8, "batch": 24, "landmarks": "seen"},
+        "stage1": {
+            "feature_channels": 8, "global_cells": 16, "ego_cells": 32, "embedding": 16,
+            "lingunet": {"input_channels": 11, "size": 32, "levels": 4, "channels": 16,
+                         "text": 16, "text_kernels": 8}
+        },
+        "stage1_training": {"steps": 144, "checkpoint_every": 100, "validate_every": 0},
+        "stage2_training": {"steps": 200, "batch": 128},
+        "eval": {"episodes": 6, "batch": 6, "references": false, "landmarks": "seen"}
+    }))
+    .map_err(|e| LearnError::Sim(e.to_string()))?;
+    cfg.few_shot.models = Some(models.clone());
+    let out = tmp("pvn2");
+    let device = Device::flex();
+    let report = train_pvn2(&cfg, &out, &device, &mut Silent)?;
+    println!("{}", report.markdown());
+    let g = report
+        .grounding
+        .clone()
+        .ok_or_else(|| LearnError::Sim("no grounding summary".into()))?;
+    // The generated instructions name 1-2 landmarks per segment; most are spotted.
+    assert!(g.references_per_instruction >= 1.0, "{g:?}");
+    // Learned from masks and placeholder contexts only: well below knowing nothing.
+    let s1 = &report.stage1;
+    assert!(
+        s1.held_out_loss_nats < 0.8 * s1.uniform_loss_nats,
+        "held-out {} vs uniform {}",
+        s1.held_out_loss_nats,
+        s1.uniform_loss_nats
+    );
+    assert_eq!(report.eval.all.episodes, 6);
+
+    // The held-out objects added to the database as a user adds them; the same networks
+    // fly arenas that hold only those.
+    let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+    let mut db = built_in_database(&mut renderer)?;
+    for def in novel_objects().iter().filter(|d| is_held_out(d.name)) {
+        db.insert(
+            landmark_entry(&mut renderer, def, false)
+                .map_err(|e| LearnError::Sim(e.to_string()))?,
+        )?;
+    }
+    let (mut cfg, nets) = load_networks_with(&out, Some(&db), &device)?;
+    let grounder = nets
+        .grounder
+        .as_ref()
+        .ok_or_else(|| LearnError::Sim("no grounder".into()))?;
+    assert_eq!(grounder.db.names.len(), db.len());
+    cfg.eval.landmarks = LandmarkSet::Unseen;
+    let set = eval_set(&cfg, 4);
+    let unseen = evaluate_policy(
+        &cfg,
+        &mut renderer,
+        &set,
+        Pvn2EvalPolicy::Student(&nets),
+        &device,
+        &mut |_| {},
+    )?;
+    assert_eq!(unseen.all.episodes, 4);
+    // The instructions of those arenas name held-out objects, which the database now grounds.
+    let case = set.cases(0..1)?.remove(0);
+    let aviary_sim::episode::Task::Arena(a) = case.episode.task() else {
+        panic!("not an arena episode");
+    };
+    let spotted = grounder.spot(&a.instruction.text, &device)?;
+    assert!(!spotted.references.is_empty(), "{:?}", a.instruction.text);
+    assert_eq!(
+        model_checksums(models)?,
+        before,
+        "a grounding network file changed"
+    );
     let _ = std::fs::remove_dir_all(&out);
     Ok(())
 }

@@ -30,6 +30,9 @@ CROSS_FIELD = (
     "config.stage1",
     "config.vision.intrinsics",
     "config.data.instructions",
+    # few-shot PVN2: the grounding networks' frames must be the run's frames, and jobs refuse
+    # client paths (few_shot.models).
+    "config.few_shot",
     # grounding: the objectness segmenter reads RGB frames (3 input channels) whose sides are
     # multiples of 4 (the U-Net pools twice), the frames the AR data is rendered at.
     "config.train.segmenter.model",

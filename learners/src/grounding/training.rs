@@ -164,7 +164,8 @@ impl GroundingTrainConfig {
         c
     }
 
-    fn size(&self) -> ImageSize {
+    /// The networks' frame size (the segmenter's input).
+    pub fn size(&self) -> ImageSize {
         ImageSize {
             width: self.segmenter.model.width,
             height: self.segmenter.model.height,

@@ -8,8 +8,11 @@ use aviary_proto::{FieldError, WorldKind};
 use aviary_sim::episode::vision::VisionConfig;
 use serde::{Deserialize, Serialize};
 
+use super::few_shot::Pvn2Grounding;
 use super::stage1::Stage1Config;
+use crate::grounding::training::GroundingTrainConfig;
 use crate::sureal::concurrent::SurealConfig;
+use aviary_proto::world::LandmarkSet;
 
 /// Everything a PVN2 training run needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -42,6 +45,26 @@ pub struct Pvn2TrainConfig {
     pub method: Pvn2Method,
     /// SuReAL's settings (used with `"method": "sureal"`).
     pub sureal: SurealConfig,
+    /// What Stage 1 perceives: image features (`none`, plain PVN2) or the instruction's
+    /// references grounded through the object database (`few-shot`).
+    pub grounding: Pvn2Grounding,
+    /// The grounding networks of `"grounding": "few-shot"`.
+    pub few_shot: FewShotConfig,
+}
+
+/// Where few-shot PVN2's grounding networks come from.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields, default)]
+#[schema(default)]
+pub struct FewShotConfig {
+    /// A trained grounding model directory (`aviary train grounding --out DIR`, or a
+    /// grounding job's `models/`). Without it, the run trains them first with `train`
+    /// into its `grounding/` directory.
+    #[schema(value_type = Option<String>)]
+    pub models: Option<PathBuf>,
+    /// The grounding training when `models` is not given (its image size must be the
+    /// run's `vision` size).
+    pub train: GroundingTrainConfig,
 }
 
 /// How a PVN2 run trains after its supervised stages.
@@ -69,6 +92,8 @@ impl Default for Pvn2TrainConfig {
             eval: Pvn2EvalConfig::default(),
             method: Pvn2Method::default(),
             sureal: SurealConfig::default(),
+            grounding: Pvn2Grounding::default(),
+            few_shot: FewShotConfig::default(),
         }
     }
 }
@@ -106,6 +131,9 @@ pub struct OracleDataConfig {
     /// Words seen fewer times in the training instructions map to the unknown word.
     #[schema(minimum = 1)]
     pub min_word_count: usize,
+    /// Which objects the generated arenas hold (`catalogue`, `seen`: the catalogue and the
+    /// training novel objects, `unseen`: the held-out novel objects only).
+    pub landmarks: LandmarkSet,
 }
 
 impl Default for OracleDataConfig {
@@ -116,6 +144,7 @@ impl Default for OracleDataConfig {
             batch: 32,
             instructions: None,
             min_word_count: 1,
+            landmarks: LandmarkSet::Catalogue,
         }
     }
 }
@@ -218,6 +247,8 @@ pub struct Pvn2EvalConfig {
     pub batch: usize,
     /// Also fly the carrot oracle (the upper bound) and the average baseline.
     pub references: bool,
+    /// Which objects the evaluation's arenas hold (as `data.landmarks`).
+    pub landmarks: LandmarkSet,
 }
 
 impl Default for Pvn2EvalConfig {
@@ -226,6 +257,7 @@ impl Default for Pvn2EvalConfig {
             episodes: 200,
             batch: 25,
             references: true,
+            landmarks: LandmarkSet::Catalogue,
         }
     }
 }
@@ -289,6 +321,31 @@ impl Pvn2TrainConfig {
             return Err(FieldError::new("eval.batch", "must be at least 1"));
         }
         self.sureal.validate().map_err(|e| nested("sureal", e))?;
+        if self.grounding == Pvn2Grounding::FewShot {
+            if self.method == Pvn2Method::Sureal {
+                return Err(FieldError::new(
+                    "method",
+                    "sureal is not available with grounding few-shot yet (its rollouts fly plain PVN2)",
+                ));
+            }
+            if self.few_shot.models.is_none() {
+                self.few_shot
+                    .train
+                    .validate()
+                    .map_err(|e| nested("few_shot.train", e))?;
+                let size = self.few_shot.train.size();
+                let v = &self.vision.intrinsics;
+                if (size.width, size.height) != (v.width as usize, v.height as usize) {
+                    return Err(FieldError::new(
+                        "few_shot.train.segmenter.model.width",
+                        format!(
+                            "the grounding networks' image size must be the vision size, {}x{}",
+                            v.width, v.height
+                        ),
+                    ));
+                }
+            }
+        }
         let v = &self.vision.intrinsics;
         let d = super::feature_net::FeatureNet::DOWNSCALE as u32;
         if !v.width.is_multiple_of(d) || !v.height.is_multiple_of(d) {
@@ -329,6 +386,14 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(c.validate().unwrap_err().field, "world");
+        let c = Pvn2TrainConfig {
+            grounding: Pvn2Grounding::FewShot,
+            method: Pvn2Method::Sureal,
+            ..Default::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "method");
+        let c: Pvn2TrainConfig = serde_json::from_str(r#"{"grounding": "few-shot"}"#).unwrap();
+        c.validate().unwrap();
         let c: Pvn2TrainConfig = serde_json::from_str("{}").unwrap();
         assert_eq!(c, Pvn2TrainConfig::default());
     }

@@ -19,7 +19,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
-use super::oracle_data::oracle_specs;
+use super::oracle_data::oracle_specs_in;
+use aviary_proto::world::LandmarkSet;
 
 fn sim_err(e: impl std::fmt::Display) -> LearnError {
     LearnError::Sim(e.to_string())
@@ -32,6 +33,8 @@ pub enum EvalSet {
     Generated {
         /// The arena family.
         world: WorldKind,
+        /// Which objects the arenas hold.
+        landmarks: LandmarkSet,
         /// First episode seed.
         first_seed: u64,
         /// Episodes.
@@ -76,18 +79,26 @@ impl EvalSet {
         let range = range.start.min(self.len())..range.end.min(self.len());
         match self {
             EvalSet::Generated {
-                world, first_seed, ..
-            } => oracle_specs(*world, first_seed + range.start as u64, range.len())
-                .iter()
-                .map(|spec| {
-                    let episode = Episode::new(spec).map_err(sim_err)?;
-                    let segments = match episode.task() {
-                        Task::Arena(a) => a.instruction.segments.len().max(1),
-                        Task::Orchard(_) => 1,
-                    };
-                    Ok(EvalCase { episode, segments })
-                })
-                .collect(),
+                world,
+                landmarks,
+                first_seed,
+                ..
+            } => oracle_specs_in(
+                *world,
+                *landmarks,
+                first_seed + range.start as u64,
+                range.len(),
+            )
+            .iter()
+            .map(|spec| {
+                let episode = Episode::new(spec).map_err(sim_err)?;
+                let segments = match episode.task() {
+                    Task::Arena(a) => a.instruction.segments.len().max(1),
+                    Task::Orchard(_) => 1,
+                };
+                Ok(EvalCase { episode, segments })
+            })
+            .collect(),
             EvalSet::File { set, .. } => range
                 .map(|i| {
                     let r = &set.instructions[i];

@@ -6,6 +6,9 @@
 //! - [`control`]: Stage 2, the control network (actions from visitation distributions);
 //! - [`eval`]: closed-loop evaluation with drif's metrics, by goal visibility and segments;
 //! - [`feature_net`]: the per-frame image features (drif's ResNet13S);
+//! - [`few_shot`]: few-shot perception: grounded reference masks and the context-grounding
+//!   map in place of image features;
+//! - [`few_shot_run`]: a few-shot run's grounding networks, database and grounded flights;
 //! - [`map`]: the global and egocentric grids (cell geometry, world <-> cell);
 //! - [`pipeline`]: the resumable training run (oracle data, Stage 1, Stage 2, evaluation);
 //! - [`policy`]: PVN2 flying rendered episodes in closed loop (and recording its maps);
@@ -26,6 +29,8 @@ pub mod config;
 pub mod control;
 pub mod eval;
 pub mod feature_net;
+pub mod few_shot;
+pub mod few_shot_run;
 pub mod integrator;
 pub mod labels;
 pub mod map;

@@ -10,6 +10,7 @@
 
 use std::collections::HashMap;
 
+use aviary_proto::world::{ArenaConfig, LandmarkSet};
 use aviary_proto::{
     Action, EpisodeSpec, Point2, PolicySpec, VelocityCommand, WorldKind, WorldSpec,
 };
@@ -57,10 +58,30 @@ pub struct OracleEpisode {
 
 /// Arena episode specs for oracle flights: `n` seeds from `first_seed` in world `kind`.
 pub fn oracle_specs(kind: WorldKind, first_seed: u64, n: usize) -> Vec<EpisodeSpec> {
+    oracle_specs_in(kind, LandmarkSet::Catalogue, first_seed, n)
+}
+
+/// [`oracle_specs`] whose arenas draw their landmarks from `set`.
+pub fn oracle_specs_in(
+    kind: WorldKind,
+    set: LandmarkSet,
+    first_seed: u64,
+    n: usize,
+) -> Vec<EpisodeSpec> {
+    let mut world = WorldSpec::preset(kind);
+    if set != LandmarkSet::Catalogue {
+        let mut arena = if kind == WorldKind::ArenaLarge {
+            ArenaConfig::large()
+        } else {
+            ArenaConfig::cage()
+        };
+        arena.landmark_set = set;
+        world.arena = Some(arena);
+    }
     (0..n as u64)
         .map(|i| {
             EpisodeSpec::new(
-                WorldSpec::preset(kind),
+                world.clone(),
                 first_seed.wrapping_add(i),
                 PolicySpec::Expert,
             )

@@ -37,8 +37,13 @@ use super::baseline::AverageBaseline;
 use super::config::{Pvn2Method, Pvn2TrainConfig, Stage2Inputs};
 use super::control::{ControlInput, ControlNet, bc_loss, bc_targets};
 use super::eval::{EvalReport, EvalSet, OraclePolicy, evaluate};
+use super::few_shot::{FewShotGrounder, GroundedEpisode, Pvn2Grounding};
+use super::few_shot_run::{
+    FewShotSummary, GroundedFlights, ground_flights, grounding_models, models_dir, run_grounder,
+};
 use super::oracle_data::{
-    OracleEpisode, decode_shard, encode_shard, oracle_specs, record_oracle, record_oracle_episodes,
+    OracleEpisode, decode_shard, encode_shard, oracle_specs_in, record_oracle,
+    record_oracle_episodes,
 };
 use super::policy::{MapSource, Pvn2Networks, Pvn2Policy, VisitationTrace};
 use super::stage1::{
@@ -111,6 +116,9 @@ pub struct Pvn2Report {
     /// its networks.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sureal: Option<SurealReport>,
+    /// What a few-shot run (`"grounding": "few-shot"`) grounded against.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grounding: Option<FewShotSummary>,
     /// Wall time of this invocation, seconds (a resumed run counts only its own part).
     pub seconds: f64,
 }
@@ -180,6 +188,7 @@ fn data_err(path: &Path, e: impl std::fmt::Display) -> LearnError {
 pub fn eval_set(cfg: &Pvn2TrainConfig, n: usize) -> EvalSet {
     EvalSet::Generated {
         world: cfg.world,
+        landmarks: cfg.eval.landmarks,
         first_seed: EVAL_SEED_BASE,
         episodes: n,
     }
@@ -238,7 +247,12 @@ fn oracle_split(
         let episodes = match file {
             None => record_oracle(
                 renderer,
-                &oracle_specs(cfg.world, base + range.start as u64, range.len()),
+                &oracle_specs_in(
+                    cfg.world,
+                    cfg.data.landmarks,
+                    base + range.start as u64,
+                    range.len(),
+                ),
                 &cfg.vision,
             )?,
             Some(set) => {
@@ -325,7 +339,7 @@ pub fn stage1_quality(
     for ex in examples {
         let out = model.forward(
             cfg,
-            ex.frames.clone(),
+            &ex.observations,
             &ex.geometry,
             ex.start_pose,
             &ex.words,
@@ -401,10 +415,10 @@ impl ControlRows {
     /// Rows from Stage 1's predictions on the flights instead of the labels.
     fn predicted(
         model: &Stage1,
-        cfg: &Stage1Config,
+        cfg: &Pvn2TrainConfig,
         eps: &[OracleEpisode],
+        grounded: Option<&[GroundedEpisode]>,
         vocab: &Vocabulary,
-        vision: &aviary_sim::episode::vision::VisionConfig,
     ) -> Result<Self, LearnError> {
         let device = Device::flex();
         let mut rows = Self {
@@ -413,11 +427,21 @@ impl ControlRows {
             outside: vec![],
             actions: vec![],
         };
-        for ep in eps.iter().filter(|e| !e.steps.is_empty()) {
-            let ex = Stage1Example::new(cfg, ep, vocab, vision, &device);
-            let logits = model.forward(cfg, ex.frames, &ex.geometry, ex.start_pose, &ex.words);
+        for (k, ep) in eps.iter().enumerate().filter(|(_, e)| !e.steps.is_empty()) {
+            let g = grounded.and_then(|g| g.get(k));
+            let ex = example(cfg, ep, g, vocab, &device);
+            let logits = model.forward(
+                &cfg.stage1,
+                &ex.observations,
+                &ex.geometry,
+                ex.start_pose,
+                &ex.words,
+            );
             let (c, i) = ex.geometry.ego_structure(&device);
-            rows.push(ControlInput::from_stage1(&logits, c, i, cfg.ego_cells), ep)?;
+            rows.push(
+                ControlInput::from_stage1(&logits, c, i, cfg.stage1.ego_cells),
+                ep,
+            )?;
         }
         Ok(rows)
     }
@@ -460,6 +484,20 @@ impl ControlRows {
     }
 }
 
+/// Stage 1's example of flight `ep`: grounded (few-shot) when `g` is given.
+fn example(
+    cfg: &Pvn2TrainConfig,
+    ep: &OracleEpisode,
+    g: Option<&GroundedEpisode>,
+    vocab: &Vocabulary,
+    device: &Device,
+) -> Stage1Example {
+    match g {
+        Some(g) => Stage1Example::grounded(&cfg.stage1, ep, g, vocab, &cfg.vision, device),
+        None => Stage1Example::new(&cfg.stage1, ep, vocab, &cfg.vision, device),
+    }
+}
+
 /// Loads the control network of checkpoint `dir`.
 pub fn load_control(dir: &Path, device: &Device) -> Result<ControlNet, LearnError> {
     let ck = checkpoint::load_config(dir)?;
@@ -483,6 +521,27 @@ pub fn load_networks(
     out: &Path,
     device: &Device,
 ) -> Result<(Pvn2TrainConfig, Pvn2Networks), LearnError> {
+    load_networks_with(out, None, device)
+}
+
+/// [`load_networks`]; a few-shot run's networks ground through `database` (the built-in
+/// database, rendered, when `None`).
+pub fn load_networks_with(
+    out: &Path,
+    database: Option<&aviary_sim::object_database::ObjectDatabase>,
+    device: &Device,
+) -> Result<(Pvn2TrainConfig, Pvn2Networks), LearnError> {
+    let (cfg, mut nets) = load_trained(out, device)?;
+    if cfg.grounding == Pvn2Grounding::FewShot {
+        nets.grounder = Some(run_grounder(out, &cfg, database, device)?);
+    }
+    Ok((cfg, nets))
+}
+
+fn load_trained(
+    out: &Path,
+    device: &Device,
+) -> Result<(Pvn2TrainConfig, Pvn2Networks), LearnError> {
     let cfg = read_config(out)?;
     let sureal = out.join("sureal");
     if sureal.join("config.json").exists() {
@@ -495,6 +554,7 @@ pub fn load_networks(
                 stage1,
                 control,
                 vocab,
+                grounder: None,
             },
         ));
     }
@@ -513,6 +573,7 @@ pub fn load_networks(
             stage1,
             control,
             vocab,
+            grounder: None,
         },
     ))
 }
@@ -630,6 +691,15 @@ struct Flights {
     held: Vec<OracleEpisode>,
     /// Training flights where the oracle stopped at the goal (all recorded ones).
     oracle_successes: usize,
+    /// Both splits grounded (few-shot runs).
+    grounded: Option<GroundedFlights>,
+}
+
+impl Flights {
+    /// The grounding of training flight `i` (few-shot runs).
+    fn grounded_train(&self, i: usize) -> Option<&GroundedEpisode> {
+        self.grounded.as_ref().and_then(|g| g.train.get(i))
+    }
 }
 
 /// Step 1: the oracle flights (recorded once, read back on a rerun).
@@ -665,6 +735,7 @@ fn record_flights(
         train: train.into_iter().filter(|e| !e.steps.is_empty()).collect(),
         held,
         oracle_successes,
+        grounded: None,
     })
 }
 
@@ -673,12 +744,20 @@ fn record_flights(
 fn vocabulary_and_baseline(
     run: &RunDir,
     cfg: &Pvn2TrainConfig,
-    train: &[OracleEpisode],
+    flights: &Flights,
 ) -> Result<(Vocabulary, AverageBaseline), LearnError> {
-    let vocab = Vocabulary::build(
-        train.iter().map(|e| e.instruction.as_str()),
-        cfg.data.min_word_count,
-    );
+    let train = &flights.train;
+    // A few-shot policy reads the placeholder texts: object words never enter it.
+    let vocab = match &flights.grounded {
+        Some(g) => Vocabulary::build(
+            g.train.iter().map(|e| e.text.as_str()),
+            cfg.data.min_word_count,
+        ),
+        None => Vocabulary::build(
+            train.iter().map(|e| e.instruction.as_str()),
+            cfg.data.min_word_count,
+        ),
+    };
     let baseline = AverageBaseline::fit(train);
     for (name, json) in [
         (
@@ -708,17 +787,30 @@ fn train_stage1(
     let held: Vec<Stage1Example> = flights
         .held
         .iter()
-        .filter(|e| !e.steps.is_empty())
-        .map(|e| Stage1Example::new(&cfg.stage1, e, vocab, &cfg.vision, device))
+        .enumerate()
+        .filter(|(_, e)| !e.steps.is_empty())
+        .map(|(k, e)| {
+            let g = flights.grounded.as_ref().and_then(|g| g.held.get(k));
+            example(cfg, e, g, vocab, device)
+        })
         .collect();
     let checkpoints = StepCheckpoints::new(&run.path("stage1"));
     let mut trainer = match checkpoints.latest() {
         Some(dir) => {
-            let t = Stage1Trainer::resume(&dir, &cfg.stage1, vocab.len(), cfg.seed, device)?;
+            let t = Stage1Trainer::resume_with(
+                &dir,
+                &cfg.stage1,
+                cfg.grounding,
+                vocab.len(),
+                cfg.seed,
+                device,
+            )?;
             progress.log(&format!("resuming Stage 1 at step {}", t.step));
             t
         }
-        None => Stage1Trainer::new(&cfg.stage1, vocab.len(), cfg.seed, device),
+        None => {
+            Stage1Trainer::with_grounding(&cfg.stage1, cfg.grounding, vocab.len(), cfg.seed, device)
+        }
     };
     let total = cfg.stage1_training.steps as u64;
     let save = |t: &Stage1Trainer, q: Option<&Stage1Quality>| {
@@ -740,7 +832,8 @@ fn train_stage1(
             if i == 0 || order.len() != n {
                 order = epoch_order(cfg.seed, epoch, n);
             }
-            let ex = Stage1Example::new(&cfg.stage1, &train[order[i]], vocab, &cfg.vision, &ad);
+            let k = order[i];
+            let ex = example(cfg, &train[k], flights.grounded_train(k), vocab, &ad);
             let loss = trainer.train_step(&ex, cfg.stage1_training.learning_rate)?;
             window.push(f64::from(loss));
             if trainer.step.is_multiple_of(20) || trainer.step == total {
@@ -820,13 +913,15 @@ fn train_stage2(
             Ok((load_control(dir, device)?, q))
         },
         |dir, progress| {
-            let rows = |eps: &[OracleEpisode]| match s2.inputs {
-                Stage2Inputs::Oracle => ControlRows::new(&cfg.stage1, eps, &cfg.vision),
-                Stage2Inputs::Predicted => {
-                    ControlRows::predicted(stage1, &cfg.stage1, eps, vocab, &cfg.vision)
-                }
+            let rows = |eps: (&[OracleEpisode], Option<&[GroundedEpisode]>)| match s2.inputs {
+                Stage2Inputs::Oracle => ControlRows::new(&cfg.stage1, eps.0, &cfg.vision),
+                Stage2Inputs::Predicted => ControlRows::predicted(stage1, cfg, eps.0, eps.1, vocab),
             };
-            let (rows, held_rows) = (rows(&flights.train)?, rows(&flights.held)?);
+            let g = flights.grounded.as_ref();
+            let (rows, held_rows) = (
+                rows((&flights.train, g.map(|g| g.train.as_slice())))?,
+                rows((&flights.held, g.map(|g| g.held.as_slice())))?,
+            );
             let ad = device.clone().autodiff();
             let mut net = crate::seeded_init::seeded(&ad, cfg.seed ^ 0xc0a7, ControlNet::new);
             let before = held_rows.loss(&net.valid(), device)?;
@@ -1014,8 +1109,26 @@ pub fn train_pvn2_from(
         ));
     }
     let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
-    let flights = record_flights(&run, cfg, &mut renderer, progress)?;
-    let (vocab, baseline) = vocabulary_and_baseline(&run, cfg, &flights.train)?;
+    let mut flights = record_flights(&run, cfg, &mut renderer, progress)?;
+    let grounder = match cfg.grounding {
+        Pvn2Grounding::None => None,
+        Pvn2Grounding::FewShot => {
+            let models = grounding_models(&run, out, cfg, &mut renderer, device, progress)?;
+            let database = crate::grounding::training::built_in_database(&mut renderer)?;
+            let grounder = FewShotGrounder::new(models, &database, device)?;
+            flights.grounded = Some(ground_flights(
+                &grounder,
+                &models_dir(out, cfg),
+                database.len(),
+                &flights.train,
+                &flights.held,
+                device,
+                progress,
+            )?);
+            Some(grounder)
+        }
+    };
+    let (vocab, baseline) = vocabulary_and_baseline(&run, cfg, &flights)?;
     let (stage1, quality) = train_stage1(&run, cfg, &flights, &vocab, device, progress)?;
     let (control, stage2) = train_stage2(&run, cfg, &flights, &stage1, &vocab, device, progress)?;
     let (stage1, control, sureal) = match cfg.method {
@@ -1030,6 +1143,7 @@ pub fn train_pvn2_from(
         stage1,
         control,
         vocab,
+        grounder,
     };
     let (eval, oracle, baseline_report) =
         evaluate_all(cfg, &nets, &baseline, &mut renderer, device, progress)?;
@@ -1044,6 +1158,7 @@ pub fn train_pvn2_from(
         oracle,
         baseline: baseline_report,
         sureal,
+        grounding: flights.grounded.map(|g| g.summary),
         seconds: t0.elapsed().as_secs_f64(),
     };
     run.write_report(&report, &report.markdown())?;

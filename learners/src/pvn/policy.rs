@@ -17,12 +17,14 @@ use crate::orchard::sample::ImageSize;
 use crate::orchard::tensors::{rgb_batch, to_vec};
 
 use super::control::{ControlInput, ControlNet, greedy_commands};
+use super::few_shot::{FewShotGrounder, MaskMap, SpottedInstruction, planes_tensor};
 use super::labels::{goal_label, trajectory_label};
 use super::map::MapGrid;
 use super::projection::map_transform;
-use super::stage1::{FlightMap, Stage1, Stage1Config, StepGeometry, global_grid};
+use super::stage1::{EgoStep, FlightMap, Stage1, Stage1Config, StepGeometry, global_grid};
 use super::text::Vocabulary;
 use super::visitation::label_batch;
+use crate::grounding::placeholder_context::encode;
 use crate::lingunet::VisitationLogits;
 
 /// A trained PVN2: both stages and the vocabulary they were trained with.
@@ -36,6 +38,8 @@ pub struct Pvn2Networks {
     pub control: ControlNet,
     /// The training instructions' vocabulary.
     pub vocab: Vocabulary,
+    /// Few-shot PVN2's grounding networks and object database (`None` for plain PVN2).
+    pub grounder: Option<FewShotGrounder>,
 }
 
 /// One step's predicted distributions on the global map (the map frame: row 0 at the
@@ -65,8 +69,17 @@ pub struct VisitationTrace {
     pub steps: Vec<VisitationFrame>,
 }
 
+/// A few-shot flight's instruction and its accumulated reference masks.
+struct GroundedFlight {
+    spotted: SpottedInstruction,
+    words: Vec<usize>,
+    positions: Vec<usize>,
+    masks: MaskMap,
+}
+
 struct Flight {
     map: FlightMap,
+    grounded: Option<GroundedFlight>,
     text: Tensor<2>,
     trace: VisitationTrace,
     path: Vec<aviary_proto::Point2>,
@@ -145,7 +158,28 @@ impl Pvn2Policy {
             ),
         };
         let global = global_grid(&self.nets.cfg, lo, hi);
-        let words = self.nets.vocab.encode(text);
+        let grounded = self.nets.grounder.as_ref().map(|g| {
+            // A failed spotting (it only embeds phrases) reads as an instruction without
+            // references; the flight still flies.
+            let spotted = g
+                .spot(text, &self.device)
+                .unwrap_or_else(|_| SpottedInstruction {
+                    text: text.to_string(),
+                    references: Vec::new(),
+                });
+            let (words, positions) = encode(&self.nets.vocab, &spotted.text);
+            let masks = MaskMap::new(spotted.references.len() + 1, global.cells);
+            GroundedFlight {
+                spotted,
+                words,
+                positions,
+                masks,
+            }
+        });
+        let words = match &grounded {
+            Some(g) => g.words.clone(),
+            None => self.nets.vocab.encode(text),
+        };
         let side_m = global.cell_m * global.cells as f64;
         let trace = VisitationTrace {
             cells: global.cells,
@@ -158,6 +192,7 @@ impl Pvn2Policy {
         };
         Flight {
             map: FlightMap::new(&self.nets.cfg, global, pose_of(ep)),
+            grounded,
             text: self.nets.stage1.text.forward(&[words], &self.device),
             trace,
             path,
@@ -216,8 +251,8 @@ impl Pvn2Policy {
             .nets
             .stage1
             .features
-            .forward(rgb_batch(&images, size, &self.device));
-        let [_, c, h, w] = feats.dims();
+            .as_ref()
+            .map(|net| net.forward(rgb_batch(&images, size, &self.device)));
         let e = self.nets.cfg.ego_cells;
         let (mut inputs, mut texts, mut cov, mut inside, mut egos, mut labels) =
             (vec![], vec![], vec![], vec![], vec![], vec![]);
@@ -235,8 +270,40 @@ impl Pvn2Policy {
                 pose_of(ep),
                 &self.vision,
             );
-            let frame = feats.clone().narrow(0, k, 1).reshape([c, h, w]);
-            let ego = flight.map.observe(frame, &step);
+            let ego = match (&feats, &self.nets.grounder) {
+                (Some(feats), _) => {
+                    let [_, c, h, w] = feats.dims();
+                    let frame = feats.clone().narrow(0, k, 1).reshape([c, h, w]);
+                    flight.map.observe(frame, &step)
+                }
+                (None, Some(grounder)) => {
+                    let g = flight.grounded.as_mut()?;
+                    let masks = grounder
+                        .frame_masks(&images[k..=k], &g.spotted, &self.device)
+                        .ok()?
+                        .pop()?;
+                    let planes = g.masks.observe(&masks, &step);
+                    let (coverage, inside, start) = flight.map.observe_structure(&step);
+                    let mut structure = coverage.clone();
+                    structure.extend_from_slice(&inside);
+                    structure.extend(start);
+                    let structure =
+                        Tensor::from_data(TensorData::new(structure, [1, 3, e, e]), &self.device);
+                    let p = g.spotted.references.len() + 1;
+                    let input = self.nets.stage1.grounded_input(
+                        planes_tensor(&[planes], p, e, &self.device),
+                        structure,
+                        &g.words,
+                        &g.positions,
+                    );
+                    EgoStep {
+                        input,
+                        coverage,
+                        inside,
+                    }
+                }
+                (None, None) => return None,
+            };
             inputs.push(ego.input);
             texts.push(flight.text.clone());
             if self.source == MapSource::GroundTruth {

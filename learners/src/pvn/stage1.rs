@@ -21,6 +21,7 @@ use crate::orchard::sample::ImageSize;
 use crate::orchard::tensors::{rgb_batch, to_vec};
 
 use super::feature_net::FeatureNet;
+use super::few_shot::{GroundedEpisode, GroundingHead, MaskMap, Pvn2Grounding, planes_tensor};
 use super::integrator::{LeakyIntegrator, start_wedge};
 use super::labels::{goal_label, trajectory_label};
 use super::map::MapGrid;
@@ -28,6 +29,7 @@ use super::oracle_data::OracleEpisode;
 use super::projection::{BilinearSampler, ProjectionPlan, map_transform};
 use super::text::{TextEncoder, TextEncoderConfig, Vocabulary};
 use super::visitation::{label_batch, soft_cross_entropy};
+use crate::grounding::placeholder_context::encode;
 
 /// Sizes of Stage 1.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -102,8 +104,21 @@ impl Stage1Config {
 
     /// The networks, freshly initialised, for a vocabulary of `vocabulary` ids.
     pub fn init(&self, vocabulary: usize, device: &Device) -> Stage1 {
+        self.init_with(Pvn2Grounding::None, vocabulary, device)
+    }
+
+    /// The networks perceiving through `grounding`, freshly initialised.
+    pub fn init_with(
+        &self,
+        grounding: Pvn2Grounding,
+        vocabulary: usize,
+        device: &Device,
+    ) -> Stage1 {
+        let few_shot = grounding == Pvn2Grounding::FewShot;
         Stage1 {
-            features: FeatureNet::new(self.feature_channels, device),
+            features: (!few_shot).then(|| FeatureNet::new(self.feature_channels, device)),
+            grounding: few_shot
+                .then(|| GroundingHead::new(vocabulary.max(1), self.feature_channels, device)),
             text: TextEncoderConfig {
                 vocabulary: vocabulary.max(1),
                 embedding: self.embedding,
@@ -118,8 +133,10 @@ impl Stage1Config {
 /// Stage 1's networks.
 #[derive(Module, Debug)]
 pub struct Stage1 {
-    /// Per-frame features.
-    pub features: FeatureNet,
+    /// Per-frame features (plain PVN2).
+    pub features: Option<FeatureNet>,
+    /// Grounded perception in place of features (few-shot PVN2).
+    pub grounding: Option<GroundingHead>,
     /// The instruction encoder.
     pub text: TextEncoder,
     /// The map-to-distribution network.
@@ -322,19 +339,16 @@ impl FlightMap {
         let c = frame.dims()[0];
         let obs = step.plan.sample_map(frame, n);
         let frame_cov = step.plan.coverage();
-        let cov = Tensor::from_data(TensorData::new(frame_cov.clone(), [n, n]), &device);
+        let cov = Tensor::from_data(TensorData::new(frame_cov, [n, n]), &device);
         let map = self
             .features
             .take()
             .unwrap_or_else(|| Tensor::zeros([c, n, n], &device));
         let map = self.integrator.blend(map, obs, cov);
-        accumulate(&mut self.coverage, &frame_cov);
         let e = step.ego.cells;
         let ego_feats = step.to_ego.sample(map.clone()).reshape([c, e, e]);
         self.features = Some(map);
-        let coverage = step.to_ego.sample_plane(&self.coverage);
-        let inside = step.to_ego.coverage();
-        let start = step.to_ego.sample_plane(&self.start);
+        let (coverage, inside, start) = self.observe_structure(step);
         let parts = vec![
             ego_feats,
             plane(coverage.clone(), e, &device),
@@ -347,12 +361,82 @@ impl FlightMap {
             inside,
         }
     }
+
+    /// Accumulates `step`'s coverage and returns its egocentric structure maps, `e * e`
+    /// each: observed-so-far coverage, inside the world, the start marker. (What
+    /// [`FlightMap::observe`] does besides the features; the few-shot policy calls it
+    /// beside its [`MaskMap`].)
+    pub fn observe_structure(&mut self, step: &StepGeometry) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        accumulate(&mut self.coverage, &step.plan.coverage());
+        (
+            step.to_ego.sample_plane(&self.coverage),
+            step.to_ego.coverage(),
+            step.to_ego.sample_plane(&self.start),
+        )
+    }
 }
 
 impl Stage1 {
-    /// The visitation logits at every step of an episode: `frames` `[steps, 3, h, w]` in
-    /// [0, 1], its geometry, and the instruction's word ids.
+    /// How these networks perceive.
+    pub fn perception(&self) -> Pvn2Grounding {
+        if self.grounding.is_some() {
+            Pvn2Grounding::FewShot
+        } else {
+            Pvn2Grounding::None
+        }
+    }
+
+    /// The visitation logits at every step of an episode: its observations, its geometry,
+    /// and the instruction's word ids.
     pub fn forward(
+        &self,
+        cfg: &Stage1Config,
+        obs: &Stage1Observations,
+        geo: &EpisodeGeometry,
+        start_pose: [f32; 6],
+        words: &[usize],
+    ) -> VisitationLogits {
+        match obs {
+            Stage1Observations::Frames(frames) => {
+                self.forward_frames(cfg, frames.clone(), geo, start_pose, words)
+            }
+            Stage1Observations::Grounded {
+                planes,
+                structure,
+                positions,
+            } => {
+                let device = planes.device();
+                let text = self.text.forward(&[words.to_vec()], &device);
+                let t = planes.dims()[0];
+                let input =
+                    self.grounded_input(planes.clone(), structure.clone(), words, positions);
+                self.lingunet
+                    .forward(input, Tensor::cat(vec![text; t.max(1)], 0))
+            }
+        }
+    }
+
+    /// LingUNet's input `[t, channels + 3, e, e]` of the few-shot Stage 1: the perceived
+    /// maps of `planes` `[t, K + 1, e, e]` under the contexts of the placeholder text's
+    /// `words` at `positions`, then `structure` `[t, 3, e, e]` (coverage, inside, start).
+    /// Zero maps when these networks are not few-shot.
+    pub fn grounded_input(
+        &self,
+        planes: Tensor<4>,
+        structure: Tensor<4>,
+        words: &[usize],
+        positions: &[usize],
+    ) -> Tensor<4> {
+        let device = planes.device();
+        let [t, _, e, _] = planes.dims();
+        let maps = match &self.grounding {
+            Some(head) => head.maps(planes, head.context.forward(words, positions, &device)),
+            None => Tensor::zeros([t, 1, e, e], &device),
+        };
+        Tensor::cat(vec![maps, structure], 1)
+    }
+
+    fn forward_frames(
         &self,
         cfg: &Stage1Config,
         frames: Tensor<4>,
@@ -361,7 +445,15 @@ impl Stage1 {
         words: &[usize],
     ) -> VisitationLogits {
         let device = frames.device();
-        let feats = self.features.forward(frames);
+        let Some(net) = &self.features else {
+            let t = frames.dims()[0];
+            let e = cfg.ego_cells;
+            return VisitationLogits {
+                trajectory: Tensor::zeros([t, e * e + 1], &device),
+                goal: Tensor::zeros([t, e * e + 1], &device),
+            };
+        };
+        let feats = net.forward(frames);
         let [t, c, h, w] = feats.dims();
         let mut map = FlightMap::new(cfg, geo.global, start_pose);
         let inputs: Vec<Tensor<4>> = geo
@@ -380,10 +472,28 @@ impl Stage1 {
     }
 }
 
+/// What Stage 1 sees of an episode's steps.
+#[derive(Debug, Clone)]
+// One per example, never in bulk: boxing the larger variant would buy nothing.
+#[allow(clippy::large_enum_variant)]
+pub enum Stage1Observations {
+    /// The frames `[steps, 3, h, w]` in [0, 1] (plain PVN2).
+    Frames(Tensor<4>),
+    /// Grounded reference masks, already on each step's egocentric map (few-shot PVN2).
+    Grounded {
+        /// `[steps, K + 1, e, e]`: the K references' accumulated masks, then all objects'.
+        planes: Tensor<4>,
+        /// `[steps, 3, e, e]`: observed-so-far coverage, inside the world, start marker.
+        structure: Tensor<4>,
+        /// Token positions of the placeholders in the instruction's words.
+        positions: Vec<usize>,
+    },
+}
+
 /// An episode's inputs, ready for [`Stage1::forward`].
 pub struct Stage1Example {
-    /// The frames.
-    pub frames: Tensor<4>,
+    /// What Stage 1 sees.
+    pub observations: Stage1Observations,
     /// The geometry.
     pub geometry: EpisodeGeometry,
     /// Word ids of the instruction.
@@ -413,12 +523,55 @@ impl Stage1Example {
         let geometry = EpisodeGeometry::new(cfg, ep, vision);
         let (trajectory, goal) = geometry.labels(ep, device);
         Self {
-            frames: rgb_batch(&images, size, device),
+            observations: Stage1Observations::Frames(rgb_batch(&images, size, device)),
             geometry,
             words: vocab.encode(&ep.instruction),
             start_pose: ep.steps.first().map(|s| s.pose).unwrap_or_default(),
             trajectory,
             goal,
+        }
+    }
+
+    /// The few-shot example of `ep`, grounded as `g` ([`super::few_shot::ground_episodes`]):
+    /// its masks accumulated and moved to each step's egocentric map here, once.
+    pub fn grounded(
+        cfg: &Stage1Config,
+        ep: &OracleEpisode,
+        g: &GroundedEpisode,
+        vocab: &Vocabulary,
+        vision: &VisionConfig,
+        device: &Device,
+    ) -> Self {
+        let geometry = EpisodeGeometry::new(cfg, ep, vision);
+        let (trajectory, goal) = geometry.labels(ep, device);
+        let planes = g.references + 1;
+        let mut masks = MaskMap::new(planes, geometry.global.cells);
+        let ego: Vec<Vec<f32>> = geometry
+            .steps
+            .iter()
+            .zip(&g.masks)
+            .map(|(step, m)| masks.observe(m, step))
+            .collect();
+        let t = ego.len();
+        let e = cfg.ego_cells;
+        let mut structure = Vec::with_capacity(t * 3 * e * e);
+        for (step, cov) in geometry.steps.iter().zip(&geometry.coverage).take(t) {
+            structure.extend(step.to_ego.sample_plane(cov));
+            structure.extend(step.to_ego.coverage());
+            structure.extend(step.to_ego.sample_plane(&geometry.start));
+        }
+        let (words, positions) = encode(vocab, &g.text);
+        Self {
+            observations: Stage1Observations::Grounded {
+                planes: planes_tensor(&ego, planes, e, device),
+                structure: Tensor::from_data(TensorData::new(structure, [t, 3, e, e]), device),
+                positions,
+            },
+            geometry,
+            words,
+            start_pose: ep.steps.first().map(|s| s.pose).unwrap_or_default(),
+            trajectory: trajectory.narrow(0, 0, t),
+            goal: goal.narrow(0, 0, t),
         }
     }
 }
@@ -427,7 +580,7 @@ impl Stage1Example {
 pub fn stage1_loss(model: &Stage1, cfg: &Stage1Config, ex: &Stage1Example) -> Tensor<1> {
     let out = model.forward(
         cfg,
-        ex.frames.clone(),
+        &ex.observations,
         &ex.geometry,
         ex.start_pose,
         &ex.words,
@@ -450,9 +603,22 @@ pub struct Stage1Trainer {
 impl Stage1Trainer {
     /// Fresh networks for a vocabulary of `vocabulary` ids, seeded by `seed`.
     pub fn new(cfg: &Stage1Config, vocabulary: usize, seed: u64, device: &Device) -> Self {
+        Self::with_grounding(cfg, Pvn2Grounding::None, vocabulary, seed, device)
+    }
+
+    /// Fresh networks perceiving through `grounding`.
+    pub fn with_grounding(
+        cfg: &Stage1Config,
+        grounding: Pvn2Grounding,
+        vocabulary: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
         let ad = device.clone().autodiff();
         Self {
-            model: crate::seeded_init::seeded(&ad, seed ^ 0x57a9e1, |d| cfg.init(vocabulary, d)),
+            model: crate::seeded_init::seeded(&ad, seed ^ 0x57a9e1, |d| {
+                cfg.init_with(grounding, vocabulary, d)
+            }),
             optim: AdamConfig::new().init(),
             step: 0,
             cfg: cfg.clone(),
@@ -487,7 +653,10 @@ impl Stage1Trainer {
         metadata: serde_json::Value,
     ) -> Result<(), LearnError> {
         let mut ck = CheckpointConfig::new(Architecture::Pvn2Stage1(self.cfg.clone()), self.step);
-        let mut meta = serde_json::json!({"vocabulary": vocab.words});
+        let mut meta = serde_json::json!({
+            "vocabulary": vocab.words,
+            "grounding": self.model.perception().as_str(),
+        });
         if let (Some(m), serde_json::Value::Object(extra)) = (meta.as_object_mut(), metadata) {
             m.extend(extra);
         }
@@ -504,6 +673,18 @@ impl Stage1Trainer {
         seed: u64,
         device: &Device,
     ) -> Result<Self, LearnError> {
+        Self::resume_with(dir, cfg, Pvn2Grounding::None, vocabulary, seed, device)
+    }
+
+    /// [`Stage1Trainer::resume`] of networks perceiving through `grounding`.
+    pub fn resume_with(
+        dir: &std::path::Path,
+        cfg: &Stage1Config,
+        grounding: Pvn2Grounding,
+        vocabulary: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, LearnError> {
         let ck = checkpoint::load_config(dir)?;
         if ck.model != Architecture::Pvn2Stage1(cfg.clone()) {
             return Err(LearnError::Checkpoint {
@@ -511,12 +692,27 @@ impl Stage1Trainer {
                 problem: "was trained with another stage1 config".into(),
             });
         }
-        let mut t = Self::new(cfg, vocabulary, seed, device);
+        if checkpoint_grounding(&ck.metadata) != grounding {
+            return Err(LearnError::Checkpoint {
+                path: dir.display().to_string(),
+                problem: format!("was not trained with grounding {}", grounding.as_str()),
+            });
+        }
+        let mut t = Self::with_grounding(cfg, grounding, vocabulary, seed, device);
         t.model = checkpoint::load_weights(dir, t.model, true)?;
         t.optim = checkpoint::load_adam(dir)?;
         t.step = ck.step;
         Ok(t)
     }
+}
+
+/// How a Stage 1 checkpoint's networks perceive (metadata `grounding`; checkpoints from
+/// before few-shot PVN2 have none and are plain).
+fn checkpoint_grounding(metadata: &serde_json::Value) -> Pvn2Grounding {
+    metadata
+        .get("grounding")
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
+        .unwrap_or_default()
 }
 
 /// Loads Stage 1 and its vocabulary from checkpoint `dir` onto `device`.
@@ -540,7 +736,9 @@ pub fn load_stage1(
             problem: "has no vocabulary in its metadata".into(),
         })?;
     let vocab = Vocabulary::from_words(words);
-    let model = checkpoint::load_weights(dir, cfg.init(vocab.len(), device), false)?;
+    let grounding = checkpoint_grounding(&ck.metadata);
+    let model =
+        checkpoint::load_weights(dir, cfg.init_with(grounding, vocab.len(), device), false)?;
     Ok((cfg, model, vocab, ck.step))
 }
 

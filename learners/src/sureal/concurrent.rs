@@ -249,6 +249,7 @@ fn greedy_eval(
 ) -> Result<(f64, f64), LearnError> {
     let set = crate::pvn::eval::EvalSet::Generated {
         world,
+        landmarks: aviary_proto::world::LandmarkSet::Catalogue,
         first_seed: crate::pvn::pipeline::EVAL_SEED_BASE,
         episodes,
     };
@@ -573,6 +574,7 @@ pub fn run_sureal(
         stage1: stage1.inference(),
         control: learner.control(),
         vocab: vocab.clone(),
+        grounder: None,
     };
     progress.stage("sureal", cfg.rl_iterations as u64);
     progress.update(learner.iterations(), "resumed");
@@ -881,6 +883,7 @@ mod tests {
             stage1: trainer.inference(),
             control: seeded(&device, 4, ControlNet::new),
             vocab,
+            grounder: None,
         };
         let weights = LocalWeights::new();
         let bytes = Arc::new(weights_to_bytes(&trainer.inference())?);

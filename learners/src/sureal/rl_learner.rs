@@ -310,6 +310,7 @@ mod tests {
             cfg,
             control: seeded(&device, 22, ControlNet::new),
             vocab,
+            grounder: None,
         }
     }
 

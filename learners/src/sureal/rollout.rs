@@ -475,6 +475,7 @@ mod tests {
             cfg,
             control: seeded(&device, seed + 1, ControlNet::new),
             vocab,
+            grounder: None,
         };
         let vision = VisionConfig::default();
         let mut policy = RlRolloutPolicy::new(

@@ -51,6 +51,30 @@ pub struct GroundingEvalArgs {
     json: bool,
 }
 
+/// The object database of an evaluation: `--objects` (a saved database directory), or the
+/// built-in objects plus the held-out ones, rendered as a user would add them.
+pub(super) fn database(
+    objects: Option<&std::path::Path>,
+    renderer: &mut aviary_sim::render::Renderer,
+) -> anyhow::Result<ObjectDatabase> {
+    let db = match objects {
+        Some(dir) => ObjectDatabase::load(dir)
+            .map_err(|e| UsageError(format!("--objects {}: {e}", dir.display())))?,
+        None => {
+            let mut db = built_in_database(renderer).map_err(super::learn_error)?;
+            for def in novel_objects().iter().filter(|d| is_held_out(d.name)) {
+                db.insert(landmark_entry(renderer, def, false).context("rendering crops")?)
+                    .map_err(UsageError::from)?;
+            }
+            db
+        }
+    };
+    if db.is_empty() {
+        return Err(UsageError("--objects: the database holds no object".into()).into());
+    }
+    Ok(db)
+}
+
 /// Runs `aviary eval grounding`.
 pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
     if a.frames == 0 {
@@ -61,21 +85,7 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
     let models = GroundingModels::load(&a.models, &device).map_err(models_err)?;
     let before = model_checksums(&a.models).map_err(models_err)?;
     let mut renderer = aviary_sim::render::Renderer::new().context("renderer")?;
-    let db = match &a.objects {
-        Some(dir) => ObjectDatabase::load(dir)
-            .map_err(|e| UsageError(format!("--objects {}: {e}", dir.display())))?,
-        None => {
-            let mut db = built_in_database(&mut renderer).map_err(super::learn_error)?;
-            for def in novel_objects().iter().filter(|d| is_held_out(d.name)) {
-                db.insert(landmark_entry(&mut renderer, def, false).context("rendering crops")?)
-                    .map_err(UsageError::from)?;
-            }
-            db
-        }
-    };
-    if db.is_empty() {
-        return Err(UsageError("--objects: the database holds no object".into()).into());
-    }
+    let db = database(a.objects.as_deref(), &mut renderer)?;
     let embedded = EmbeddedDatabase::new(&models, &db, &device).map_err(super::learn_error)?;
     let set = a.landmarks;
     let mut cfg = GroundingTrainConfig::default();

@@ -1,17 +1,24 @@
 //! `aviary eval pvn2 --checkpoint DIR [--instructions FILE.json] [--episodes N]
-//! [--policy student|oracle|baseline] [--stop-threshold P] [--json]`: flies a trained PVN2 (or the carrot oracle,
-//! or the instruction-blind average baseline of the run) in rendered episodes and scores them
-//! with drif's metrics. Without `--instructions` it flies the run's held-out generated
-//! evaluation episodes; with it, exactly the instructions of that file (layouts, texts and
-//! ground-truth paths as `aviary instructions` writes them).
+//! [--policy student|oracle|baseline] [--stop-threshold P] [--landmarks SET]
+//! [--objects DB] [--json]`: flies a trained PVN2 (or the carrot oracle, or the
+//! instruction-blind average baseline of the run) in rendered episodes and scores them with
+//! drif's metrics. Without `--instructions` it flies the run's held-out generated
+//! evaluation episodes (in arenas of `--landmarks` objects); with it, exactly the
+//! instructions of that file (layouts, texts and ground-truth paths as `aviary
+//! instructions` writes them). A few-shot run grounds through `--objects` (a saved object
+//! database, e.g. a grounding job's `database/`); without it, through the built-in objects
+//! plus the held-out ones, rendered as a user would add them (so `--landmarks unseen`
+//! flies objects the networks never trained on, known only from the database).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use aviary_learners::pvn::eval::EvalSet;
+use aviary_learners::pvn::few_shot::Pvn2Grounding;
 use aviary_learners::pvn::pipeline::{
-    Pvn2EvalPolicy, eval_set, evaluate_policy, load_baseline, load_networks, read_config,
+    Pvn2EvalPolicy, eval_set, evaluate_policy, load_baseline, load_networks_with, read_config,
 };
+use aviary_proto::world::LandmarkSet;
 use aviary_sim::instructions::InstructionSet;
 use clap::{Args, ValueEnum};
 
@@ -48,9 +55,24 @@ pub struct Pvn2EvalArgs {
     /// Stop when P(stop) exceeds this (default: the run's `policy.stop_threshold`).
     #[arg(long)]
     stop_threshold: Option<f64>,
+    /// Which objects the generated arenas hold: catalogue, seen (the catalogue and the
+    /// training novel objects) or unseen (the held-out novel objects); default: the run's
+    /// `eval.landmarks`.
+    #[arg(long, value_parser = super::ar_dataset::parse_landmark_set)]
+    landmarks: Option<LandmarkSet>,
+    /// The object database a few-shot run grounds through (a saved database directory).
+    #[arg(long)]
+    objects: Option<PathBuf>,
     /// Print one JSON object instead of Markdown.
     #[arg(long)]
     json: bool,
+}
+
+/// Records which objects the generated arenas held.
+fn note_landmarks(v: &mut serde_json::Value, set: LandmarkSet, generated: bool) {
+    if let (Some(o), true) = (v.as_object_mut(), generated) {
+        o.insert("landmarks".into(), set.as_str().into());
+    }
 }
 
 /// Runs `aviary eval pvn2`.
@@ -62,6 +84,22 @@ pub fn run(a: Pvn2EvalArgs) -> anyhow::Result<()> {
             return Err(UsageError("--stop-threshold: must be between 0 and 1".into()).into());
         }
         cfg.policy.stop_threshold = t;
+    }
+    if let Some(set) = a.landmarks {
+        if a.instructions.is_some() {
+            return Err(UsageError(
+                "--landmarks: the arenas of --instructions are given; use one of the two".into(),
+            )
+            .into());
+        }
+        cfg.eval.landmarks = set;
+    }
+    if a.objects.is_some() && cfg.grounding != Pvn2Grounding::FewShot {
+        return Err(UsageError(
+            "--objects: the run is not few-shot (its config has no \"grounding\": \"few-shot\")"
+                .into(),
+        )
+        .into());
     }
     let set = match &a.instructions {
         Some(p) => {
@@ -89,7 +127,25 @@ pub fn run(a: Pvn2EvalArgs) -> anyhow::Result<()> {
     let mut renderer = aviary_sim::render::Renderer::new().context("renderer")?;
     let nets = match a.policy {
         Which::Student | Which::GroundTruthMaps => {
-            Some(load_networks(&a.checkpoint, &device).map_err(checkpoint)?.1)
+            let db = if cfg.grounding == Pvn2Grounding::FewShot {
+                Some(super::eval_grounding::database(
+                    a.objects.as_deref(),
+                    &mut renderer,
+                )?)
+            } else {
+                None
+            };
+            let nets = load_networks_with(&a.checkpoint, db.as_ref(), &device)
+                .map_err(checkpoint)?
+                .1;
+            if let Some(g) = &nets.grounder {
+                tracing::info!(
+                    objects = g.db.names.len(),
+                    snapshot = %g.db.snapshot,
+                    "grounding through the object database"
+                );
+            }
+            Some(nets)
         }
         _ => None,
     };
@@ -111,10 +167,16 @@ pub fn run(a: Pvn2EvalArgs) -> anyhow::Result<()> {
     let report = evaluate_policy(&cfg, &mut renderer, &set, policy, &device, &mut |_| {})
         .map_err(super::learn_error)?;
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).context("report")?
-        );
+        let mut v = serde_json::to_value(&report).context("report")?;
+        if let (Some(o), Some(g)) = (
+            v.as_object_mut(),
+            nets.as_ref().and_then(|n| n.grounder.as_ref()),
+        ) {
+            o.insert("database_snapshot".into(), g.db.snapshot.clone().into());
+            o.insert("database_objects".into(), g.db.names.len().into());
+        }
+        note_landmarks(&mut v, cfg.eval.landmarks, a.instructions.is_none());
+        println!("{}", serde_json::to_string_pretty(&v).context("report")?);
     } else {
         println!("{}", report.markdown());
     }

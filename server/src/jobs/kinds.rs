@@ -81,6 +81,12 @@ pub fn pvn2_config(spec: &JobSpec) -> Result<Pvn2TrainConfig, FieldError> {
             "jobs fly generated instructions (a server reads no client paths); use `aviary train pvn2` for an instruction file",
         ));
     }
+    if cfg.few_shot.models.is_some() {
+        return Err(FieldError::new(
+            "config.few_shot.models",
+            "jobs train their grounding networks (a server reads no client paths); leave it out, or use `aviary train pvn2` with a model directory",
+        ));
+    }
     cfg.validate()
         .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
     Ok(cfg)
