@@ -309,6 +309,45 @@ mod tests {
     use crate::orchard::tensors::to_vec;
 
     #[test]
+    fn masks_accumulate_by_maximum_where_the_camera_looks() {
+        use crate::pvn::stage1::{Stage1Config, global_grid};
+        use aviary_sim::episode::vision::VisionConfig;
+        let cfg = Stage1Config::default();
+        let vision = VisionConfig::default();
+        let global = global_grid(&cfg, [0.0, 0.0], [4.7, 4.7]);
+        let step = StepGeometry::new(&cfg, &global, [1.0, 2.35, 0.7, 0.0, 0.0, 0.0], &vision);
+        let (w, h) = (
+            vision.intrinsics.width as usize / FeatureNet::DOWNSCALE,
+            vision.intrinsics.height as usize / FeatureNet::DOWNSCALE,
+        );
+        // One reference seen everywhere in the frame, no object proposed.
+        let mut frame = vec![1.0; w * h];
+        frame.extend(vec![0.0; w * h]);
+        let mut map = MaskMap::new(2, global.cells);
+        let ego = map.observe(&frame, &step);
+        let seen = step.plan.coverage();
+        assert_eq!(
+            map.planes()[0],
+            step.plan.sampler.sample_plane(&frame[..w * h])
+        );
+        assert!(
+            map.planes()[0]
+                .iter()
+                .zip(&seen)
+                .all(|(m, c)| (m - c).abs() < 1e-5)
+        );
+        assert!(map.planes()[1].iter().all(|&v| v == 0.0));
+        let e2 = cfg.ego_cells * cfg.ego_cells;
+        assert_eq!(ego.len(), 2 * e2);
+        assert_eq!(ego[..e2], step.to_ego.sample_plane(&map.planes()[0])[..]);
+        // A later frame that sees nothing there keeps what was seen (max, not a blend).
+        let before = map.planes()[0].clone();
+        map.observe(&vec![0.0; 2 * w * h], &step);
+        assert_eq!(map.planes()[0], before);
+        assert!(before.iter().any(|&v| v > 0.9) && before.contains(&0.0));
+    }
+
+    #[test]
     fn pooling_averages_blocks() {
         let plane: Vec<f32> = (0..16).map(|i| i as f32).collect();
         // 4x4 -> 2x2 blocks of {0,1,4,5}, {2,3,6,7}, ...

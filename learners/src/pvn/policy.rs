@@ -54,6 +54,10 @@ pub struct VisitationFrame {
     pub goal: Vec<f32>,
     /// P(the trajectory leaves the observed region), P(the goal is outside it).
     pub outside: [f32; 2],
+    /// Few-shot PVN2: the grounding map on the global grid (per cell, the largest
+    /// accumulated mask of any of the instruction's references).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grounding: Option<Vec<f32>>,
 }
 
 /// The predicted distributions of one flight.
@@ -369,6 +373,17 @@ impl Pvn2Policy {
                 };
                 let mut frame = to_global(ego, &f.map.global, &pt, &pg, k * k1, e);
                 frame.t = episodes.get(k).map_or(0.0, |ep| ep.time());
+                frame.grounding = f.grounded.as_ref().map(|g| {
+                    let planes = g.masks.planes();
+                    let refs = &planes[..planes.len().saturating_sub(1)];
+                    let mut map = vec![0f32; f.map.global.len()];
+                    for plane in refs {
+                        for (m, v) in map.iter_mut().zip(plane) {
+                            *m = m.max(*v);
+                        }
+                    }
+                    map
+                });
                 Some(frame)
             })
             .collect()
@@ -443,5 +458,6 @@ fn to_global(
         trajectory: scale(back.sample_plane(&t[..n2])),
         goal: scale(back.sample_plane(&g[..n2])),
         outside: [t[n2], g[n2]],
+        grounding: None,
     }
 }

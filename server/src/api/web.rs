@@ -79,6 +79,16 @@ const PRESETS: &[Preset] = &[
         spec: include_str!("../../../examples/jobs/grounding-toy.json"),
     },
     Preset {
+        name: "pvn2-few-shot-toy",
+        runs: "Few-shot PVN2 at toy size: grounding networks trained on 120 AR frames, then \
+               96 oracle flights in arenas of the training objects, each frame grounded \
+               through the built-in object database; Stage 1 learns visitation from the \
+               reference masks and placeholder contexts alone (no image features), then \
+               Stage 2 and 40 evaluation episodes. For trying few-shot PVN2, not for results.",
+        duration: "about 2 minutes on 2 cores",
+        spec: include_str!("../../../examples/jobs/pvn2-few-shot-toy.json"),
+    },
+    Preset {
         name: "rollout",
         runs: "The expert flies 16 orchard episodes with the fruit hidden; every episode is \
                logged (MCAP) to open in the episode viewer.",

@@ -412,6 +412,41 @@ mod tests {
     }
 
     #[test]
+    fn every_example_job_spec_is_accepted() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/jobs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{dir:?}: {e}")) {
+            let path = entry.map(|e| e.path()).unwrap_or_default();
+            if path.extension().is_none_or(|x| x != "json") {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path).unwrap_or_default();
+            let value: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+            assert!(
+                parse_spec(&value).is_ok(),
+                "{path:?}: {:?}",
+                parse_spec(&value)
+            );
+            n += 1;
+        }
+        assert!(n >= 10, "{n} example specs");
+    }
+
+    #[test]
+    fn few_shot_jobs_refuse_a_model_path() {
+        let spec = serde_json::json!({
+            "kind": "pvn2-supervised",
+            "config": {"grounding": "few-shot", "few_shot": {"models": "/etc"}}
+        });
+        assert_eq!(field_of(spec), "config.few_shot.models");
+        let spec = serde_json::json!({
+            "kind": "pvn2-sureal",
+            "config": {"grounding": "few-shot"}
+        });
+        assert_eq!(field_of(spec), "config.method");
+    }
+
+    #[test]
     fn bad_specs_name_the_field_as_a_dotted_path() {
         use serde_json::json;
         assert_eq!(field_of(json!({"kind": "rollout", "colour": 3})), "colour");

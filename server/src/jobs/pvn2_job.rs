@@ -3,7 +3,8 @@
 //! Stage 2's loss and the evaluation as metrics; logs a few evaluation episodes with the
 //! predicted visitation distributions as map layers (`/pvn/visitation`, `/pvn/goal`). Jobs
 //! trained by SuReAL (`pvn2-sureal`) also log rollouts with Stage 2 sampling as in training,
-//! with each decision's reward by component (`/rl/reward`) and value estimate (`/rl/value`).
+//! with each decision's reward by component (`/rl/reward`) and value estimate (`/rl/value`);
+//! few-shot jobs (`"grounding": "few-shot"`) add the grounding map (`/grounding/map`).
 
 use std::sync::atomic::Ordering;
 
@@ -56,8 +57,9 @@ fn rl_series(rollout: &RlEpisode) -> Vec<JsonSeries> {
     ]
 }
 
-/// The two layers of one flight's trace.
-fn layers(trace: &VisitationTrace) -> [MapLayer; 2] {
+/// The layers of one flight's trace: the two distributions, and a few-shot policy's
+/// grounding map (`/grounding/map`).
+fn layers(trace: &VisitationTrace) -> Vec<MapLayer> {
     let layer = |topic, colour, pick: &dyn Fn(usize) -> Vec<f32>| MapLayer {
         topic,
         cells: trace.cells,
@@ -68,12 +70,18 @@ fn layers(trace: &VisitationTrace) -> [MapLayer; 2] {
             .map(|k| (trace.steps[k].t, pick(k)))
             .collect(),
     };
-    [
+    let mut out = vec![
         layer("/pvn/visitation", [255, 120, 0], &|k| {
             trace.steps[k].trajectory.clone()
         }),
         layer("/pvn/goal", [0, 110, 255], &|k| trace.steps[k].goal.clone()),
-    ]
+    ];
+    if trace.steps.iter().any(|s| s.grounding.is_some()) {
+        out.push(layer("/grounding/map", [255, 60, 0], &|k| {
+            trace.steps[k].grounding.clone().unwrap_or_default()
+        }));
+    }
+    out
 }
 
 fn eval_metrics(progress: &mut JobProgress<'_>, prefix: &str, r: &EvalReport, step: u64) {
@@ -131,7 +139,7 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         .into_iter()
         .map(|(rec, trace)| {
             let extras = LogExtras {
-                layers: layers(&trace).to_vec(),
+                layers: layers(&trace),
                 ..LogExtras::default()
             };
             (rec, extras)
