@@ -156,3 +156,35 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     }
     finish_training_job(ctx, &logged, &cfg.vision, &report)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aviary_learners::pvn::policy::VisitationFrame;
+
+    fn trace(grounding: Option<Vec<f32>>) -> VisitationTrace {
+        VisitationTrace {
+            cells: 2,
+            origin: [0.0, 0.0],
+            side_m: 4.0,
+            steps: vec![VisitationFrame {
+                t: 0.5,
+                trajectory: vec![0.25; 4],
+                goal: vec![0.25; 4],
+                outside: [0.0, 0.0],
+                grounding,
+            }],
+        }
+    }
+
+    #[test]
+    fn a_few_shot_trace_adds_the_grounding_map_layer() {
+        let plain = layers(&trace(None));
+        let topics: Vec<_> = plain.iter().map(|l| l.topic).collect();
+        assert_eq!(topics, ["/pvn/visitation", "/pvn/goal"]);
+        let few_shot = layers(&trace(Some(vec![0.0, 0.9, 0.0, 0.0])));
+        let map = few_shot.iter().find(|l| l.topic == "/grounding/map");
+        let map = map.map(|l| (l.cells, l.cell_m, l.frames.clone()));
+        assert_eq!(map, Some((2, 2.0, vec![(0.5, vec![0.0, 0.9, 0.0, 0.0])])));
+    }
+}
