@@ -79,3 +79,44 @@ pub struct MetricsReport {
     /// Aggregates.
     pub summary: MetricsSummary,
 }
+
+/// The 95% Wilson score interval of a success rate: `successes` of `n` episodes, as
+/// `[low, high]` fractions (`[0, 1]` when `n` is 0). Unlike the normal approximation it
+/// stays inside [0, 1] and is honest at 0 or n successes, which small evaluations hit.
+pub fn wilson_interval(successes: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    const Z: f64 = 1.959_963_984_540_054;
+    let (k, n) = (successes.min(n) as f64, n as f64);
+    let p = k / n;
+    let d = 1.0 + Z * Z / n;
+    let centre = (p + Z * Z / (2.0 * n)) / d;
+    let half = Z * (p * (1.0 - p) / n + Z * Z / (4.0 * n * n)).sqrt() / d;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+#[cfg(test)]
+mod wilson_tests {
+    use super::wilson_interval;
+
+    #[test]
+    fn wilson_matches_hand_computed_intervals() {
+        // 8 of 10: p = 0.8, z^2 = 3.8415; centre = (0.8 + 0.19207) / 1.38415 = 0.71674,
+        // half = 1.96 sqrt(0.016 + 0.0096037) / 1.38415 = 0.22658.
+        let [lo, hi] = wilson_interval(8, 10);
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        // 0 of 20: [0, z^2 / (n + z^2)] = [0, 0.1611].
+        let [lo, hi] = wilson_interval(0, 20);
+        assert!(lo.abs() < 1e-12 && (hi - 0.1611).abs() < 1e-3, "{lo} {hi}");
+        let [lo, hi] = wilson_interval(20, 20);
+        assert!(
+            (lo - 0.8389).abs() < 1e-3 && (hi - 1.0).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        assert_eq!(wilson_interval(0, 0), [0.0, 1.0]);
+    }
+}

@@ -32,6 +32,9 @@ pub struct GroupResult {
     pub successes: usize,
     /// `successes / episodes`.
     pub success_rate: f64,
+    /// The success rate's 95% Wilson interval, `[low, high]`.
+    #[serde(default)]
+    pub success_ci95: [f64; 2],
     /// Episodes that crashed.
     pub crashes: usize,
     /// Mean sim time of the successful episodes, seconds.
@@ -99,6 +102,7 @@ fn group(sums: &[EpisodeSummary]) -> GroupResult {
         } else {
             ok.len() as f64 / n as f64
         },
+        success_ci95: aviary_proto::metrics::wilson_interval(ok.len(), n),
         crashes: sums.iter().filter(|s| s.outcome == Outcome::Crash).count(),
         mean_success_time_s: (!ok.is_empty()).then(|| ok.iter().sum::<f64>() / ok.len() as f64),
     }
@@ -252,10 +256,12 @@ impl EvalReport {
     pub fn markdown(&self) -> String {
         let pct = |g: &GroupResult| {
             format!(
-                "{:.1}% ({}/{})",
+                "{:.1}% ({}/{}; 95% {:.1}-{:.1})",
                 100.0 * g.success_rate,
                 g.successes,
-                g.episodes
+                g.episodes,
+                100.0 * g.success_ci95[0],
+                100.0 * g.success_ci95[1]
             )
         };
         let mut s = format!(

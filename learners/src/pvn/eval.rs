@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use aviary_proto::metrics::{EpisodeMetrics, MetricsAggregate};
+use aviary_proto::metrics::{EpisodeMetrics, MetricsAggregate, wilson_interval};
 use aviary_proto::{Action, EpisodeSpec, PolicySpec, VelocityCommand, WorldKind, WorldSpec};
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes, VisionConfig};
 use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
@@ -155,6 +155,9 @@ pub struct GroupMetrics {
     pub episodes: usize,
     /// Share that stopped within 10% of the world width of the goal.
     pub success_rate: f64,
+    /// The success rate's 95% Wilson interval, `[low, high]`.
+    #[serde(default)]
+    pub success_ci95: [f64; 2],
     /// Mean earth mover's distance between flown and ground-truth paths, metres.
     pub emd_m: f64,
     /// Mean EMD normalised by the start point's EMD.
@@ -172,6 +175,7 @@ impl From<MetricsAggregate> for GroupMetrics {
         Self {
             episodes: a.n,
             success_rate: a.success_rate,
+            success_ci95: wilson_interval((a.success_rate * a.n as f64).round() as usize, a.n),
             emd_m: a.mean_emd,
             nemd: a.mean_nemd,
             semd: a.mean_semd,
@@ -248,14 +252,16 @@ impl EvalReport {
     /// A Markdown table of the groups.
     pub fn markdown(&self) -> String {
         let mut out = format!(
-            "| {} | episodes | success | EMD (m) | nEMD | SEMD | stop dist. median (m) |\n|---|---|---|---|---|---|---|\n",
+            "| {} | episodes | success (95% interval) | EMD (m) | nEMD | SEMD | stop dist. median (m) |\n|---|---|---|---|---|---|---|\n",
             self.policy
         );
         let mut row = |name: &str, g: &GroupMetrics| {
             out.push_str(&format!(
-                "| {name} | {} | {:.1}% | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                "| {name} | {} | {:.1}% ({:.1}-{:.1}) | {:.3} | {:.3} | {:.3} | {:.3} |\n",
                 g.episodes,
                 100.0 * g.success_rate,
+                100.0 * g.success_ci95[0],
+                100.0 * g.success_ci95[1],
                 g.emd_m,
                 g.nemd,
                 g.semd,
