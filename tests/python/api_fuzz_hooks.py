@@ -33,6 +33,10 @@ CROSS_FIELD = (
     # few-shot PVN2: the grounding networks' frames must be the run's frames, and jobs refuse
     # client paths (few_shot.models).
     "config.few_shot",
+    # few-shot PVN2 trains without SuReAL for now: `grounding: few-shot` with `method: sureal`
+    # (pvn2-supervised) or in a pvn2-sureal job is refused naming the field.
+    "config.method",
+    "config.grounding",
     # grounding: the objectness segmenter reads RGB frames (3 input channels) whose sides are
     # multiples of 4 (the U-Net pools twice), the frames the AR data is rendered at.
     "config.train.segmenter.model",

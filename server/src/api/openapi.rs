@@ -38,14 +38,14 @@ fn config_schema(kind: JobKind) -> Value {
         }),
         JobKind::Pvn2Supervised => json!({
             "$ref": format!("{SCHEMAS}/{}", <Pvn2TrainConfig as utoipa::ToSchema>::name()),
-            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-supervised.json); every field is optional and defaults as shown. The job's `seed` replaces the config's; `data.instructions` is refused (jobs fly generated instructions). `\"grounding\": \"few-shot\"` trains the few-shot PVN2: the job first trains its grounding networks (`few_shot.train`, whose image size must be the `vision` size; `few_shot.models` is refused) and grounds every frame through the built-in object database. Sizes must agree across fields: `stage1.lingunet.input_channels` = `stage1.feature_channels` + 3, `stage1.lingunet.size` = `stage1.ego_cells` (a multiple of 2^levels), `stage1.lingunet.text` = `stage1.embedding`; frame width and height (`vision.intrinsics`) multiples of 4 (422 naming the field otherwise)."
+            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-supervised.json); every field is optional and defaults as shown. The job's `seed` replaces the config's; `data.instructions` is refused (jobs fly generated instructions). `\"grounding\": \"few-shot\"` trains the few-shot PVN2: the job first trains its grounding networks (`few_shot.train`, whose image size must be the `vision` size; `few_shot.models` is refused) and grounds every frame through the built-in object database; it trains without SuReAL for now (`\"method\": \"sureal\"` with it is 422 naming `config.method`). Sizes must agree across fields: `stage1.lingunet.input_channels` = `stage1.feature_channels` + 3, `stage1.lingunet.size` = `stage1.ego_cells` (a multiple of 2^levels), `stage1.lingunet.text` = `stage1.embedding`; frame width and height (`vision.intrinsics`) multiples of 4 (422 naming the field otherwise)."
         }),
         JobKind::Pvn2Sureal => json!({
             "allOf": [
                 {"$ref": format!("{SCHEMAS}/{}", <Pvn2TrainConfig as utoipa::ToSchema>::name())},
                 {"type": "object", "properties": {"method": {"type": "string", "enum": ["sureal"]}}}
             ],
-            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-sureal.json) whose `method` is SuReAL (leave it out or say \"sureal\"; anything else is 422); `sureal` holds its settings. Otherwise as for `pvn2-supervised`: every field optional, the job's `seed` replaces the config's, `data.instructions` is refused, and sizes must agree across fields."
+            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-sureal.json) whose `method` is SuReAL (leave it out or say \"sureal\"; anything else is 422); `sureal` holds its settings. Otherwise as for `pvn2-supervised`: every field optional, the job's `seed` replaces the config's, `data.instructions` is refused, and sizes must agree across fields. `\"grounding\": \"few-shot\"` is refused (422 naming `config.grounding`): few-shot PVN2 trains in `pvn2-supervised` jobs."
         }),
         JobKind::Grounding => json!({
             "$ref": format!("{SCHEMAS}/{}", <GroundingJobConfig as utoipa::ToSchema>::name()),

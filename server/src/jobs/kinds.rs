@@ -74,6 +74,12 @@ pub fn pvn2_config(spec: &JobSpec) -> Result<Pvn2TrainConfig, FieldError> {
             ));
         }
         cfg.method = aviary_learners::pvn::config::Pvn2Method::Sureal;
+        if cfg.grounding == aviary_learners::pvn::few_shot::Pvn2Grounding::FewShot {
+            return Err(FieldError::new(
+                "config.grounding",
+                "a pvn2-sureal job cannot train the few-shot PVN2 yet (SuReAL's rollouts fly plain PVN2); use a pvn2-supervised job",
+            ));
+        }
     }
     if cfg.data.instructions.is_some() {
         return Err(FieldError::new(
@@ -442,6 +448,11 @@ mod tests {
         let spec = serde_json::json!({
             "kind": "pvn2-sureal",
             "config": {"grounding": "few-shot"}
+        });
+        assert_eq!(field_of(spec), "config.grounding");
+        let spec = serde_json::json!({
+            "kind": "pvn2-supervised",
+            "config": {"grounding": "few-shot", "method": "sureal"}
         });
         assert_eq!(field_of(spec), "config.method");
     }
