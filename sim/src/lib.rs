@@ -20,3 +20,4 @@ pub mod metrics;
 pub mod object_database;
 pub mod path;
 pub mod render;
+pub mod vector_env;
