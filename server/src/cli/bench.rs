@@ -63,6 +63,22 @@ enum BenchWhat {
         #[arg(long, default_value_t = 10.0)]
         sse_seconds: f64,
     },
+    /// Vector-environment steps per second with rendering (the loop the Python package's
+    /// Gymnasium environments run), for each world and number of sub-environments.
+    Envs {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Least seconds per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Sub-environment counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+        num_envs: Vec<usize>,
+        /// Worlds, comma-separated (`arena-cage`, `arena-large`, `orchard`).
+        #[arg(long, value_delimiter = ',', default_value = "arena-cage,orchard")]
+        worlds: Vec<String>,
+    },
     /// Frames per second of 128x96 RGB + mask + depth, one view and 64 views per submission.
     Render {
         /// Print one JSON object.
@@ -222,6 +238,48 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                     "training during load: {:.1} samples/s",
                     r.train_samples_per_s
                 );
+            }
+            Ok(())
+        }
+        BenchWhat::Envs {
+            json,
+            seconds,
+            num_envs,
+            worlds,
+        } => {
+            if let Some(n) = num_envs.iter().find(|&&n| n == 0 || n > 4096) {
+                return Err(
+                    super::UsageError(format!("--num-envs: {n} is not in 1..=4096")).into(),
+                );
+            }
+            if !(seconds.is_finite() && seconds > 0.0) {
+                return Err(super::UsageError("--seconds: must be positive".into()).into());
+            }
+            let kinds = worlds
+                .iter()
+                .map(|w| {
+                    aviary_proto::WorldKind::parse(w).ok_or_else(|| {
+                        super::UsageError(format!(
+                            "--worlds: {w:?} is not arena-cage, arena-large or orchard"
+                        ))
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let r = aviary_sim::vector_env::bench::bench_envs(&kinds, &num_envs, seconds)?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("image {} RGB, {} threads", r.image, r.threads);
+                for row in &r.rows {
+                    println!(
+                        "{:<12} num_envs {:>4}  {:>9.1} env steps/s  ({:.1} vector steps/s, {} episodes ended)",
+                        row.world,
+                        row.num_envs,
+                        row.env_steps_per_s,
+                        row.vector_steps_per_s,
+                        row.episodes_ended
+                    );
+                }
             }
             Ok(())
         }

@@ -10,6 +10,7 @@
 //! views render as one batch.
 
 mod actions;
+pub mod bench;
 mod config;
 mod reward;
 pub mod seeds;

@@ -23,13 +23,16 @@ impl SeedSequence {
         Self { base, episode: 0 }
     }
 
-    /// The current episode's seed: `base` itself for the first episode, so
-    /// `reset(seed=s)` flies exactly the episode `aviary episode --seed s` flies.
+    /// The current episode's seed: `base` itself for the first episode (so
+    /// `reset(seed=s)` flies exactly the episode `aviary episode --seed s` flies), then
+    /// seeds below 2^53.
     pub fn current(&self) -> u64 {
         if self.episode == 0 {
             self.base
         } else {
-            mix(self.base ^ mix(self.episode))
+            // 53 bits: a seed survives JSON readers that parse numbers as doubles (the web UI)
+            // and numpy's int64.
+            mix(self.base ^ mix(self.episode)) >> 11
         }
     }
 
@@ -55,5 +58,6 @@ mod tests {
         let mut c = SeedSequence::new(6);
         let sc: Vec<u64> = (0..4).map(|_| c.advance()).collect();
         assert!(sa.iter().all(|s| !sc.contains(s)));
+        assert!(sa.iter().chain(&sc).all(|&s| s < 1 << 53));
     }
 }
