@@ -11,8 +11,8 @@
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use aviary_proto::world::{ArenaConfig, LandmarkSet, WorldKind};
-use aviary_proto::{Action, EpisodeRecord, EpisodeSpec, PolicySpec, VelocityCommand, WorldSpec};
+use aviary_proto::world::{LandmarkSet, WorldKind};
+use aviary_proto::{Action, EpisodeRecord, VelocityCommand};
 use aviary_sim::episode::vision::{BatchImagePolicy, VisionConfig};
 use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
 use aviary_sim::math::DVec2;
@@ -24,6 +24,7 @@ use super::models::GroundingModels;
 use super::reference_spotting::{ngram_affinity, spot};
 use crate::LearnError;
 use crate::pvn::map::MapGrid;
+use crate::pvn::oracle_data::oracle_specs_in;
 use crate::pvn::projection::ProjectionPlan;
 
 /// Affinity a chunk of an instruction needs to the database's phrases to be a reference.
@@ -125,28 +126,6 @@ impl FlightGroundingMetrics {
     }
 }
 
-/// Arena episode specs whose landmarks come from `set`: `n` seeds from `first_seed`.
-pub fn flight_specs(
-    kind: WorldKind,
-    set: LandmarkSet,
-    first_seed: u64,
-    n: usize,
-) -> Vec<EpisodeSpec> {
-    let mut arena = if kind == WorldKind::ArenaLarge {
-        ArenaConfig::large()
-    } else {
-        ArenaConfig::cage()
-    };
-    arena.landmark_set = set;
-    (0..n as u64)
-        .map(|i| {
-            let mut world = WorldSpec::preset(kind);
-            world.arena = Some(arena.clone());
-            EpisodeSpec::new(world, first_seed.wrapping_add(i), PolicySpec::Expert)
-        })
-        .collect()
-}
-
 /// The oracle, keeping every frame it sees.
 struct Recording {
     experts: Vec<ExpertPolicy>,
@@ -206,7 +185,7 @@ pub fn grounded_flights(
 ) -> Result<Vec<GroundedFlight>, LearnError> {
     let size = models.frame_size();
     let vision = flight_vision(models);
-    let specs = flight_specs(WorldKind::ArenaCage, set, first_seed, n);
+    let specs = oracle_specs_in(WorldKind::ArenaCage, set, first_seed, n);
     let db_phrases: Vec<String> = database
         .entries()
         .iter()
