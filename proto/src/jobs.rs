@@ -127,6 +127,55 @@ impl Default for RolloutSpec {
     }
 }
 
+/// Where a job runs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Executor {
+    /// In the server's own process, on its cores.
+    #[default]
+    Local,
+    /// On the Ray cluster the server was started with (`aviary serve --ray-address`): a
+    /// Ray job whose driver starts the learner and rollout actors and reports back.
+    Ray,
+}
+
+impl Executor {
+    /// Whether this is the default ([`Executor::Local`]), which specs leave out.
+    pub fn is_local(&self) -> bool {
+        *self == Executor::Local
+    }
+}
+
+/// How a job with `"executor": "ray"` uses the cluster.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RayOptions {
+    /// Rollout actors flying DAgger rounds in parallel (1-64).
+    #[serde(default = "default_rollout_actors")]
+    pub rollout_actors: usize,
+    /// Logical CPUs Ray reserves for each actor (the learner and every rollout actor;
+    /// fractions share a core), in (0, 64].
+    #[serde(default = "default_actor_cpus")]
+    pub actor_cpus: f64,
+}
+
+fn default_rollout_actors() -> usize {
+    1
+}
+
+fn default_actor_cpus() -> f64 {
+    1.0
+}
+
+impl Default for RayOptions {
+    fn default() -> Self {
+        Self {
+            rollout_actors: default_rollout_actors(),
+            actor_cpus: default_actor_cpus(),
+        }
+    }
+}
+
 /// What a client submits to `POST /v1/jobs`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -159,6 +208,13 @@ pub struct JobSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(pattern = "^[A-Za-z0-9_-]{1,64}$")]
     pub start_from: Option<String>,
+    /// Where the job runs: `local` (default) or `ray` (orchard kinds, on a server started
+    /// with `--ray-address`).
+    #[serde(default, skip_serializing_if = "Executor::is_local")]
+    pub executor: Executor,
+    /// Ray settings (`"executor": "ray"` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ray: Option<RayOptions>,
 }
 
 impl JobSpec {
@@ -197,6 +253,40 @@ impl JobSpec {
                     "must be a job id: 1-64 characters of A-Z, a-z, 0-9, '-' and '_'",
                 ));
             }
+        }
+        match (self.executor, &self.ray) {
+            (Executor::Local, Some(_)) => {
+                return Err(FieldError::new(
+                    "ray",
+                    "only allowed with \"executor\": \"ray\"",
+                ));
+            }
+            (Executor::Ray, _)
+                if !matches!(
+                    self.kind,
+                    JobKind::OrchardImitation | JobKind::OrchardDagger
+                ) =>
+            {
+                return Err(FieldError::new(
+                    "executor",
+                    "\"ray\" runs orchard-imitation and orchard-dagger jobs; other kinds run \"local\"",
+                ));
+            }
+            (Executor::Ray, Some(r)) => {
+                if !(1..=64).contains(&r.rollout_actors) {
+                    return Err(FieldError::new(
+                        "ray.rollout_actors",
+                        "must be between 1 and 64",
+                    ));
+                }
+                if !(r.actor_cpus > 0.0 && r.actor_cpus <= 64.0) {
+                    return Err(FieldError::new(
+                        "ray.actor_cpus",
+                        "must be greater than 0 and at most 64",
+                    ));
+                }
+            }
+            _ => {}
         }
         match (self.kind, &self.rollout) {
             (JobKind::Rollout, Some(r)) if !(1..=10_000).contains(&r.episodes) => Err(

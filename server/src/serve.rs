@@ -27,6 +27,21 @@ pub struct ServeOptions {
     pub max_queued: usize,
     /// Largest request body, bytes.
     pub body_limit: usize,
+    /// The Ray cluster for `"executor": "ray"` jobs, if any.
+    pub ray: Option<RayOptions>,
+}
+
+/// `aviary serve --ray-...`: where Ray jobs go.
+#[derive(Debug, Clone)]
+pub struct RayOptions {
+    /// The Ray dashboard, `http://host:port` (the Jobs API).
+    pub address: String,
+    /// Its bearer token, where the cluster requires one.
+    pub token: Option<String>,
+    /// The URL drivers reach this server at (default: the address it listens on).
+    pub callback_url: Option<String>,
+    /// The Python interpreter of the driver's entrypoint on the cluster.
+    pub python: String,
 }
 
 /// Errors starting the server.
@@ -40,6 +55,9 @@ pub enum ServeError {
         /// The error.
         source: std::io::Error,
     },
+    /// `--ray-address` is not an `http://host:port` URL.
+    #[error(transparent)]
+    Ray(#[from] crate::jobs::ray_executor::RayError),
     /// The database failed.
     #[error(transparent)]
     Store(#[from] crate::storage::StoreError),
@@ -80,6 +98,24 @@ pub async fn serve(opts: ServeOptions) -> Result<(), ServeError> {
     let local = listener
         .local_addr()
         .map_err(io("reading the bound address".into()))?;
+    if let Some(r) = &opts.ray {
+        let callback = r.callback_url.clone().unwrap_or_else(|| {
+            let mut a = local;
+            if a.ip().is_unspecified() {
+                a.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
+            }
+            format!("http://{a}")
+        });
+        let cluster = crate::jobs::ray_executor::RayCluster {
+            dashboard: crate::jobs::ray_executor::dashboard_of(&r.address)?,
+            token: r.token.clone(),
+            callback_url: callback.trim_end_matches('/').to_string(),
+            python: r.python.clone(),
+            server_token: token.clone(),
+        };
+        tracing::info!(dashboard = %cluster.dashboard, callback = %cluster.callback_url, "Ray jobs enabled");
+        let _ = hub.ray.set(cluster);
+    }
     // One line on stdout that scripts (and tests) read: where the server listens.
     println!("aviary: listening on http://{local}/");
     if created {

@@ -304,6 +304,93 @@ impl Rollout for DaggerRollout<'_> {
     }
 }
 
+/// Where DAgger's rollouts run while the learner trains. The learner publishes on `weights`
+/// and drains `samples`; a host starts whatever flies the rounds (from `first_round` on) and
+/// returns a handle that ends, with what the rollouts did, once `cancel` is set.
+pub trait RolloutHost: Send + Sync {
+    /// Starts the rollouts of one DAgger stage.
+    fn start(
+        &self,
+        cfg: &OrchardTrainConfig,
+        weights: Arc<dyn WeightChannel>,
+        samples: Arc<dyn SampleChannel>,
+        cancel: Cancel,
+        first_round: u64,
+    ) -> std::thread::JoinHandle<Result<WorkerReport, LearnError>>;
+}
+
+/// The in-process host: one worker thread running [`run_worker`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LocalRollouts;
+
+impl RolloutHost for LocalRollouts {
+    fn start(
+        &self,
+        cfg: &OrchardTrainConfig,
+        weights: Arc<dyn WeightChannel>,
+        samples: Arc<dyn SampleChannel>,
+        cancel: Cancel,
+        first_round: u64,
+    ) -> std::thread::JoinHandle<Result<WorkerReport, LearnError>> {
+        let cfg = cfg.clone();
+        // A detached thread, not a scoped one: a cancelled run returns at once while the
+        // worker finishes its round in the background and drops it.
+        std::thread::spawn(move || {
+            run_worker(
+                &cfg,
+                weights.as_ref(),
+                samples.as_ref(),
+                &cancel,
+                first_round,
+            )
+        })
+    }
+}
+
+/// One DAgger rollout worker that is driven from outside (another process, a Ray actor):
+/// [`RemoteRollout::fly`] flies one round with the given publication, keeping the networks
+/// built from the newest version it saw.
+pub struct RemoteRollout {
+    cfg: OrchardTrainConfig,
+    renderer: Renderer,
+    device: Device,
+    current: Option<(u64, Networks)>,
+}
+
+impl RemoteRollout {
+    /// A worker for runs of `cfg` (validated here).
+    pub fn new(cfg: OrchardTrainConfig) -> Result<Self, LearnError> {
+        cfg.validate()?;
+        Ok(Self {
+            cfg,
+            renderer: Renderer::new().map_err(sim_err)?,
+            device: Device::flex(),
+            current: None,
+        })
+    }
+
+    /// Flies round `round` with `weights` (networks are rebuilt only for a new version).
+    pub fn fly(&mut self, weights: &Weights, round: u64) -> Result<SampleBatch, LearnError> {
+        if self.current.as_ref().map(|(v, _)| *v) != Some(weights.version) {
+            let nets = networks_from(&self.cfg, weights, &self.device)?;
+            self.current = Some((weights.version, nets));
+        }
+        let Some((version, nets)) = self.current.as_ref() else {
+            return Err(LearnError::Sim("no networks loaded".into()));
+        };
+        let device = self.device.clone();
+        rollout_round(
+            &self.cfg,
+            &mut self.renderer,
+            nets.clone(),
+            *version,
+            round,
+            &device,
+        )?
+        .into_batch()
+    }
+}
+
 /// The rollout worker: from round `first_round` until `cancel` is set, flies a round with
 /// the newest weights on `weights` and sends its samples to `samples`.
 pub fn run_worker(

@@ -28,7 +28,7 @@ use crate::unet::UNet;
 
 use super::baseline::NaiveBaseline;
 use super::config::OrchardTrainConfig;
-use super::dagger::{SamplesMessage, publication, run_worker};
+use super::dagger::{LocalRollouts, RolloutHost, SamplesMessage, publication};
 use super::dataset::{Dataset, decode_shard};
 use super::eval::{EvalReport, PolicyFactory, evaluate};
 use super::policy::{Networks, StudentPolicy, network_acts};
@@ -62,6 +62,31 @@ pub struct TrainReport {
     pub steps: u64,
     /// Wall time of this invocation, seconds (a resumed run counts only its own part).
     pub seconds: f64,
+}
+
+impl TrainReport {
+    /// The report's headline numbers as `(metric name, value)`: closed-loop success per
+    /// scenario, held-out cross-entropy (nats), and segmenter IoU and 1.5 s waypoint error
+    /// (metres) where measured. Local and remote jobs report the same names.
+    pub fn final_metrics(&self) -> Vec<(&'static str, f64)> {
+        let e = &self.eval;
+        let mut out = vec![
+            ("eval/success_head_on", e.head_on.success_rate),
+            ("eval/success_hidden", e.hidden.success_rate),
+            ("eval/success_overall", e.overall.success_rate),
+            (
+                "eval/held_out_cross_entropy_nats",
+                self.held_out.cross_entropy,
+            ),
+        ];
+        if let Some(iou) = self.segmenter_iou {
+            out.push(("eval/segmenter_iou", iou));
+        }
+        if let Some(last) = self.held_out.waypoint_error_m.last() {
+            out.push(("eval/waypoint_error_1_5s_m", *last));
+        }
+        out
+    }
 }
 
 /// Whether a teacher episode's seed is held out for validation.
@@ -345,6 +370,14 @@ struct Aggregate<'a> {
     rounds: usize,
 }
 
+/// Where DAgger's side effects go: student checkpoints, progress, and the host of its
+/// rollouts.
+struct DaggerIo<'a, 'b> {
+    save: &'a SaveStudent<'b>,
+    progress: &'a mut dyn Progress,
+    host: &'a dyn RolloutHost,
+}
+
 /// Step 4: asynchronous DAgger up to `cfg.student.steps + cfg.dagger.learner_steps`: a
 /// rollout worker flies the newest published student while this thread trains on the
 /// teacher's frames mixed with the aggregate.
@@ -354,9 +387,13 @@ fn dagger(
     segmenter: &UNet,
     student_train: &[Sample],
     agg: &mut Aggregate<'_>,
-    save: &SaveStudent<'_>,
-    progress: &mut dyn Progress,
+    io: DaggerIo<'_, '_>,
 ) -> Result<(), LearnError> {
+    let DaggerIo {
+        save,
+        progress,
+        host,
+    } = io;
     let size = cfg.render_size();
     let end = cfg.student.steps as u64 + cfg.dagger.learner_steps as u64;
     if trainer.step < end {
@@ -372,18 +409,14 @@ fn dagger(
             Ok(())
         };
         publish(trainer, version)?;
-        // A detached thread, not a scoped one: a cancelled run returns at once while the
-        // worker finishes its round in the background and drops it.
-        let (wch, sch, wcancel, wcfg) = (
+        let first_round = agg.rounds as u64;
+        let handle = host.start(
+            cfg,
             weights.clone(),
             samples.clone(),
             cancel.clone(),
-            cfg.clone(),
+            first_round,
         );
-        let first_round = agg.rounds as u64;
-        let handle = std::thread::spawn(move || {
-            run_worker(&wcfg, wch.as_ref(), sch.as_ref(), &wcancel, first_round)
-        });
         let worker_result = (|| -> Result<(), LearnError> {
             let mut result = Ok(());
             while trainer.step < end {
@@ -483,12 +516,23 @@ fn dagger(
     Ok(())
 }
 
-/// Runs (or resumes) a whole training run into `out`.
+/// Runs (or resumes) a whole training run into `out`, DAgger's rollouts in this process.
 pub fn train_orchard(
     cfg: &OrchardTrainConfig,
     out: &Path,
     device: &Device,
     progress: &mut dyn Progress,
+) -> Result<TrainReport, LearnError> {
+    train_orchard_with(cfg, out, device, progress, &LocalRollouts)
+}
+
+/// [`train_orchard`] with DAgger's rollouts started by `host` (e.g. actors on a cluster).
+pub fn train_orchard_with(
+    cfg: &OrchardTrainConfig,
+    out: &Path,
+    device: &Device,
+    progress: &mut dyn Progress,
+    host: &dyn RolloutHost,
 ) -> Result<TrainReport, LearnError> {
     cfg.validate()?;
     let t0 = Instant::now();
@@ -562,8 +606,11 @@ pub fn train_orchard(
         &segmenter,
         &student_train,
         &mut agg,
-        &save,
-        progress,
+        DaggerIo {
+            save: &save,
+            progress,
+            host,
+        },
     )?;
     let dagger_rounds = agg.rounds;
 

@@ -66,6 +66,12 @@ pub async fn submit(
         serde_json::from_slice(&body).map_err(|e| from_json_error(&e))?;
     super::openapi::integral_floats_as_integers(&mut value);
     let spec = kinds::parse_spec(&value).map_err(Error::field)?;
+    if spec.executor == aviary_proto::jobs::Executor::Ray && app.hub.ray.get().is_none() {
+        return Err(Error::field(aviary_proto::FieldError::new(
+            "executor",
+            "this server has no Ray cluster (start it with `aviary serve --ray-address http://HOST:8265`)",
+        )));
+    }
     let id = spec.job_id.clone().unwrap_or_else(new_id);
     if let Some(existing) = app.hub.store.job(&id).map_err(Error::internal)? {
         return if existing.spec == spec {

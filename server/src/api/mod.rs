@@ -7,6 +7,7 @@ pub mod extract;
 pub mod jobs;
 pub mod objects;
 pub mod openapi;
+pub mod remote;
 pub mod web;
 
 use std::sync::Arc;
@@ -153,7 +154,7 @@ async fn metrics(State(app): State<AppState>) -> Response {
         description = "Training jobs, live events, episode logs and checkpoints of an aviary server. Every `/v1` route needs `Authorization: Bearer <token>`."
     ),
     modifiers(&BearerAuth),
-    tags((name = "jobs", description = "Training and rollout jobs"), (name = "objects", description = "The few-shot object database: objects grounding can recognise, each a few image crops and phrases"), (name = "server", description = "Health, metrics, this document"), (name = "web", description = "The browser UI"))
+    tags((name = "jobs", description = "Training and rollout jobs"), (name = "objects", description = "The few-shot object database: objects grounding can recognise, each a few image crops and phrases"), (name = "remote", description = "What the driver of a job running on a Ray cluster reports back through (events, checkpoint files, episodes)"), (name = "server", description = "Health, metrics, this document"), (name = "web", description = "The browser UI"))
 )]
 struct ApiDoc;
 
@@ -198,6 +199,15 @@ pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi, Router<AppState>
         .routes(routes!(jobs::checkpoint_file))
         .routes(routes!(jobs::episodes))
         .routes(routes!(jobs::episode_file))
+        .routes(routes!(remote::task))
+        .routes(routes!(remote::events))
+        .routes(routes!(remote::episode))
+        .merge(
+            // Checkpoint files of remote runs are larger than any JSON body.
+            OpenApiRouter::new()
+                .routes(routes!(remote::file))
+                .layer(DefaultBodyLimit::max(remote::FILE_LIMIT)),
+        )
         .merge(
             // Uploads of photos need more than a job spec's limit; this inner limit wins.
             OpenApiRouter::new()

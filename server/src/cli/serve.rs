@@ -30,6 +30,20 @@ pub struct ServeArgs {
     /// Largest request body, bytes.
     #[arg(long, default_value_t = 1 << 20)]
     pub body_limit: usize,
+    /// A Ray cluster's dashboard (`http://HOST:8265`): jobs with `"executor": "ray"` are
+    /// submitted there through the Ray Jobs API.
+    #[arg(long)]
+    pub ray_address: Option<String>,
+    /// Bearer token of the Ray Jobs API (default: RAY_AUTH_TOKEN, where set).
+    #[arg(long, requires = "ray_address")]
+    pub ray_token: Option<String>,
+    /// The URL Ray drivers reach this server at (default: the address it listens on).
+    #[arg(long, requires = "ray_address")]
+    pub ray_callback_url: Option<String>,
+    /// The Python interpreter that runs the driver on the cluster (it must import the
+    /// `aviary` package and `ray`; default `python`).
+    #[arg(long, requires = "ray_address")]
+    pub ray_python: Option<String>,
 }
 
 /// Runs `aviary serve`.
@@ -46,13 +60,26 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
         max_running: a.max_running,
         max_queued: a.max_queued.max(1),
         body_limit: a.body_limit.max(1024),
+        ray: a
+            .ray_address
+            .map(|address| aviary_server::serve::RayOptions {
+                address,
+                token: a
+                    .ray_token
+                    .or_else(|| std::env::var("RAY_AUTH_TOKEN").ok())
+                    .filter(|t| !t.is_empty()),
+                callback_url: a.ray_callback_url,
+                python: a.ray_python.unwrap_or_else(|| "python".into()),
+            }),
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .context("starting the async runtime")?;
     rt.block_on(serve(opts)).map_err(|e| match e {
-        aviary_server::serve::ServeError::Io { .. } => super::UsageError(e.to_string()).into(),
+        aviary_server::serve::ServeError::Io { .. } | aviary_server::serve::ServeError::Ray(_) => {
+            super::UsageError(e.to_string()).into()
+        }
         other => anyhow::Error::from(other),
     })
 }

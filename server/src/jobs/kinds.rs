@@ -232,6 +232,14 @@ pub fn validate(spec: &JobSpec) -> Result<(), FieldError> {
 pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     std::fs::create_dir_all(&ctx.dir)
         .map_err(|e| JobError::Failed(format!("{}: {e}", ctx.dir.display())))?;
+    if ctx.job.spec.executor == aviary_proto::jobs::Executor::Ray {
+        let Some(cluster) = ctx.hub.ray.get() else {
+            return Err(JobError::Failed(
+                "this job runs on Ray, but the server was started without --ray-address".into(),
+            ));
+        };
+        return super::ray_executor::run(ctx, cluster);
+    }
     match ctx.job.kind {
         JobKind::OrchardImitation | JobKind::OrchardDagger => run_orchard(ctx),
         JobKind::Rollout => run_rollout(ctx),
@@ -247,22 +255,7 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
     let mut progress = JobProgress::new(ctx, cfg.student.batch as u64);
     let report = train_orchard(&cfg, &ctx.dir.join("run"), &device, &mut progress)?;
     let e = &report.eval;
-    let mut results = vec![
-        ("eval/success_head_on", e.head_on.success_rate),
-        ("eval/success_hidden", e.hidden.success_rate),
-        ("eval/success_overall", e.overall.success_rate),
-        (
-            "eval/held_out_cross_entropy_nats",
-            report.held_out.cross_entropy,
-        ),
-    ];
-    if let Some(iou) = report.segmenter_iou {
-        results.push(("eval/segmenter_iou", iou));
-    }
-    if let Some(last) = report.held_out.waypoint_error_m.last() {
-        results.push(("eval/waypoint_error_1_5s_m", *last));
-    }
-    for (name, v) in results {
+    for (name, v) in report.final_metrics() {
         progress.metric(name, report.steps, v);
     }
     ctx.hub.episodes.fetch_add(
@@ -319,7 +312,7 @@ pub(super) fn finish_training_job<R: serde::Serialize>(
 const MAX_LOGGED_FRAMES: usize = 600;
 
 /// Writes `rec` as an MCAP episode log at `path`, its frames re-rendered with `vision`.
-fn log_episode(
+pub(crate) fn log_episode(
     renderer: &mut Renderer,
     rec: &aviary_proto::EpisodeRecord,
     vision: &VisionConfig,

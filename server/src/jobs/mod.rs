@@ -5,6 +5,7 @@ pub mod grounding_job;
 pub mod kinds;
 pub mod progress;
 pub mod pvn2_job;
+pub mod ray_executor;
 pub mod scheduler;
 
 pub use scheduler::{Hub, Scheduler};

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use aviary_proto::events::JobEvent;
-use aviary_proto::jobs::{Job, JobState};
+use aviary_proto::jobs::{Executor, Job, JobState};
 use tokio::sync::{Notify, broadcast};
 
 use crate::storage::{ObjectStore, Store, now};
@@ -47,6 +47,8 @@ pub struct Hub {
     /// Set when the server shuts down: running jobs stop at their next checkpoint and stay
     /// `running` in the database, to resume on the next start.
     pub shutting_down: AtomicBool,
+    /// The Ray cluster `"executor": "ray"` jobs run on (`serve --ray-address`), if any.
+    pub ray: std::sync::OnceLock<super::ray_executor::RayCluster>,
 }
 
 impl Hub {
@@ -63,6 +65,7 @@ impl Hub {
             episodes: AtomicU64::new(0),
             train_samples: AtomicU64::new(0),
             shutting_down: AtomicBool::new(false),
+            ray: std::sync::OnceLock::new(),
         })
     }
 
@@ -189,10 +192,15 @@ impl Scheduler {
         if let Ok((jobs, _)) = self.hub.store.list(Some(JobState::Running), 0, 1_000_000) {
             for j in jobs {
                 tracing::info!(job = %j.id, "requeueing a job the last run left running");
+                let line = if j.spec.executor == Executor::Ray {
+                    "server restarted; re-attaching to the job's Ray job"
+                } else {
+                    "server restarted; resuming from the last checkpoint"
+                };
                 self.hub.emit(
                     &j.id,
                     &JobEvent::Log {
-                        line: "server restarted; resuming from the last checkpoint".into(),
+                        line: line.into(),
                         time: now(),
                     },
                 );
@@ -210,14 +218,26 @@ impl Scheduler {
     pub async fn run(self) {
         loop {
             if !self.hub.shutting_down.load(Ordering::Relaxed) {
+                // Ray jobs run on the cluster, not on this machine's cores: they start at
+                // once and take no local slot.
+                if let Ok(queued) = self.hub.store.queued() {
+                    for job in queued {
+                        if job.spec.executor == Executor::Ray {
+                            self.start(job, false);
+                        }
+                    }
+                }
                 while (self.running.load(Ordering::Relaxed) as usize) < self.max_running {
                     let Ok(queued) = self.hub.store.queued() else {
                         break;
                     };
-                    let Some(job) = queued.into_iter().next() else {
+                    let Some(job) = queued
+                        .into_iter()
+                        .find(|j| j.spec.executor == Executor::Local)
+                    else {
                         break;
                     };
-                    self.start(job);
+                    self.start(job, true);
                 }
             }
             tokio::select! {
@@ -227,14 +247,17 @@ impl Scheduler {
         }
     }
 
-    fn start(&self, job: Job) {
+    /// Starts `job` on a blocking thread; `local` jobs count against `max_running`.
+    fn start(&self, job: Job, local: bool) {
         let hub = self.hub.clone();
         let flag = Arc::new(AtomicBool::new(false));
         if let Ok(mut m) = hub.cancel.lock() {
             m.insert(job.id.clone(), flag.clone());
         }
         hub.set_state(&job.id, JobState::Running, None);
-        self.running.fetch_add(1, Ordering::Relaxed);
+        if local {
+            self.running.fetch_add(1, Ordering::Relaxed);
+        }
         let running = self.running.clone();
         let id = job.id.clone();
         let dir = hub.job_dir(&id);
@@ -281,7 +304,9 @@ impl Scheduler {
             if let Ok(mut m) = hub.cancel.lock() {
                 m.remove(&id);
             }
-            running.fetch_sub(1, Ordering::Relaxed);
+            if local {
+                running.fetch_sub(1, Ordering::Relaxed);
+            }
             hub.wake();
         });
     }
