@@ -69,8 +69,13 @@ pub struct Server {
 impl Server {
     /// Starts `aviary serve` on port 0 over `data_dir` with `token` and `extra` arguments.
     pub fn start(data_dir: &Path, token: &str, extra: &[&str]) -> Server {
+        Self::start_at("127.0.0.1:0", data_dir, token, extra)
+    }
+
+    /// [`Server::start`] on `addr` (a restart on the port an earlier server had).
+    pub fn start_at(addr: &str, data_dir: &Path, token: &str, extra: &[&str]) -> Server {
         let mut child = Command::new(aviary_bin())
-            .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+            .args(["serve", "--addr", addr, "--data-dir"])
             .arg(data_dir)
             .args(["--token", token])
             .args(extra)

@@ -184,6 +184,7 @@ def drive(task: dict[str, Any], reporter: Reporter) -> dict[str, Any]:
     next_round = None
     last_sync = 0.0
     rounds = 0
+    accepted = 0
     flown_by = [0] * n
     t0 = time.monotonic()
     try:
@@ -218,18 +219,21 @@ def drive(task: dict[str, Any], reporter: Reporter) -> dict[str, Any]:
                 time.sleep(WAIT_S)
             if sends:
                 done, sends = ray.wait(sends, num_returns=len(sends), timeout=0)
-                ray.get(done)  # raises a rollout's or the learner's error
+                # Raises a rollout's or the learner's error; False: DAgger had ended.
+                accepted += sum(ray.get(done))
             if time.monotonic() - last_sync > FILE_SYNC_S or st["finished"]:
                 last_sync = time.monotonic()
                 for rel, data in ray.get(learner.changed_files.remote()):
                     reporter.file(rel, data)
             if st["finished"]:
                 break
+        accepted += sum(ray.get(sends))
         reporter.events(ray.get(learner.status.remote())["events"])
         wall = time.monotonic() - t0
         reporter.log(
             f"ray: {rounds} DAgger rounds flown by {n} rollout actor(s) "
-            f"({', '.join(map(str, flown_by))}) in {wall:.0f} s"
+            f"({', '.join(map(str, flown_by))}), {accepted} of them before the learner "
+            f"finished, in {wall:.0f} s"
         )
         text = ray.get(learner.outcome.remote())
         return json.loads(text)
