@@ -80,8 +80,13 @@ fn a_minute_of_training_beats_the_untrained_network_and_the_naive_baseline() {
         student: cfg.student.model.init(&device),
         ..trained
     };
+    // An untrained student almost never reaches the fruit and flies its episodes to the time
+    // limit, the slowest of the three evaluations: a third of them shows it.
+    let mut few = cfg.clone();
+    few.eval.head_on = 12;
+    few.eval.batch = 12;
     let untrained = evaluate_policy(
-        &cfg,
+        &few,
         &mut renderer,
         EvalPolicy::Student(&untrained_nets),
         "untrained",

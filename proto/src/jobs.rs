@@ -152,10 +152,12 @@ impl Executor {
 pub struct RayOptions {
     /// Rollout actors flying DAgger rounds in parallel (1-64).
     #[serde(default = "default_rollout_actors")]
+    #[schema(minimum = 1, maximum = 64)]
     pub rollout_actors: usize,
     /// Logical CPUs Ray reserves for each actor (the learner and every rollout actor;
     /// fractions share a core), in (0, 64].
     #[serde(default = "default_actor_cpus")]
+    #[schema(exclusive_minimum = 0.0, maximum = 64.0)]
     pub actor_cpus: f64,
 }
 
@@ -420,4 +422,62 @@ pub enum MetricAnswer {
     History(MetricHistory),
     /// No name: what can be asked for.
     Names(MetricNames),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(json: serde_json::Value) -> JobSpec {
+        serde_json::from_value(json).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn field(json: serde_json::Value) -> String {
+        spec(json)
+            .validate_basic()
+            .err()
+            .map_or_else(|| "(accepted)".into(), |e| e.field)
+    }
+
+    #[test]
+    fn executors_and_their_ray_settings_are_checked() {
+        use serde_json::json;
+        let s = spec(json!({"kind": "orchard-dagger"}));
+        assert_eq!(s.executor, Executor::Local);
+        // The default is left out, so specs stored before executors existed compare equal.
+        assert!(serde_json::to_value(&s).is_ok_and(|v| v.get("executor").is_none()));
+        assert_eq!(
+            field(json!({"kind": "orchard-dagger", "executor": "ray"})),
+            "(accepted)"
+        );
+        assert_eq!(
+            field(
+                json!({"kind": "orchard-imitation", "executor": "ray", "ray": {"rollout_actors": 4}})
+            ),
+            "(accepted)"
+        );
+        assert_eq!(
+            field(json!({"kind": "rollout", "executor": "ray"})),
+            "executor"
+        );
+        assert_eq!(
+            field(json!({"kind": "pvn2-sureal", "executor": "ray"})),
+            "executor"
+        );
+        assert_eq!(field(json!({"kind": "orchard-dagger", "ray": {}})), "ray");
+        assert_eq!(
+            field(
+                json!({"kind": "orchard-dagger", "executor": "ray", "ray": {"rollout_actors": 0}})
+            ),
+            "ray.rollout_actors"
+        );
+        assert_eq!(
+            field(json!({"kind": "orchard-dagger", "executor": "ray", "ray": {"actor_cpus": 0.0}})),
+            "ray.actor_cpus"
+        );
+        assert!(
+            serde_json::from_value::<JobSpec>(json!({"kind": "orchard-dagger", "executor": "k8s"}))
+                .is_err()
+        );
+    }
 }

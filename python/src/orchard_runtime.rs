@@ -57,6 +57,8 @@ struct Shared {
     stage: Mutex<Option<Stage>>,
     /// Batches accepted into the sample queue.
     batches_in: AtomicU64,
+    /// Weight versions those batches flew with.
+    versions_in: Mutex<std::collections::BTreeSet<u64>>,
     /// `Ok(result JSON)` or `Err(message)` once the run has ended.
     outcome: Mutex<Option<Result<String, String>>>,
 }
@@ -159,6 +161,7 @@ impl RolloutHost for ExternalRollouts {
             *lock(&shared.stage) = None;
             Ok(WorkerReport {
                 rounds: shared.batches_in.load(Ordering::Relaxed) - before,
+                loads: lock(&shared.versions_in).len() as u64,
                 ..WorkerReport::default()
             })
         })
@@ -302,6 +305,7 @@ impl OrchardLearner {
         py.detach(move || match stage.samples.send(batch, &stage.cancel) {
             Ok(()) => {
                 shared.batches_in.fetch_add(1, Ordering::Relaxed);
+                lock(&shared.versions_in).insert(weights_version);
                 Ok(true)
             }
             Err(RuntimeError::Cancelled) => Ok(false),

@@ -43,6 +43,10 @@ CROSS_FIELD = (
     # PVN2 kinds: `start_from` names another job, which must exist, have succeeded and have a
     # config this one can continue (state no schema can state).
     "start_from",
+    # `"executor": "ray"` runs orchard kinds only, on a server started with --ray-address
+    # (this one has none); `ray` settings only go with it.
+    "executor",
+    "ray",
 )
 
 # POST /v1/objects: what an upload's parts contain (an image must decode as PNG or JPEG) and

@@ -268,6 +268,7 @@ impl Scheduler {
             cancel: flag.clone(),
         };
         let threads = job_threads(self.max_running);
+        let ray = ctx.job.spec.executor == Executor::Ray;
         tokio::task::spawn_blocking(move || {
             // Each job's parallel work (episodes, rendering batches, the CPU learner) runs in
             // its own rayon pool, so concurrent jobs share the cores instead of all claiming
@@ -290,10 +291,15 @@ impl Scheduler {
                 }
                 // Interrupted by shutdown: stays running, resumes on the next start.
                 Ok(Err(kinds::JobError::Cancelled)) if shutting_down => {
+                    let line = if ray {
+                        "server shutting down; the Ray job goes on and is re-attached on the next start"
+                    } else {
+                        "server shutting down; checkpointed"
+                    };
                     hub.emit(
                         &id,
                         &JobEvent::Log {
-                            line: "server shutting down; checkpointed".into(),
+                            line: line.into(),
                             time: now(),
                         },
                     );
