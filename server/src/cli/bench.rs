@@ -97,92 +97,12 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             json,
             seconds,
             threads,
-        } => {
-            if threads == Some(0) {
-                return Err(super::UsageError("--threads: must be at least 1".into()).into());
-            }
-            let r = bench_sim(&SimBenchOptions {
-                worlds: 64,
-                seconds,
-                threads,
-            })
-            .map_err(sim_error)?;
-            if json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!("physics step            {:.1} ms", r.physics_dt_s * 1e3);
-                println!(
-                    "1 orchard world         {:>12.0} steps/s (1 thread)",
-                    r.single_world_steps_per_s
-                );
-                println!(
-                    "{} orchard worlds       {:>12.0} steps/s ({} threads)",
-                    r.worlds, r.parallel_64_steps_per_s, r.threads
-                );
-                println!(
-                    "rapier full pipeline    {:>12.0} steps/s (1 thread, for comparison)",
-                    r.rapier_pipeline_steps_per_s
-                );
-                println!(
-                    "clearance queries/step  {:>12.4}",
-                    r.clearance_queries_per_step
-                );
-                println!("DDP median solve        {:>12.2} ms", r.ddp_median_solve_ms);
-                println!(
-                    "grid EMD 32x32          {:>12.2} ms path, {:.2} ms dense",
-                    r.grid_emd_path_ms, r.grid_emd_dense_ms
-                );
-            }
-            Ok(())
-        }
+        } => sim(json, seconds, threads),
         BenchWhat::Train {
             json,
             seconds,
             device,
-        } => {
-            let (dev, label) = aviary_learners::device::select(device.as_deref())
-                .map_err(|e| super::UsageError(format!("--device: {e}")))?;
-            let r = aviary_learners::bench::bench_train(&dev, label, seconds)?;
-            if json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!(
-                    "backend                          {} ({} threads)",
-                    r.backend, r.threads
-                );
-                println!(
-                    "ResNet8 64x64 batch 32           {:>8.1} samples/s",
-                    r.resnet8_64x64_batch32_samples_per_s
-                );
-                println!(
-                    "ResNet8 128x96 batch 32          {:>8.1} samples/s",
-                    r.resnet8_128x96_batch32_samples_per_s
-                );
-                println!(
-                    "U-Net 64x64 batch 16             {:>8.1} samples/s",
-                    r.unet_64x64_batch16_samples_per_s
-                );
-                println!(
-                    "latency batch 1 (ms)             ResNet8 64x64 {:.2}, 128x96 {:.2}, U-Net {:.2}",
-                    r.resnet8_64x64_latency_batch1_ms,
-                    r.resnet8_128x96_latency_batch1_ms,
-                    r.unet_64x64_latency_batch1_ms
-                );
-                println!(
-                    "LingUNet 64x64 batch 10          {:>8.1} maps/s",
-                    r.lingunet_64x64_batch10_maps_per_s
-                );
-                println!(
-                    "PVN2 Stage 1 (10-frame flight)   {:>8.1} frames/s",
-                    r.pvn2_stage1_frames_per_s
-                );
-                println!(
-                    "latency batch 1 (ms)             LingUNet {:.2}, Stage 1 one frame {:.2}",
-                    r.lingunet_64x64_latency_batch1_ms, r.pvn2_stage1_latency_batch1_ms
-                );
-            }
-            Ok(())
-        }
+        } => train(json, seconds, device),
         BenchWhat::Server {
             json,
             rate,
@@ -190,120 +110,214 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             connections,
             subscribers,
             sse_seconds,
-        } => {
-            if !(rate > 0.0 && rate <= 100_000.0) {
-                return Err(super::UsageError("--rate: must be in (0, 100000]".into()).into());
-            }
-            if !(seconds > 0.0 && sse_seconds >= 0.0) {
-                return Err(
-                    super::UsageError("--seconds/--sse-seconds: must be positive".into()).into(),
-                );
-            }
-            if connections == 0 || connections > 1000 {
-                return Err(super::UsageError("--connections: must be 1..=1000".into()).into());
-            }
-            if subscribers > 5000 {
-                return Err(super::UsageError("--subscribers: at most 5000".into()).into());
-            }
-            let r =
-                aviary_server::bench::bench_server(&aviary_server::bench::ServerBenchOptions {
-                    rate,
-                    seconds,
-                    connections,
-                    subscribers,
-                    sse_seconds,
-                })?;
-            if json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!(
-                    "GET /v1/jobs at {:.0}/s (achieved {:.0}/s, job {}): p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {} failed",
-                    r.target_rate,
-                    r.achieved_rate,
-                    r.job_state_during_load,
-                    r.list_jobs_p50_ms,
-                    r.list_jobs_p90_ms,
-                    r.list_jobs_p99_ms,
-                    r.list_jobs_max_ms,
-                    r.requests_failed
-                );
-                println!(
-                    "SSE: {} subscribers, {} events each expected, {} dropped, {} streams completed",
-                    r.sse_subscribers,
-                    r.sse_events_expected,
-                    r.sse_events_dropped,
-                    r.sse_streams_completed
-                );
-                println!(
-                    "training during load: {:.1} samples/s",
-                    r.train_samples_per_s
-                );
-            }
-            Ok(())
-        }
+        } => server(json, rate, seconds, connections, subscribers, sse_seconds),
         BenchWhat::Envs {
             json,
             seconds,
             num_envs,
             worlds,
-        } => {
-            if let Some(n) = num_envs.iter().find(|&&n| n == 0 || n > 4096) {
-                return Err(
-                    super::UsageError(format!("--num-envs: {n} is not in 1..=4096")).into(),
-                );
-            }
-            if !(seconds.is_finite() && seconds > 0.0) {
-                return Err(super::UsageError("--seconds: must be positive".into()).into());
-            }
-            let kinds = worlds
-                .iter()
-                .map(|w| {
-                    aviary_proto::WorldKind::parse(w).ok_or_else(|| {
-                        super::UsageError(format!(
-                            "--worlds: {w:?} is not arena-cage, arena-large or orchard"
-                        ))
-                    })
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            let r = aviary_sim::vector_env::bench::bench_envs(&kinds, &num_envs, seconds)?;
-            if json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!("image {} RGB, {} threads", r.image, r.threads);
-                for row in &r.rows {
-                    println!(
-                        "{:<12} num_envs {:>4}  {:>9.1} env steps/s  ({:.1} vector steps/s, {} episodes ended)",
-                        row.world,
-                        row.num_envs,
-                        row.env_steps_per_s,
-                        row.vector_steps_per_s,
-                        row.episodes_ended
-                    );
-                }
-            }
-            Ok(())
-        }
-        BenchWhat::Render { json, seconds } => {
-            let r = bench_render(seconds)?;
-            if json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                println!("adapter                 {} ({})", r.adapter, r.backend);
-                println!(
-                    "batch 1                 {:>8.0} frames/s",
-                    r.frames_per_s_batch1
-                );
-                println!(
-                    "batch 64                {:>8.0} frames/s",
-                    r.frames_per_s_batch64
-                );
-                println!(
-                    "arena-cage batch 64     {:>8.0} frames/s",
-                    r.arena_cage_frames_per_s_batch64
-                );
-                println!("instances per view      {:>8.1}", r.instances_per_view);
-            }
-            Ok(())
+        } => envs(json, seconds, &num_envs, &worlds),
+        BenchWhat::Render { json, seconds } => render(json, seconds),
+    }
+}
+
+/// `aviary bench sim`.
+fn sim(json: bool, seconds: f64, threads: Option<usize>) -> anyhow::Result<()> {
+    if threads == Some(0) {
+        return Err(super::UsageError("--threads: must be at least 1".into()).into());
+    }
+    let r = bench_sim(&SimBenchOptions {
+        worlds: 64,
+        seconds,
+        threads,
+    })
+    .map_err(sim_error)?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("physics step            {:.1} ms", r.physics_dt_s * 1e3);
+        println!(
+            "1 orchard world         {:>12.0} steps/s (1 thread)",
+            r.single_world_steps_per_s
+        );
+        println!(
+            "{} orchard worlds       {:>12.0} steps/s ({} threads)",
+            r.worlds, r.parallel_64_steps_per_s, r.threads
+        );
+        println!(
+            "rapier full pipeline    {:>12.0} steps/s (1 thread, for comparison)",
+            r.rapier_pipeline_steps_per_s
+        );
+        println!(
+            "clearance queries/step  {:>12.4}",
+            r.clearance_queries_per_step
+        );
+        println!("DDP median solve        {:>12.2} ms", r.ddp_median_solve_ms);
+        println!(
+            "grid EMD 32x32          {:>12.2} ms path, {:.2} ms dense",
+            r.grid_emd_path_ms, r.grid_emd_dense_ms
+        );
+    }
+    Ok(())
+}
+
+/// `aviary bench train`.
+fn train(json: bool, seconds: f64, device: Option<String>) -> anyhow::Result<()> {
+    let (dev, label) = aviary_learners::device::select(device.as_deref())
+        .map_err(|e| super::UsageError(format!("--device: {e}")))?;
+    let r = aviary_learners::bench::bench_train(&dev, label, seconds)?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "backend                          {} ({} threads)",
+            r.backend, r.threads
+        );
+        println!(
+            "ResNet8 64x64 batch 32           {:>8.1} samples/s",
+            r.resnet8_64x64_batch32_samples_per_s
+        );
+        println!(
+            "ResNet8 128x96 batch 32          {:>8.1} samples/s",
+            r.resnet8_128x96_batch32_samples_per_s
+        );
+        println!(
+            "U-Net 64x64 batch 16             {:>8.1} samples/s",
+            r.unet_64x64_batch16_samples_per_s
+        );
+        println!(
+            "latency batch 1 (ms)             ResNet8 64x64 {:.2}, 128x96 {:.2}, U-Net {:.2}",
+            r.resnet8_64x64_latency_batch1_ms,
+            r.resnet8_128x96_latency_batch1_ms,
+            r.unet_64x64_latency_batch1_ms
+        );
+        println!(
+            "LingUNet 64x64 batch 10          {:>8.1} maps/s",
+            r.lingunet_64x64_batch10_maps_per_s
+        );
+        println!(
+            "PVN2 Stage 1 (10-frame flight)   {:>8.1} frames/s",
+            r.pvn2_stage1_frames_per_s
+        );
+        println!(
+            "latency batch 1 (ms)             LingUNet {:.2}, Stage 1 one frame {:.2}",
+            r.lingunet_64x64_latency_batch1_ms, r.pvn2_stage1_latency_batch1_ms
+        );
+    }
+    Ok(())
+}
+
+/// `aviary bench server`.
+fn server(
+    json: bool,
+    rate: f64,
+    seconds: f64,
+    connections: usize,
+    subscribers: usize,
+    sse_seconds: f64,
+) -> anyhow::Result<()> {
+    if !(rate > 0.0 && rate <= 100_000.0) {
+        return Err(super::UsageError("--rate: must be in (0, 100000]".into()).into());
+    }
+    if !(seconds > 0.0 && sse_seconds >= 0.0) {
+        return Err(super::UsageError("--seconds/--sse-seconds: must be positive".into()).into());
+    }
+    if connections == 0 || connections > 1000 {
+        return Err(super::UsageError("--connections: must be 1..=1000".into()).into());
+    }
+    if subscribers > 5000 {
+        return Err(super::UsageError("--subscribers: at most 5000".into()).into());
+    }
+    let r = aviary_server::bench::bench_server(&aviary_server::bench::ServerBenchOptions {
+        rate,
+        seconds,
+        connections,
+        subscribers,
+        sse_seconds,
+    })?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "GET /v1/jobs at {:.0}/s (achieved {:.0}/s, job {}): p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms, {} failed",
+            r.target_rate,
+            r.achieved_rate,
+            r.job_state_during_load,
+            r.list_jobs_p50_ms,
+            r.list_jobs_p90_ms,
+            r.list_jobs_p99_ms,
+            r.list_jobs_max_ms,
+            r.requests_failed
+        );
+        println!(
+            "SSE: {} subscribers, {} events each expected, {} dropped, {} streams completed",
+            r.sse_subscribers, r.sse_events_expected, r.sse_events_dropped, r.sse_streams_completed
+        );
+        println!(
+            "training during load: {:.1} samples/s",
+            r.train_samples_per_s
+        );
+    }
+    Ok(())
+}
+
+/// `aviary bench envs`.
+fn envs(json: bool, seconds: f64, num_envs: &[usize], worlds: &[String]) -> anyhow::Result<()> {
+    if let Some(n) = num_envs.iter().find(|&&n| n == 0 || n > 4096) {
+        return Err(super::UsageError(format!("--num-envs: {n} is not in 1..=4096")).into());
+    }
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(super::UsageError("--seconds: must be positive".into()).into());
+    }
+    let kinds = worlds
+        .iter()
+        .map(|w| {
+            aviary_proto::WorldKind::parse(w).ok_or_else(|| {
+                super::UsageError(format!(
+                    "--worlds: {w:?} is not arena-cage, arena-large or orchard"
+                ))
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let r = aviary_sim::vector_env::bench::bench_envs(&kinds, num_envs, seconds)?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("image {} RGB, {} threads", r.image, r.threads);
+        for row in &r.rows {
+            println!(
+                "{:<12} num_envs {:>4}  {:>9.1} env steps/s  ({:.1} vector steps/s, {} episodes ended)",
+                row.world,
+                row.num_envs,
+                row.env_steps_per_s,
+                row.vector_steps_per_s,
+                row.episodes_ended
+            );
         }
     }
+    Ok(())
+}
+
+/// `aviary bench render`.
+fn render(json: bool, seconds: f64) -> anyhow::Result<()> {
+    let r = bench_render(seconds)?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("adapter                 {} ({})", r.adapter, r.backend);
+        println!(
+            "batch 1                 {:>8.0} frames/s",
+            r.frames_per_s_batch1
+        );
+        println!(
+            "batch 64                {:>8.0} frames/s",
+            r.frames_per_s_batch64
+        );
+        println!(
+            "arena-cage batch 64     {:>8.0} frames/s",
+            r.arena_cage_frames_per_s_batch64
+        );
+        println!("instances per view      {:>8.1}", r.instances_per_view);
+    }
+    Ok(())
 }
