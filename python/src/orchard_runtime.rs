@@ -17,7 +17,7 @@ use aviary_learners::orchard::dagger::{RemoteRollout, RolloutHost};
 use aviary_learners::orchard::pipeline::{
     load_networks, record_student_episodes, train_orchard_with,
 };
-use aviary_learners::pipeline::Progress;
+use aviary_learners::pipeline::{JobEvents, Progress};
 use aviary_learners::runtime::RuntimeError;
 use aviary_learners::runtime::cancel::Cancel;
 use aviary_learners::runtime::samples::{SampleBatch, SampleChannel};
@@ -75,57 +75,26 @@ impl Shared {
     }
 }
 
-fn now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
-}
-
 /// Progress as job events, the same ones a local job emits.
 struct EventProgress {
     shared: Arc<Shared>,
-    stage: String,
-    total: u64,
-    last_update: f64,
+    events: JobEvents,
 }
 
 impl Progress for EventProgress {
     fn stage(&mut self, name: &str, total: u64) {
-        self.stage = name.to_string();
-        self.total = total.max(1);
-        self.shared.push(&JobEvent::Stage {
-            stage: name.to_string(),
-            total,
-            time: now(),
-        });
+        self.shared.push(&self.events.stage(name, total));
     }
     fn update(&mut self, done: u64, message: &str) {
-        let t = now();
-        // The same thinning as the server's own job progress.
-        if t - self.last_update > 0.5 {
-            self.last_update = t;
-            self.shared.push(&JobEvent::Progress {
-                stage: self.stage.clone(),
-                done,
-                total: self.total,
-                message: message.to_string(),
-                time: t,
-            });
+        if let Some(e) = self.events.update(done, message) {
+            self.shared.push(&e);
         }
     }
     fn log(&mut self, line: &str) {
-        self.shared.push(&JobEvent::Log {
-            line: line.to_string(),
-            time: now(),
-        });
+        self.shared.push(&self.events.log(line));
     }
     fn metric(&mut self, name: &str, step: u64, value: f64) {
-        self.shared.push(&JobEvent::Metric {
-            name: name.to_string(),
-            step,
-            value,
-            time: now(),
-        });
+        self.shared.push(&self.events.metric(name, step, value));
     }
     fn cancelled(&self) -> bool {
         self.shared.cancel.load(Ordering::Relaxed)
@@ -187,9 +156,7 @@ fn run(
     let (device, _) = aviary_learners::device::select(None)?;
     let mut progress = EventProgress {
         shared: shared.clone(),
-        stage: String::new(),
-        total: 1,
-        last_update: 0.0,
+        events: JobEvents::default(),
     };
     let host = ExternalRollouts {
         shared: shared.clone(),

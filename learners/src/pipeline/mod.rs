@@ -5,10 +5,12 @@
 //! resumes where it stopped. Progress, metrics and cancellation go through [`Progress`], which
 //! the CLI draws as bars and the server streams as job events.
 
+mod job_events;
 mod progress;
 mod run_dir;
 mod steps;
 
+pub use job_events::{JobEvents, PROGRESS_EVERY_S, unix_now};
 pub use progress::{Progress, Silent, check_cancelled};
 pub use run_dir::{RunDir, write_atomic};
 pub use steps::StepCheckpoints;

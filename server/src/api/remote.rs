@@ -203,22 +203,7 @@ pub async fn events(
         }));
     }
     for e in &batch.events {
-        match e {
-            JobEvent::Stage { stage: s, .. } => {
-                let _ = app.hub.store.set_progress(&id, s, 0.0);
-            }
-            JobEvent::Progress {
-                stage: s,
-                done,
-                total,
-                ..
-            } => {
-                let p = (*done as f64 / (*total).max(1) as f64).clamp(0.0, 1.0);
-                let _ = app.hub.store.set_progress(&id, s, p);
-            }
-            _ => {}
-        }
-        app.hub.emit(&id, e);
+        app.hub.record(&id, e);
     }
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(Error::internal)?;

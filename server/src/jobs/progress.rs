@@ -3,18 +3,14 @@
 
 use std::sync::atomic::Ordering;
 
-use aviary_learners::pipeline::Progress;
-use aviary_proto::events::JobEvent;
+use aviary_learners::pipeline::{JobEvents, Progress};
 
 use super::scheduler::JobContext;
-use crate::storage::now;
 
 /// [`Progress`] of a job.
 pub struct JobProgress<'a> {
     ctx: &'a JobContext,
-    stage: String,
-    total: u64,
-    last_write: f64,
+    events: JobEvents,
     batch: u64,
 }
 
@@ -24,9 +20,7 @@ impl<'a> JobProgress<'a> {
     pub fn new(ctx: &'a JobContext, batch: u64) -> Self {
         Self {
             ctx,
-            stage: String::new(),
-            total: 1,
-            last_write: 0.0,
+            events: JobEvents::default(),
             batch,
         }
     }
@@ -34,37 +28,17 @@ impl<'a> JobProgress<'a> {
 
 impl Progress for JobProgress<'_> {
     fn stage(&mut self, name: &str, total: u64) {
-        self.stage = name.to_string();
-        self.total = total.max(1);
-        let _ = self.ctx.hub.store.set_progress(&self.ctx.job.id, name, 0.0);
-        self.ctx.emit(&JobEvent::Stage {
-            stage: name.to_string(),
-            total,
-            time: now(),
-        });
+        let e = self.events.stage(name, total);
+        self.ctx.hub.record(&self.ctx.job.id, &e);
     }
     fn update(&mut self, done: u64, message: &str) {
-        let t = now();
-        if t - self.last_write > 0.5 {
-            self.last_write = t;
-            let p = (done as f64 / self.total as f64).clamp(0.0, 1.0);
-            let _ = self
-                .ctx
-                .hub
-                .store
-                .set_progress(&self.ctx.job.id, &self.stage, p);
-            self.ctx.emit(&JobEvent::Progress {
-                stage: self.stage.clone(),
-                done,
-                total: self.total,
-                message: message.to_string(),
-                time: t,
-            });
+        if let Some(e) = self.events.update(done, message) {
+            self.ctx.hub.record(&self.ctx.job.id, &e);
         }
     }
     fn log(&mut self, line: &str) {
         tracing::info!(job = %self.ctx.job.id, "{line}");
-        self.ctx.log(line);
+        self.ctx.emit(&self.events.log(line));
     }
     fn metric(&mut self, name: &str, step: u64, value: f64) {
         if name == "train/cross_entropy" {
@@ -74,12 +48,7 @@ impl Progress for JobProgress<'_> {
                 .train_samples
                 .fetch_add(100 * self.batch, Ordering::Relaxed);
         }
-        self.ctx.emit(&JobEvent::Metric {
-            name: name.to_string(),
-            step,
-            value,
-            time: now(),
-        });
+        self.ctx.emit(&self.events.metric(name, step, value));
     }
     fn cancelled(&self) -> bool {
         self.ctx.stop_requested()

@@ -95,6 +95,24 @@ impl Hub {
         }
     }
 
+    /// Stores and broadcasts an event of job `id`, and for `stage` and `progress` events the
+    /// job's stored stage and progress (what `GET /v1/jobs/{id}` shows).
+    pub fn record(&self, id: &str, event: &JobEvent) {
+        match event {
+            JobEvent::Stage { stage, .. } => {
+                let _ = self.store.set_progress(id, stage, 0.0);
+            }
+            JobEvent::Progress {
+                stage, done, total, ..
+            } => {
+                let p = (*done as f64 / (*total).max(1) as f64).clamp(0.0, 1.0);
+                let _ = self.store.set_progress(id, stage, p);
+            }
+            _ => {}
+        }
+        self.emit(id, event);
+    }
+
     /// Sets a job's state, storing and broadcasting the change.
     pub fn set_state(&self, id: &str, state: JobState, error: Option<&str>) {
         match self.store.set_state(id, state, error) {
