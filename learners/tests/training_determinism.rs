@@ -1,11 +1,16 @@
 //! Training is deterministic by seed: the same seed and data give the same losses and
 //! weights bit for bit, however the CPU kernels split their work between threads (two runs in
-//! one process, on 2+ threads, a second run started while another model is being built).
+//! one process, on 2+ threads, a second run started while another model is being built); and
+//! a whole orchard run with synchronous DAgger reproduces its report byte for byte, with two
+//! runs competing for the cores so that their learner/worker timings differ.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use aviary_learners::bench::synthetic_flight;
 use aviary_learners::lingunet::LingUNetConfig;
+use aviary_learners::orchard::config::{EvalConfig, ScenarioMix};
 use aviary_learners::orchard::tensors::weights_to_bytes;
+use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
+use aviary_learners::pipeline::Silent;
 use aviary_learners::pvn::stage1::{Stage1Config, Stage1Example, Stage1Trainer};
 use aviary_learners::pvn::text::Vocabulary;
 use aviary_sim::episode::vision::VisionConfig;
@@ -67,4 +72,82 @@ fn two_stage1_runs_of_a_seed_are_bit_identical() {
     let _ = other.join().unwrap();
     assert_eq!(la, lb, "losses differ");
     assert!(wa == wb, "weights differ");
+}
+
+/// A CI-sized orchard run: a few head-on and hidden demonstrations, a short imitation and
+/// three DAgger rounds.
+fn tiny_orchard() -> OrchardTrainConfig {
+    let mut c = OrchardTrainConfig::default();
+    let mix = ScenarioMix {
+        head_on: 0.5,
+        hidden: 0.5,
+        no_fruit: 0.0,
+    };
+    c.teacher.episodes = 12;
+    c.teacher.batch = 12;
+    c.teacher.scenarios = mix.clone();
+    c.segmenter.steps = 20;
+    c.segmenter.batch = 8;
+    c.student.steps = 60;
+    c.student.checkpoint_every = 1000;
+    c.dagger.learner_steps = 60;
+    c.dagger.publish_every = 20;
+    c.dagger.episodes_per_round = 4;
+    c.dagger.scenarios = mix;
+    c.dagger.synchronous = true;
+    c.eval = EvalConfig {
+        head_on: 4,
+        hidden: 2,
+        no_fruit: 0,
+        per_occlusion_bin: 0,
+        batch: 6,
+    };
+    c
+}
+
+#[test]
+fn a_synchronous_dagger_run_reproduces_its_report_byte_for_byte() {
+    let cfg = tiny_orchard();
+    let dir =
+        |k: &str| std::env::temp_dir().join(format!("aviary-sync-{k}-{}", std::process::id()));
+    let (a, b) = (dir("a"), dir("b"));
+    for d in [&a, &b] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    let run = |out: std::path::PathBuf, cfg: OrchardTrainConfig| {
+        move || train_orchard(&cfg, &out, &Device::flex(), &mut Silent).unwrap()
+    };
+    let other = std::thread::spawn(run(a.clone(), cfg.clone()));
+    // The second run starts later, so the two runs' rounds and steps overlap differently.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let rb = run(b.clone(), cfg.clone())();
+    let ra = other.join().unwrap();
+    assert_eq!(
+        ra.dagger_rounds, 4,
+        "one round per published version: v0..v3"
+    );
+    assert_eq!(rb.dagger_rounds, 4);
+    let read = |d: &std::path::Path| std::fs::read(d.join("report.json")).unwrap();
+    let (ja, jb) = (read(&a), read(&b));
+    assert!(
+        ja == jb,
+        "reports differ:\n{}\n{}",
+        String::from_utf8_lossy(&ja),
+        String::from_utf8_lossy(&jb)
+    );
+    let text = String::from_utf8_lossy(&ja);
+    assert!(
+        !text.contains("\"seconds\""),
+        "wall times belong in timing.json"
+    );
+    assert!(a.join("timing.json").exists());
+    let student = |d: &std::path::Path| {
+        let last = aviary_learners::checkpoint::latest(&d.join("student")).unwrap();
+        assert!(last.ends_with(aviary_learners::checkpoint::step_name(120)));
+        std::fs::read(last.join("model.safetensors")).unwrap()
+    };
+    assert!(student(&a) == student(&b), "final students differ");
+    for d in [&a, &b] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }

@@ -143,7 +143,15 @@ fn parse_config(config_json: &str) -> PyResult<OrchardTrainConfig> {
         .map_err(|e| PyValueError::new_err(format!("config.{}: {}", e.path(), e.inner())))?;
     cfg.validate()
         .map_err(|e| PyValueError::new_err(format!("config.{}: {}", e.field, e.problem)))?;
-    Ok(cfg)
+    Ok(asynchronous(cfg))
+}
+
+/// The Ray runtime's rollout actors fly whenever they are free, so its DAgger is
+/// asynchronous whatever the config's default says (the server refuses jobs that ask for
+/// synchronous DAgger on Ray).
+fn asynchronous(mut cfg: OrchardTrainConfig) -> OrchardTrainConfig {
+    cfg.dagger.synchronous = false;
+    cfg
 }
 
 /// The whole run, as [`OrchardLearner::start`]'s thread performs it: training, the final

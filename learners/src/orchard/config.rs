@@ -191,9 +191,14 @@ pub struct StudentConfig {
     /// Samples per step.
     #[schema(minimum = 1)]
     pub batch: usize,
-    /// Adam learning rate.
+    /// Adam learning rate at the first imitation step.
     #[schema(exclusive_minimum = 0)]
     pub learning_rate: f64,
+    /// Learning rate at the last imitation step: the rate follows a half cosine from
+    /// `learning_rate` down to this (equal to `learning_rate`: constant). Annealing lets
+    /// fewer steps reach a lower held-out loss than a constant rate.
+    #[schema(exclusive_minimum = 0)]
+    pub final_learning_rate: f64,
     /// Apply mirror augmentation (to samples where the teacher had seen the fruit: mirroring
     /// the search would teach both orbit directions for the same view).
     pub mirror: bool,
@@ -217,6 +222,7 @@ impl Default for StudentConfig {
             steps: 12_000,
             batch: 32,
             learning_rate: 1e-3,
+            final_learning_rate: 3e-4,
             mirror: true,
             checkpoint_every: 1000,
             held_out_fraction: 0.1,
@@ -224,7 +230,7 @@ impl Default for StudentConfig {
     }
 }
 
-/// Asynchronous DAgger.
+/// DAgger: the learner trains while a worker flies its published students.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 #[schema(default)]
@@ -255,16 +261,28 @@ pub struct DaggerConfig {
     /// teacher's demonstrations).
     #[schema(minimum = 0, maximum = 1)]
     pub aggregate_fraction: f64,
-    /// Adam learning rate while DAgger runs.
+    /// Adam learning rate at DAgger's first learner step.
     #[schema(exclusive_minimum = 0)]
     pub learning_rate: f64,
+    /// Learning rate at DAgger's last learner step (a half cosine from `learning_rate`;
+    /// equal to it: constant).
+    #[schema(exclusive_minimum = 0)]
+    pub final_learning_rate: f64,
+    /// Deterministic interleaving (the default): the worker flies exactly one round per
+    /// published version, and the learner takes round k (flown with version k) in before it
+    /// publishes version k + 1, so the same seed and config reproduce the run's report byte
+    /// for byte, on a busy machine too. The cost: learner and worker meet at every
+    /// publication, and whichever is faster waits for the other (`false`: asynchronous
+    /// DAgger never waits, but what it learns depends on timing). Local rollouts only: Ray
+    /// jobs fly asynchronously, and refuse an explicit `true`.
+    pub synchronous: bool,
 }
 
 impl Default for DaggerConfig {
     fn default() -> Self {
         Self {
             learner_steps: 6000,
-            publish_every: 250,
+            publish_every: 500,
             episodes_per_round: 48,
             scenarios: ScenarioMix::default(),
             epsilon_start_m: 0.2,
@@ -273,6 +291,8 @@ impl Default for DaggerConfig {
             record_every: 1,
             aggregate_fraction: 0.5,
             learning_rate: 3e-4,
+            final_learning_rate: 3e-5,
+            synchronous: true,
         }
     }
 }
@@ -437,9 +457,17 @@ impl OrchardTrainConfig {
         let rates = [
             ("segmenter.learning_rate", self.segmenter.learning_rate),
             ("student.learning_rate", self.student.learning_rate),
+            (
+                "student.final_learning_rate",
+                self.student.final_learning_rate,
+            ),
             ("dagger.epsilon_start_m", self.dagger.epsilon_start_m),
             ("dagger.epsilon_min_m", self.dagger.epsilon_min_m),
             ("dagger.learning_rate", self.dagger.learning_rate),
+            (
+                "dagger.final_learning_rate",
+                self.dagger.final_learning_rate,
+            ),
         ];
         for (field, v) in rates {
             if !(v.is_finite() && v > 0.0) {

@@ -23,7 +23,7 @@ use crate::LearnError;
 use crate::runtime::cancel::Cancel;
 use crate::runtime::samples::{SampleBatch, SampleChannel};
 use crate::runtime::weights::{WeightChannel, Weights};
-use crate::runtime::worker::{Rollout, WorkerReport, run_rollout_worker};
+use crate::runtime::worker::{Pace, Rollout, WorkerReport, run_rollout_worker};
 
 use super::config::ClosedLoopConfig;
 use super::config::OrchardTrainConfig;
@@ -392,7 +392,8 @@ impl RemoteRollout {
 }
 
 /// The rollout worker: from round `first_round` until `cancel` is set, flies a round with
-/// the newest weights on `weights` and sends its samples to `samples`.
+/// the newest weights on `weights` (one per version when `dagger.synchronous`) and sends its
+/// samples to `samples`.
 pub fn run_worker(
     cfg: &OrchardTrainConfig,
     weights: &dyn WeightChannel,
@@ -405,7 +406,12 @@ pub fn run_worker(
         renderer: Renderer::new().map_err(sim_err)?,
         device: Device::flex(),
     };
-    run_rollout_worker(&mut rollout, weights, samples, cancel, first_round)
+    let pace = if cfg.dagger.synchronous {
+        Pace::EachVersion
+    } else {
+        Pace::Newest
+    };
+    run_rollout_worker(&mut rollout, weights, samples, cancel, first_round, pace)
 }
 
 #[cfg(test)]

@@ -2,16 +2,18 @@
 //! episodes in 10% bins from 0 to 60%), and without fruit (angular coverage around the tree:
 //! the emergent search).
 
+use aviary_proto::Action;
 use aviary_proto::{EpisodeSpec, EpisodeSummary, OrchardScenario, Outcome};
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes, VisionConfig};
-use aviary_sim::episode::{Episode, Task};
+use aviary_sim::episode::{Command, Episode, Task};
+use aviary_sim::render::Frame;
 use aviary_sim::render::Renderer;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
 use super::config::EvalConfig;
-use super::teacher_data::{orchard_spec, sim_err};
+use super::teacher_data::{fruit_id, fruit_visible, orchard_spec, sim_err};
 
 /// First seed of evaluation episodes (far from the training seeds, which start at
 /// `seed * 1e6`).
@@ -39,6 +41,108 @@ pub struct GroupResult {
     pub crashes: usize,
     /// Mean sim time of the successful episodes, seconds.
     pub mean_success_time_s: Option<f64>,
+    /// Why the other episodes failed.
+    #[serde(default)]
+    pub failures: Failures,
+}
+
+/// The failed episodes of a group by what went wrong, judged from the rendered frames
+/// (whether the fruit ever showed) and the policy's last command.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Failures {
+    /// Crashed into a tree or the ground.
+    pub crashed: usize,
+    /// Left the work area.
+    pub left_area: usize,
+    /// The fruit never showed in a single frame: the search did not find it.
+    pub never_visible: usize,
+    /// Seen, then still yawing in place (the empty-mask failsafe) when time ran out.
+    pub searching_at_end: usize,
+    /// Seen, then hovering (the large-mask failsafe) when time ran out: close, but not at
+    /// the pre-grasp pose.
+    pub hovering_at_end: usize,
+    /// Seen, and the network still flying when time ran out (a slow or wrong approach).
+    pub flying_at_end: usize,
+}
+
+/// What an episode's policy did, as [`Failures`] needs it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Watched {
+    /// Whether the fruit showed in any frame.
+    pub fruit_shown: bool,
+    /// The kind of the last command.
+    pub last: CommandKind,
+}
+
+/// A command's kind, recognised from its shape.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum CommandKind {
+    /// Hover in place.
+    Hover,
+    /// A single pure-yaw increment (the empty-mask search).
+    YawInPlace,
+    /// Anything else (the network's waypoints, an expert's reference).
+    #[default]
+    Fly,
+}
+
+impl CommandKind {
+    fn of(c: &Command) -> Self {
+        match c {
+            Command::Action(Action::Hover) => Self::Hover,
+            Command::Action(Action::Waypoints { increments, .. })
+                if increments.len() == 1
+                    && increments[0].dx == 0.0
+                    && increments[0].dy == 0.0
+                    && increments[0].dz == 0.0
+                    && increments[0].dyaw != 0.0 =>
+            {
+                Self::YawInPlace
+            }
+            _ => Self::Fly,
+        }
+    }
+}
+
+/// Wraps a policy to watch what its episodes see and do.
+struct Watcher<'a> {
+    inner: &'a mut dyn BatchImagePolicy,
+    watched: Vec<Watched>,
+}
+
+impl BatchImagePolicy for Watcher<'_> {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        let commands = self.inner.act_batch(ids, episodes, frames);
+        for (((&i, ep), f), c) in ids.iter().zip(episodes).zip(frames).zip(&commands) {
+            if let Some(w) = self.watched.get_mut(i) {
+                w.fruit_shown |= fruit_visible(f, fruit_id(ep));
+                w.last = CommandKind::of(c);
+            }
+        }
+        commands
+    }
+}
+
+fn failures(flown: &[(EpisodeSummary, Watched)]) -> Failures {
+    let mut f = Failures::default();
+    for (s, w) in flown.iter().filter(|(s, _)| !s.success) {
+        match s.outcome {
+            Outcome::Crash => f.crashed += 1,
+            Outcome::LeftPath => f.left_area += 1,
+            _ if !w.fruit_shown => f.never_visible += 1,
+            _ => match w.last {
+                CommandKind::YawInPlace => f.searching_at_end += 1,
+                CommandKind::Hover => f.hovering_at_end += 1,
+                CommandKind::Fly => f.flying_at_end += 1,
+            },
+        }
+    }
+    f
 }
 
 /// One occlusion bin.
@@ -83,11 +187,13 @@ pub struct EvalReport {
     /// Held-out waypoint errors (+0.5, +1.0, +1.5 s), centimetres, where measured.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub waypoint_error_cm: Option<[f64; 3]>,
-    /// Wall time of the evaluation, seconds.
+    /// Wall time of the evaluation, seconds (left out of a training run's `report.json`).
+    #[serde(default)]
     pub seconds: f64,
 }
 
-fn group(sums: &[EpisodeSummary]) -> GroupResult {
+fn group(flown: &[(EpisodeSummary, Watched)]) -> GroupResult {
+    let sums: Vec<&EpisodeSummary> = flown.iter().map(|(s, _)| s).collect();
     let n = sums.len();
     let ok: Vec<f64> = sums
         .iter()
@@ -105,6 +211,7 @@ fn group(sums: &[EpisodeSummary]) -> GroupResult {
         success_ci95: aviary_proto::metrics::wilson_interval(ok.len(), n),
         crashes: sums.iter().filter(|s| s.outcome == Outcome::Crash).count(),
         mean_success_time_s: (!ok.is_empty()).then(|| ok.iter().sum::<f64>() / ok.len() as f64),
+        failures: failures(flown),
     }
 }
 
@@ -119,13 +226,31 @@ pub fn fly(
     batch: usize,
     make: &mut PolicyFactory<'_>,
 ) -> Result<Vec<EpisodeSummary>, LearnError> {
+    Ok(fly_watched(renderer, specs, vision, batch, make)?
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect())
+}
+
+/// Like [`fly`], with what each episode saw and did last.
+pub fn fly_watched(
+    renderer: &mut Renderer,
+    specs: &[EpisodeSpec],
+    vision: &VisionConfig,
+    batch: usize,
+    make: &mut PolicyFactory<'_>,
+) -> Result<Vec<(EpisodeSummary, Watched)>, LearnError> {
     let mut out = Vec::with_capacity(specs.len());
     for chunk in specs.chunks(batch.max(1)) {
         let mut eps = ImageEpisodes::new(chunk, vision.clone()).map_err(sim_err)?;
         let mut policy = make(chunk.len())?;
-        eps.run_batched(renderer, policy.as_mut())
-            .map_err(sim_err)?;
-        out.extend(eps.episodes().iter().map(Episode::summary));
+        let mut watcher = Watcher {
+            inner: policy.as_mut(),
+            watched: vec![Watched::default(); chunk.len()],
+        };
+        eps.run_batched(renderer, &mut watcher).map_err(sim_err)?;
+        let watched = watcher.watched;
+        out.extend(eps.episodes().iter().map(Episode::summary).zip(watched));
     }
     Ok(out)
 }
@@ -188,14 +313,14 @@ pub fn evaluate(
             .map(|i| orchard_spec(scenario, EVAL_SEED_BASE + offset + i))
             .collect()
     };
-    let head = fly(
+    let head = fly_watched(
         renderer,
         &specs(OrchardScenario::HeadOn, 0, cfg.head_on),
         vision,
         cfg.batch,
         make,
     )?;
-    let hidden = fly(
+    let hidden = fly_watched(
         renderer,
         &specs(OrchardScenario::Hidden, 100_000, cfg.hidden),
         vision,
@@ -217,7 +342,7 @@ pub fn evaluate(
             .flatten()
             .map(|&s| orchard_spec(OrchardScenario::HeadOn, s))
             .collect();
-        let flown = fly(renderer, &all, vision, cfg.batch, make)?;
+        let flown = fly_watched(renderer, &all, vision, cfg.batch, make)?;
         let mut at = 0;
         for (b, s) in seeds.iter().enumerate() {
             occlusion_bins.push(OcclusionBin {
@@ -228,7 +353,7 @@ pub fn evaluate(
             at += s.len();
         }
     }
-    let both: Vec<EpisodeSummary> = head.iter().chain(&hidden).cloned().collect();
+    let both: Vec<(EpisodeSummary, Watched)> = head.iter().chain(&hidden).cloned().collect();
     let cov: Vec<f64> = none.iter().filter_map(|e| e.angular_coverage_rad).collect();
     Ok(EvalReport {
         policy: label.to_string(),
@@ -274,6 +399,19 @@ impl EvalReport {
             pct(&self.overall),
             self.overall.crashes
         );
+        s.push_str("\n| failures | crashed | left the area | fruit never shown | yawing at the end | hovering at the end | flying at the end |\n|---|---|---|---|---|---|---|\n");
+        for (name, g) in [("head-on", &self.head_on), ("hidden", &self.hidden)] {
+            let f = &g.failures;
+            s.push_str(&format!(
+                "| {name} | {} | {} | {} | {} | {} | {} |\n",
+                f.crashed,
+                f.left_area,
+                f.never_visible,
+                f.searching_at_end,
+                f.hovering_at_end,
+                f.flying_at_end
+            ));
+        }
         if !self.occlusion_bins.is_empty() {
             s.push_str("\n| start occlusion | success |\n|---|---|\n");
             for b in &self.occlusion_bins {
@@ -300,5 +438,70 @@ impl EvalReport {
             ));
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aviary_proto::PoseIncrement;
+
+    #[test]
+    fn commands_are_recognised_by_shape() {
+        let yaw = |dyaw: f64, dx: f64| {
+            Command::Action(Action::Waypoints {
+                increments: vec![PoseIncrement {
+                    dx,
+                    dyaw,
+                    ..PoseIncrement::default()
+                }],
+                period_s: 0.5,
+            })
+        };
+        assert_eq!(CommandKind::of(&yaw(0.17, 0.0)), CommandKind::YawInPlace);
+        assert_eq!(CommandKind::of(&yaw(0.17, 0.1)), CommandKind::Fly);
+        assert_eq!(CommandKind::of(&yaw(0.0, 0.0)), CommandKind::Fly);
+        assert_eq!(
+            CommandKind::of(&Command::Action(Action::Hover)),
+            CommandKind::Hover
+        );
+    }
+
+    #[test]
+    fn failures_are_counted_by_cause() -> Result<(), aviary_sim::SimError> {
+        let base = Episode::new(&orchard_spec(OrchardScenario::Hidden, 3))?.summary();
+        let ended = |outcome: Outcome| EpisodeSummary {
+            outcome,
+            success: outcome == Outcome::Success,
+            ..base.clone()
+        };
+        let seen = |last: CommandKind| Watched {
+            fruit_shown: true,
+            last,
+        };
+        let flown = vec![
+            (ended(Outcome::Success), seen(CommandKind::Fly)),
+            (ended(Outcome::Crash), seen(CommandKind::Fly)),
+            (ended(Outcome::LeftPath), Watched::default()),
+            (ended(Outcome::Timeout), Watched::default()),
+            (ended(Outcome::Timeout), seen(CommandKind::YawInPlace)),
+            (ended(Outcome::Timeout), seen(CommandKind::YawInPlace)),
+            (ended(Outcome::Timeout), seen(CommandKind::Hover)),
+            (ended(Outcome::Timeout), seen(CommandKind::Fly)),
+        ];
+        let g = group(&flown);
+        assert_eq!((g.episodes, g.successes, g.crashes), (8, 1, 1));
+        assert_eq!(
+            g.failures,
+            Failures {
+                crashed: 1,
+                left_area: 1,
+                never_visible: 1,
+                searching_at_end: 2,
+                hovering_at_end: 1,
+                flying_at_end: 1,
+            }
+        );
+        Ok(())
     }
 }

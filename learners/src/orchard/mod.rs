@@ -11,6 +11,7 @@ pub mod eval;
 pub mod pipeline;
 pub mod policy;
 pub mod sample;
+pub mod seeds;
 pub mod segmenter;
 pub mod student;
 pub mod teacher_data;

@@ -6,8 +6,11 @@
 //!   dataset/          teacher demonstrations, then DAgger aggregates (dataset.rs)
 //!   segmenter/        U-Net checkpoint (with held-out IoU in its metadata)
 //!   student/step-N/   resumable ResNet8 checkpoints (imitation, then DAgger)
-//!   report.json       evaluation of the final student (and report.md)
+//!   report.json       evaluation of the final student (and report.md), without wall times
+//!   timing.json       wall times of the run and of its evaluation, seconds
 //! ```
+//! Wall times live apart from the results so that a run with `dagger.synchronous` is
+//! reproduced byte for byte by `report.json`.
 //! Killing the run loses at most the steps since the last checkpoint: rerunning on the same
 //! directory skips finished stages and resumes the student from its newest checkpoint (the
 //! shared machinery of [`crate::pipeline`]).
@@ -32,14 +35,15 @@ use super::dagger::{LocalRollouts, RolloutHost, SamplesMessage, publication};
 use super::dataset::{Dataset, decode_shard};
 use super::eval::{EvalReport, PolicyFactory, evaluate};
 use super::policy::{Networks, StudentPolicy, network_acts};
-use super::sample::Sample;
+use super::sample::{ImageSize, Sample};
 use super::segmenter::{iou, predict_masks, train_segmenter};
 use super::student::{HeldOut, StudentTrainer, held_out};
 use super::teacher_data::{TeacherBatch, orchard_spec, record_teacher, sim_err};
 use super::tensors::weights_to_bytes;
 use crate::runtime::cancel::Cancel;
-use crate::runtime::samples::{LocalSamples, SampleChannel};
+use crate::runtime::samples::{LocalSamples, SampleBatch, SampleChannel};
 use crate::runtime::weights::{LocalWeights, WeightChannel};
+use crate::runtime::worker::WorkerReport;
 
 /// What a finished run reports (`<out>/report.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -60,8 +64,42 @@ pub struct TrainReport {
     pub eval: EvalReport,
     /// Student optimizer steps.
     pub steps: u64,
-    /// Wall time of this invocation, seconds (a resumed run counts only its own part).
+    /// Wall time of this invocation, seconds (a resumed run counts only its own part; in
+    /// `timing.json`, not `report.json`).
+    #[serde(default)]
     pub seconds: f64,
+}
+
+/// Wall times of a run (`<out>/timing.json`), seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunTiming {
+    /// The whole invocation (a resumed run counts only its own part).
+    pub seconds: f64,
+    /// The closed-loop evaluation.
+    pub eval_seconds: f64,
+}
+
+/// Writes `report.json` (and `report.md`) without the wall times, and `timing.json` with
+/// them.
+fn write_report(run: &RunDir, report: &TrainReport) -> Result<(), LearnError> {
+    let data = |e: serde_json::Error| LearnError::Data {
+        path: run.path("report.json").display().to_string(),
+        problem: e.to_string(),
+    };
+    let mut results = serde_json::to_value(report).map_err(data)?;
+    if let Some(o) = results.as_object_mut() {
+        o.remove("seconds");
+        if let Some(e) = o.get_mut("eval").and_then(|e| e.as_object_mut()) {
+            e.remove("seconds");
+        }
+    }
+    run.write_report(&results, &report.eval.markdown())?;
+    let timing = RunTiming {
+        seconds: report.seconds,
+        eval_seconds: report.eval.seconds,
+    };
+    let json = serde_json::to_vec_pretty(&timing).map_err(data)?;
+    crate::pipeline::write_atomic(&run.path("timing.json"), &json)
 }
 
 impl TrainReport {
@@ -378,9 +416,69 @@ struct DaggerIo<'a, 'b> {
     host: &'a dyn RolloutHost,
 }
 
-/// Step 4: asynchronous DAgger up to `cfg.student.steps + cfg.dagger.learner_steps`: a
-/// rollout worker flies the newest published student while this thread trains on the
-/// teacher's frames mixed with the aggregate.
+/// Adds one DAgger round to the dataset and the aggregate (logged, with its success rate
+/// as a metric at the learner's `step`).
+fn absorb_round(
+    batch: SampleBatch,
+    size: ImageSize,
+    step: u64,
+    agg: &mut Aggregate<'_>,
+    progress: &mut dyn Progress,
+) -> Result<(), LearnError> {
+    let m = SamplesMessage::from_batch(batch)?;
+    let h = &m.header;
+    let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
+    progress.log(&format!(
+        "dagger round {}: weights v{}, {}/{} successes, {} of {} states beyond epsilon {:.3} m",
+        m.round,
+        m.weights_version,
+        h.successes,
+        h.episodes,
+        kept.len(),
+        h.visited,
+        h.epsilon_m
+    ));
+    agg.dataset.append(
+        &kept,
+        &format!("dagger-{}", m.round),
+        h.episodes,
+        h.successes,
+    )?;
+    progress.metric(
+        "dagger/success_rate",
+        step,
+        h.successes as f64 / h.episodes.max(1) as f64,
+    );
+    agg.samples.extend(kept);
+    agg.rounds += 1;
+    Ok(())
+}
+
+/// Waits for the next round on `samples`: `None` when the run is cancelled or the worker
+/// stopped first (its result says why).
+fn next_round(
+    samples: &dyn SampleChannel,
+    worker: &std::thread::JoinHandle<Result<WorkerReport, LearnError>>,
+    progress: &mut dyn Progress,
+) -> Result<Option<SampleBatch>, LearnError> {
+    loop {
+        if let Some(b) = samples.recv_timeout(ROUND_POLL)? {
+            return Ok(Some(b));
+        }
+        if progress.cancelled() || worker.is_finished() {
+            return Ok(None);
+        }
+    }
+}
+
+/// How often a synchronous learner waiting for its round checks for cancellation.
+const ROUND_POLL: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// Step 4: DAgger up to `cfg.student.steps + cfg.dagger.learner_steps`: a rollout worker
+/// flies the newest published student while this thread trains on the teacher's frames
+/// mixed with the aggregate. Asynchronous by default (rounds join the aggregate whenever
+/// they arrive); with `dagger.synchronous`, round k joins exactly when version k + 1 is
+/// published, so the run does not depend on timing.
 fn dagger(
     cfg: &OrchardTrainConfig,
     trainer: &mut StudentTrainer,
@@ -395,7 +493,10 @@ fn dagger(
         host,
     } = io;
     let size = cfg.render_size();
-    let end = cfg.student.steps as u64 + cfg.dagger.learner_steps as u64;
+    let start = cfg.student.steps as u64;
+    let end = start + cfg.dagger.learner_steps as u64;
+    let sync = cfg.dagger.synchronous;
+    let every = cfg.dagger.publish_every as u64;
     if trainer.step < end {
         progress.stage("dagger", end);
         let weights = Arc::new(LocalWeights::new());
@@ -409,6 +510,8 @@ fn dagger(
             Ok(())
         };
         publish(trainer, version)?;
+        // Rounds owed to the learner for versions it published (synchronous mode).
+        let mut owed = 1usize;
         let first_round = agg.rounds as u64;
         let handle = host.start(
             cfg,
@@ -418,60 +521,52 @@ fn dagger(
             first_round,
         );
         let worker_result = (|| -> Result<(), LearnError> {
-            let mut result = Ok(());
             while trainer.step < end {
-                for batch in samples.drain()? {
-                    let m = SamplesMessage::from_batch(batch)?;
-                    let h = &m.header;
-                    let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
-                    progress.log(&format!(
-                        "dagger round {}: weights v{}, {}/{} successes, {} of {} states beyond epsilon {:.3} m",
-                        m.round, m.weights_version, h.successes, h.episodes, kept.len(), h.visited, h.epsilon_m
-                    ));
-                    agg.dataset.append(
-                        &kept,
-                        &format!("dagger-{}", m.round),
-                        h.episodes,
-                        h.successes,
-                    )?;
-                    progress.metric(
-                        "dagger/success_rate",
-                        trainer.step,
-                        h.successes as f64 / h.episodes.max(1) as f64,
-                    );
-                    agg.samples.extend(kept);
-                    agg.rounds += 1;
+                if !sync {
+                    for batch in samples.drain()? {
+                        absorb_round(batch, size, trainer.step, agg, progress)?;
+                    }
                 }
                 if handle.is_finished() || progress.cancelled() {
                     break;
                 }
                 let report = trainer.step.is_multiple_of(100);
-                match trainer.train_step_mixed(
+                let rate = crate::lr_schedule::half_cosine(
+                    cfg.dagger.learning_rate,
+                    cfg.dagger.final_learning_rate,
+                    trainer.step.saturating_sub(start),
+                    cfg.dagger.learner_steps as u64,
+                );
+                let loss = trainer.train_step_mixed(
                     student_train,
                     &agg.samples,
                     cfg.dagger.aggregate_fraction,
-                    cfg.dagger.learning_rate,
+                    rate,
                     report,
-                ) {
-                    Ok(Some(l)) => {
-                        progress.update(
-                            trainer.step,
-                            &format!(
-                                "cross-entropy {l:.3}, {} aggregated samples",
-                                agg.samples.len()
-                            ),
-                        );
-                        progress.metric("train/cross_entropy", trainer.step, f64::from(l));
-                    }
-                    Ok(None) => {}
-                    Err(e) => {
-                        result = Err(e);
-                        break;
-                    }
+                )?;
+                if let Some(l) = loss {
+                    progress.update(
+                        trainer.step,
+                        &format!(
+                            "cross-entropy {l:.3}, {} aggregated samples",
+                            agg.samples.len()
+                        ),
+                    );
+                    progress.metric("train/cross_entropy", trainer.step, f64::from(l));
                 }
-                if trainer.step.is_multiple_of(cfg.dagger.publish_every as u64) {
-                    version += 1;
-                    publish(trainer, version)?;
+                if trainer.step.is_multiple_of(every) {
+                    if sync {
+                        let Some(batch) = next_round(samples.as_ref(), &handle, progress)? else {
+                            break;
+                        };
+                        owed -= 1;
+                        absorb_round(batch, size, trainer.step, agg, progress)?;
+                    }
+                    if !sync || trainer.step < end {
+                        version += 1;
+                        publish(trainer, version)?;
+                        owed += 1;
+                    }
                 }
                 if trainer
                     .step
@@ -481,8 +576,13 @@ fn dagger(
                     save(trainer, None)?;
                 }
             }
-            cancel.cancel();
-            result
+            // A synchronous run ends with the round of its last version, whatever the timing.
+            if sync && owed > 0 && trainer.step == end {
+                if let Some(batch) = next_round(samples.as_ref(), &handle, progress)? {
+                    absorb_round(batch, size, trainer.step, agg, progress)?;
+                }
+            }
+            Ok(())
         })();
         cancel.cancel();
         if progress.cancelled() {
@@ -498,17 +598,9 @@ fn dagger(
             "rollout worker: {} rounds with {} weight versions, {:.0} s flying, {:.0} s waiting",
             report.rounds, report.loads, report.flying_s, report.waiting_s
         ));
-        // Samples of the round that was in flight when the learner finished.
+        // The round that was in flight when an asynchronous learner finished.
         for batch in samples.drain()? {
-            let m = SamplesMessage::from_batch(batch)?;
-            let kept = decode_shard(&m.shard, size).map_err(LearnError::Sim)?;
-            agg.dataset.append(
-                &kept,
-                &format!("dagger-{}", m.round),
-                m.header.episodes,
-                m.header.successes,
-            )?;
-            agg.rounds += 1;
+            absorb_round(batch, size, trainer.step, agg, progress)?;
         }
         save(trainer, None)?;
     }
@@ -654,6 +746,6 @@ pub fn train_orchard_with(
         steps: trainer.step,
         seconds: t0.elapsed().as_secs_f64(),
     };
-    run.write_report(&report, &report.eval.markdown())?;
+    write_report(&run, &report)?;
     Ok(report)
 }

@@ -89,10 +89,17 @@ impl StudentTrainer {
         checkpoint::save(dir, &ck, &self.model, Some(optim))
     }
 
-    /// One optimizer step on a minibatch drawn from `data` (mirrored at random where the
-    /// teacher had seen the fruit; exact masks). Returns the loss when `report` is set.
+    /// One imitation step on a minibatch drawn from `data` (mirrored at random where the
+    /// teacher had seen the fruit; exact masks), at the imitation schedule's rate for this
+    /// step. Returns the loss when `report` is set.
     pub fn train_step(&mut self, data: &[Sample], report: bool) -> Result<Option<f32>, LearnError> {
-        self.train_step_mixed(data, &[], 0.0, self.cfg.learning_rate, report)
+        let rate = crate::lr_schedule::half_cosine(
+            self.cfg.learning_rate,
+            self.cfg.final_learning_rate,
+            self.step,
+            self.cfg.steps as u64,
+        );
+        self.train_step_mixed(data, &[], 0.0, rate, report)
     }
 
     /// Like [`StudentTrainer::train_step`], drawing each sample from `extra` with probability

@@ -47,23 +47,39 @@ pub struct WorkerReport {
     pub waiting_s: f64,
 }
 
+/// How a worker paces its rounds against the learner's publications.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Pace {
+    /// Fly round after round with the newest weights there are (several rounds per version
+    /// when the learner is slow, skipping versions when it is fast): nobody waits, and what
+    /// flies depends on timing.
+    #[default]
+    Newest,
+    /// Fly exactly one round per publication, waiting for the next one after each round: a
+    /// learner that publishes version k + 1 only once it has round k makes every round's
+    /// weights, and so the whole run, independent of timing.
+    EachVersion,
+}
+
 /// Runs `rollout` from round `first_round` until `cancel` is set: before each round it picks
-/// up the newest weights on `weights` (waiting for the first publication), and after it the
-/// round's batch goes to `samples`. A round in flight when `cancel` is set is finished and,
-/// if the channel has room, sent; a send still blocked at cancellation is dropped.
+/// up the newest weights on `weights` (waiting for the first publication; with
+/// [`Pace::EachVersion`], for a newer one after every round), and after it the round's batch
+/// goes to `samples`. A round in flight when `cancel` is set is finished and, if the channel
+/// has room, sent; a send still blocked at cancellation is dropped.
 pub fn run_rollout_worker<R: Rollout>(
     rollout: &mut R,
     weights: &dyn WeightChannel,
     samples: &dyn SampleChannel,
     cancel: &Cancel,
     first_round: u64,
+    pace: Pace,
 ) -> Result<WorkerReport, R::Error> {
     let mut report = WorkerReport::default();
     let mut current: Option<(u64, R::Networks)> = None;
     let mut round = first_round;
     while !cancel.is_cancelled() {
         let seen = current.as_ref().map(|(v, _)| *v);
-        let wait = if seen.is_none() {
+        let wait = if seen.is_none() || pace == Pace::EachVersion {
             FIRST_WEIGHTS_POLL
         } else {
             Duration::ZERO
@@ -75,9 +91,14 @@ pub fn run_rollout_worker<R: Rollout>(
             Err(e) => return Err(e.into()),
         };
         report.waiting_s += t.elapsed().as_secs_f64();
-        if let Some(w) = newest {
-            current = Some((w.version, rollout.load(&w)?));
-            report.loads += 1;
+        match newest {
+            Some(w) => {
+                current = Some((w.version, rollout.load(&w)?));
+                report.loads += 1;
+            }
+            // This version has flown its round: wait for the next.
+            None if pace == Pace::EachVersion => continue,
+            None => {}
         }
         let Some((version, nets)) = current.as_ref() else {
             continue;
@@ -150,7 +171,9 @@ mod tests {
         let cancel = Cancel::new();
         let worker = {
             let (w, s, c) = (weights.clone(), samples.clone(), cancel.clone());
-            std::thread::spawn(move || run_rollout_worker(&mut Echo, w.as_ref(), s.as_ref(), &c, 5))
+            std::thread::spawn(move || {
+                run_rollout_worker(&mut Echo, w.as_ref(), s.as_ref(), &c, 5, Pace::Newest)
+            })
         };
         let mut got = Vec::new();
         for v in 1..=30u64 {
@@ -180,6 +203,38 @@ mod tests {
         Ok(())
     }
 
+    /// Paced by version, the worker flies each publication exactly once, in order, however
+    /// long the learner takes between them, and waits (cancellably) for the next.
+    #[test]
+    fn each_version_flies_exactly_one_round() -> Result<(), RuntimeError> {
+        let weights = Arc::new(LocalWeights::new());
+        let samples = Arc::new(LocalSamples::new(2));
+        let cancel = Cancel::new();
+        let worker = {
+            let (w, s, c) = (weights.clone(), samples.clone(), cancel.clone());
+            std::thread::spawn(move || {
+                run_rollout_worker(&mut Echo, w.as_ref(), s.as_ref(), &c, 0, Pace::EachVersion)
+            })
+        };
+        let mut got = Vec::new();
+        for v in 0..6u64 {
+            weights.publish(publication(v))?;
+            // The round of this version, then a pause in which the worker must not fly again.
+            let b = samples.recv_timeout(Duration::from_secs(10))?;
+            got.extend(b);
+            std::thread::sleep(Duration::from_millis(20));
+            assert!(samples.is_empty()?, "flew twice with version {v}");
+        }
+        cancel.cancel();
+        let report = worker
+            .join()
+            .map_err(|_| RuntimeError::Poisoned("worker"))??;
+        let flown: Vec<(u64, u64)> = got.iter().map(|b| (b.round, b.weights_version)).collect();
+        assert_eq!(flown, (0..6).map(|v| (v, v)).collect::<Vec<_>>());
+        assert_eq!(report.versions, (0..6).collect::<Vec<_>>());
+        Ok(())
+    }
+
     #[test]
     fn a_worker_without_weights_stops_on_cancel() -> Result<(), RuntimeError> {
         let weights = LocalWeights::new();
@@ -190,7 +245,7 @@ mod tests {
             std::thread::sleep(Duration::from_millis(60));
             c.cancel();
         });
-        let report = run_rollout_worker(&mut Echo, &weights, &samples, &cancel, 0)?;
+        let report = run_rollout_worker(&mut Echo, &weights, &samples, &cancel, 0, Pace::Newest)?;
         let _ = t.join();
         assert_eq!(report.rounds, 0);
         assert!(samples.is_empty()?);

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use aviary_learners::grounding::training::{GroundingTrainConfig, train_grounding};
+use aviary_learners::orchard::seeds::train_orchard_seeds;
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
@@ -61,6 +62,11 @@ struct TaskArgs {
     /// configs must agree on the seed, world, vision, data and Stage 1 networks.
     #[arg(long, value_name = "DIR")]
     start_from: Option<PathBuf>,
+    /// Orchard only: train once per seed (comma-separated, e.g. `1,2,3`; the config's
+    /// `seed` is replaced) into `OUT/seed-N/`, then report every metric's mean, min and max
+    /// over the seeds (`OUT/seeds.json`, `OUT/seeds.md`).
+    #[arg(long, value_delimiter = ',', value_name = "N,N,...")]
+    seeds: Option<Vec<u64>>,
 }
 
 /// Progress bars on stderr (hidden when stderr is not a terminal), plus log lines.
@@ -172,7 +178,18 @@ where
     Ok(Some((cfg, out, device)))
 }
 
+/// Refuses `--seeds` for the tasks without it.
+fn no_seeds(a: &TaskArgs) -> Result<(), UsageError> {
+    match a.seeds {
+        Some(_) => Err(UsageError(
+            "--seeds: only `aviary train orchard` trains several seeds".into(),
+        )),
+        None => Ok(()),
+    }
+}
+
 fn pvn2(a: TaskArgs) -> anyhow::Result<()> {
+    no_seeds(&a)?;
     let Some((cfg, out, device)) = prepare(&a, Pvn2TrainConfig::validate)? else {
         return Ok(());
     };
@@ -198,6 +215,7 @@ fn grounding(a: TaskArgs) -> anyhow::Result<()> {
         )
         .into());
     }
+    no_seeds(&a)?;
     let Some((cfg, out, device)) = prepare(&a, GroundingTrainConfig::validate)? else {
         return Ok(());
     };
@@ -227,6 +245,9 @@ fn orchard(a: TaskArgs) -> anyhow::Result<()> {
     let Some((cfg, out, device)) = prepare(&a, OrchardTrainConfig::validate)? else {
         return Ok(());
     };
+    if let Some(seeds) = &a.seeds {
+        return orchard_seeds(&cfg, seeds, &out, &device, a.json);
+    }
     let mut bars = Bars::new();
     let report = train_orchard(&cfg, &out, &device, &mut bars).map_err(super::learn_error)?;
     bars.finish();
@@ -245,6 +266,34 @@ fn orchard(a: TaskArgs) -> anyhow::Result<()> {
             report.dagger_rounds,
             report.seconds
         );
+    }
+    Ok(())
+}
+
+fn orchard_seeds(
+    cfg: &OrchardTrainConfig,
+    seeds: &[u64],
+    out: &std::path::Path,
+    device: &aviary_learners::device::Device,
+    json: bool,
+) -> anyhow::Result<()> {
+    let mut unique = seeds.to_vec();
+    unique.sort_unstable();
+    unique.dedup();
+    if seeds.is_empty() || unique.len() != seeds.len() {
+        return Err(UsageError("--seeds: needs distinct seeds, e.g. 1,2,3".into()).into());
+    }
+    let mut bars = Bars::new();
+    let summary =
+        train_orchard_seeds(cfg, seeds, out, device, &mut bars).map_err(super::learn_error)?;
+    bars.finish();
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary).context("report")?
+        );
+    } else {
+        println!("{}", summary.markdown());
     }
     Ok(())
 }

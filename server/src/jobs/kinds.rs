@@ -54,6 +54,22 @@ pub fn orchard_config(spec: &JobSpec) -> Result<OrchardTrainConfig, FieldError> 
     if spec.kind == JobKind::OrchardImitation {
         cfg.dagger.learner_steps = 0;
     }
+    if spec.executor == aviary_proto::jobs::Executor::Ray {
+        // Rollout actors fly whenever they are free: DAgger on Ray is asynchronous, so the
+        // default (synchronous) gives way and only an explicit request is refused.
+        let asked = spec
+            .config
+            .get("dagger")
+            .and_then(|d| d.get("synchronous"))
+            .is_some_and(|v| v == true);
+        if asked {
+            return Err(FieldError::new(
+                "config.dagger.synchronous",
+                "the Ray executor's rollout actors fly asynchronously; run synchronous DAgger with the local executor",
+            ));
+        }
+        cfg.dagger.synchronous = false;
+    }
     cfg.validate()
         .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
     Ok(cfg)
