@@ -2,8 +2,9 @@
 //! dataset, head-on fruit; ~3.5 minutes with the evaluations in the test profile on 2 cores)
 //! must beat an untrained network and the naive baseline in closed loop, with held-out
 //! cross-entropy well below uniform guessing and a U-Net IoU of at least 0.8 on held-out
-//! frames. Measured with these sizes (AMD EPYC VM): IoU 0.88, cross-entropy 1.70 nats
-//! (uniform 4.61), head-on success 14/32 against the baseline's 5/32.
+//! frames. Measured (AMD EPYC VM, 2026-12-18, synchronous DAgger with 3 rounds): IoU 0.89,
+//! cross-entropy 1.62 nats (uniform 4.61), head-on success 15/32 against the baseline's 5/32;
+//! DAgger now runs 2 rounds.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use aviary_learners::orchard::config::{EvalConfig, ScenarioMix};
@@ -27,7 +28,7 @@ fn ci_config() -> OrchardTrainConfig {
     c.segmenter.steps = 150;
     c.student.steps = 1000;
     c.student.checkpoint_every = 1000;
-    c.dagger.learner_steps = 300;
+    c.dagger.learner_steps = 200;
     c.dagger.publish_every = 100;
     c.dagger.episodes_per_round = 16;
     c.dagger.scenarios = head_on;

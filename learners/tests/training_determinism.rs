@@ -83,24 +83,24 @@ fn tiny_orchard() -> OrchardTrainConfig {
         hidden: 0.5,
         no_fruit: 0.0,
     };
-    c.teacher.episodes = 12;
-    c.teacher.batch = 12;
+    c.teacher.episodes = 8;
+    c.teacher.batch = 8;
     c.teacher.scenarios = mix.clone();
-    c.segmenter.steps = 20;
+    c.segmenter.steps = 10;
     c.segmenter.batch = 8;
-    c.student.steps = 60;
+    c.student.steps = 40;
     c.student.checkpoint_every = 1000;
-    c.dagger.learner_steps = 60;
+    c.dagger.learner_steps = 40;
     c.dagger.publish_every = 20;
-    c.dagger.episodes_per_round = 4;
+    c.dagger.episodes_per_round = 3;
     c.dagger.scenarios = mix;
     c.dagger.synchronous = true;
     c.eval = EvalConfig {
-        head_on: 4,
-        hidden: 2,
+        head_on: 2,
+        hidden: 1,
         no_fruit: 0,
         per_occlusion_bin: 0,
-        batch: 6,
+        batch: 3,
     };
     c
 }
@@ -122,11 +122,9 @@ fn a_synchronous_dagger_run_reproduces_its_report_byte_for_byte() {
     std::thread::sleep(std::time::Duration::from_millis(1500));
     let rb = run(b.clone(), cfg.clone())();
     let ra = other.join().unwrap();
-    assert_eq!(
-        ra.dagger_rounds, 4,
-        "one round per published version: v0..v3"
-    );
-    assert_eq!(rb.dagger_rounds, 4);
+    // Versions v0 and v1 are published at steps 40 and 60; each flies one round.
+    assert_eq!(ra.dagger_rounds, 2, "one round per published version");
+    assert_eq!(rb.dagger_rounds, 2);
     let read = |d: &std::path::Path| std::fs::read(d.join("report.json")).unwrap();
     let (ja, jb) = (read(&a), read(&b));
     assert!(
@@ -143,8 +141,8 @@ fn a_synchronous_dagger_run_reproduces_its_report_byte_for_byte() {
     assert!(a.join("timing.json").exists());
     let student = |d: &std::path::Path| {
         let last = aviary_learners::checkpoint::latest(&d.join("student")).unwrap();
-        assert!(last.ends_with(aviary_learners::checkpoint::step_name(120)));
-        std::fs::read(last.join("model.safetensors")).unwrap()
+        assert!(last.ends_with(aviary_learners::checkpoint::step_name(80)));
+        tensors(&std::fs::read(last.join("model.safetensors")).unwrap())
     };
     assert!(student(&a) == student(&b), "final students differ");
     for d in [&a, &b] {

@@ -47,6 +47,8 @@ CROSS_FIELD = (
     # (this one has none); `ray` settings only go with it.
     "executor",
     "ray",
+    # Ray jobs fly DAgger asynchronously and refuse an explicit `dagger.synchronous: true`.
+    "config.dagger.synchronous",
 )
 
 # POST /v1/objects: what an upload's parts contain (an image must decode as PNG or JPEG) and

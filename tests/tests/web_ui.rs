@@ -105,7 +105,7 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
     );
     let docs = docs.as_str().unwrap();
     assert!(
-        docs.contains("12000") && docs.contains("Optimizer steps"),
+        docs.contains("5000") && docs.contains("Optimizer steps"),
         "{docs}"
     );
     submit(

@@ -108,7 +108,8 @@ impl ScenarioMix {
     }
 }
 
-/// Teacher demonstrations (the thesis: 300 trajectories x 500 steps).
+/// Teacher demonstrations (the thesis: 300 trajectories x 500 steps; here 400 shorter ones,
+/// half of them hidden fruit, the scenario that needs the most showing).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 #[schema(default)]
@@ -131,11 +132,21 @@ pub struct TeacherDataConfig {
 impl Default for TeacherDataConfig {
     fn default() -> Self {
         Self {
-            episodes: 300,
-            scenarios: ScenarioMix::default(),
+            episodes: 400,
+            scenarios: ScenarioMix {
+                head_on: 0.4,
+                hidden: 0.5,
+                no_fruit: 0.1,
+            },
             record_every: 1,
             batch: 64,
-            teacher: SearchingTeacherParams::default(),
+            // A faster search orbit than the expert's default (0.7 m/s): the teacher still
+            // reaches every fruit (60 hidden evaluation episodes: 9.0 -> 7.9 s to the fruit),
+            // and its students find hidden fruit before the 20 s limit more often.
+            teacher: SearchingTeacherParams {
+                search_speed_mps: 0.9,
+                ..SearchingTeacherParams::default()
+            },
         }
     }
 }
@@ -169,7 +180,7 @@ impl Default for SegmenterConfig {
                 height: 96,
                 width: 128,
             },
-            steps: 800,
+            steps: 500,
             batch: 16,
             learning_rate: 2e-3,
             dice_weight: 0.5,
@@ -219,7 +230,7 @@ impl Default for StudentConfig {
                 ..ResNet8Config::default()
             },
             bins: BinRanges::default(),
-            steps: 12_000,
+            steps: 5000,
             batch: 32,
             learning_rate: 1e-3,
             final_learning_rate: 3e-4,
@@ -281,10 +292,14 @@ pub struct DaggerConfig {
 impl Default for DaggerConfig {
     fn default() -> Self {
         Self {
-            learner_steps: 6000,
+            learner_steps: 3000,
             publish_every: 500,
             episodes_per_round: 48,
-            scenarios: ScenarioMix::default(),
+            scenarios: ScenarioMix {
+                head_on: 0.35,
+                hidden: 0.55,
+                no_fruit: 0.1,
+            },
             epsilon_start_m: 0.2,
             epsilon_min_m: 0.025,
             epsilon_decay: 0.6,
@@ -326,6 +341,18 @@ pub struct ClosedLoopConfig {
     /// Yaw of the empty-mask failsafe per action, degrees, towards the side of the image where
     /// the fruit was last seen (left if it never was).
     pub search_yaw_deg: f64,
+    /// What the large-mask failsafe does, metres: 0 hovers (the thesis's rule), more backs
+    /// away this far along the heading per action (0.5 s), so that the network, which flies
+    /// again once the mask is small enough, can retry the approach instead of hovering short
+    /// of the pre-grasp pose until time runs out.
+    #[schema(minimum = 0)]
+    pub close_backoff_m: f64,
+    /// The empty-mask failsafe gives up after yawing this far without the fruit showing
+    /// again, degrees: the episode then counts as not having seen the fruit, and the
+    /// network's learned search orbit flies until it shows (fruit lost behind leaves does
+    /// not come back by turning in place). 0 never gives up.
+    #[schema(minimum = 0)]
+    pub search_give_up_deg: f64,
     /// Waypoints are decoded as the probability-weighted mean of the bins within this many
     /// bins of the most likely one (0: the thesis's plain argmax).
     pub decode_window: usize,
@@ -338,6 +365,8 @@ impl Default for ClosedLoopConfig {
             min_mask_pixels: 1,
             empty_mask: EmptyMaskMode::AfterSeen,
             search_yaw_deg: 10.0,
+            close_backoff_m: 0.0,
+            search_give_up_deg: 0.0,
             decode_window: 0,
         }
     }
@@ -488,6 +517,14 @@ impl OrchardTrainConfig {
                 "student.held_out_fraction",
                 "must be in [0, 0.9)",
             ));
+        }
+        for (field, v) in [
+            ("policy.close_backoff_m", self.policy.close_backoff_m),
+            ("policy.search_give_up_deg", self.policy.search_give_up_deg),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(FieldError::new(field, "must be 0 or more"));
+            }
         }
         if !(self.policy.max_mask_fraction > 0.0 && self.policy.max_mask_fraction <= 1.0) {
             return Err(FieldError::new(

@@ -141,28 +141,48 @@ impl BatchImagePolicy for LabellingPolicy {
         for ((&i, ep), f) in ids.iter().zip(episodes).zip(frames) {
             self.seen[i] |= fruit_visible(f, fruit_id(ep));
         }
-        let labels: Vec<_> = ids
-            .par_iter()
-            .zip(episodes.par_iter())
-            .map(|(&i, ep)| waypoints_of(&SearchingTeacher::label(ep, self.seen[i], &self.params)))
+        // The states this frame records: a recorded step where the network's output flew
+        // and the target tree is in view (see `target_in_view`). Only they are labelled, as
+        // the teacher's label is a DDP plan, the round's largest cost.
+        let recorded: Vec<(usize, &Episode)> = ids
+            .iter()
+            .zip(episodes)
+            .enumerate()
+            .filter(|&(k, (&i, ep))| {
+                ep.steps().is_multiple_of(self.record_every)
+                    && self.student.last.get(k).is_some_and(|p| {
+                        self.student.decisions.get(k) == Some(&Decision::Network)
+                            && network_acts(&self.policy, &p.true_mask, self.seen[i])
+                    })
+                    && target_in_view(ep)
+            })
+            .map(|(k, (_, ep))| (k, *ep))
             .collect();
-        for (k, (&i, ep)) in ids.iter().zip(episodes).enumerate() {
-            if !ep.steps().is_multiple_of(self.record_every) {
-                continue;
-            }
-            let (Some(label), Some(p)) = (labels[k], self.student.last.get(k)) else {
+        self.visited += ids
+            .iter()
+            .zip(episodes)
+            .enumerate()
+            .filter(|(k, (_, ep))| {
+                ep.steps().is_multiple_of(self.record_every) && self.student.last.get(*k).is_some()
+            })
+            .count();
+        let labels: Vec<_> = recorded
+            .par_iter()
+            .map(|&(k, ep)| {
+                let seen = self.seen[ids[k]];
+                waypoints_of(&SearchingTeacher::label(ep, seen, &self.params))
+            })
+            .collect();
+        for (&(k, ep), label) in recorded.iter().zip(labels) {
+            let (Some(label), Some(p)) = (label, self.student.last.get(k)) else {
                 continue;
             };
-            self.visited += 1;
-            let relevant = self.student.decisions.get(k) == Some(&Decision::Network)
-                && network_acts(&self.policy, &p.true_mask, self.seen[i])
-                && target_in_view(ep);
-            if relevant && waypoint_distance(&p.waypoints, &label) > self.epsilon {
+            if waypoint_distance(&p.waypoints, &label) > self.epsilon {
                 self.kept.push(Sample {
                     rgb: p.rgb.clone(),
                     mask: p.true_mask.clone(),
                     waypoints: label,
-                    seen: self.seen[i],
+                    seen: self.seen[ids[k]],
                     seed: ep.spec().seed,
                 });
             }

@@ -510,8 +510,11 @@ fn dagger(
             Ok(())
         };
         publish(trainer, version)?;
-        // Rounds owed to the learner for versions it published (synchronous mode).
+        // Rounds owed to the learner for versions it published, and how long it waited for
+        // them (synchronous mode: the interleaving's cost over asynchronous DAgger).
         let mut owed = 1usize;
+        let mut learner_waited_s = 0.0f64;
+        let stage_start = Instant::now();
         let first_round = agg.rounds as u64;
         let handle = host.start(
             cfg,
@@ -556,7 +559,10 @@ fn dagger(
                 }
                 if trainer.step.is_multiple_of(every) {
                     if sync {
-                        let Some(batch) = next_round(samples.as_ref(), &handle, progress)? else {
+                        let t = Instant::now();
+                        let next = next_round(samples.as_ref(), &handle, progress)?;
+                        learner_waited_s += t.elapsed().as_secs_f64();
+                        let Some(batch) = next else {
                             break;
                         };
                         owed -= 1;
@@ -578,7 +584,10 @@ fn dagger(
             }
             // A synchronous run ends with the round of its last version, whatever the timing.
             if sync && owed > 0 && trainer.step == end {
-                if let Some(batch) = next_round(samples.as_ref(), &handle, progress)? {
+                let t = Instant::now();
+                let next = next_round(samples.as_ref(), &handle, progress)?;
+                learner_waited_s += t.elapsed().as_secs_f64();
+                if let Some(batch) = next {
                     absorb_round(batch, size, trainer.step, agg, progress)?;
                 }
             }
@@ -595,8 +604,13 @@ fn dagger(
         worker_result?;
         let report = worker?;
         progress.log(&format!(
-            "rollout worker: {} rounds with {} weight versions, {:.0} s flying, {:.0} s waiting",
-            report.rounds, report.loads, report.flying_s, report.waiting_s
+            "rollout worker: {} rounds with {} weight versions, {:.0} s flying, {:.0} s waiting; learner: {:.0} s of {:.0} s waiting for rounds",
+            report.rounds,
+            report.loads,
+            report.flying_s,
+            report.waiting_s,
+            learner_waited_s,
+            stage_start.elapsed().as_secs_f64()
         ));
         // The round that was in flight when an asynchronous learner finished.
         for batch in samples.drain()? {

@@ -154,6 +154,13 @@ pub fn command(
             increments: super::sample::increments_of(waypoints).to_vec(),
             period_s: WAYPOINT_PERIOD_S,
         }),
+        Decision::Hover if cfg.close_backoff_m > 0.0 => Command::Action(Action::Waypoints {
+            increments: vec![PoseIncrement {
+                dx: -cfg.close_backoff_m,
+                ..PoseIncrement::default()
+            }],
+            period_s: WAYPOINT_PERIOD_S,
+        }),
         Decision::Hover => Command::Action(Action::Hover),
         Decision::Search => Command::Action(Action::Waypoints {
             increments: vec![PoseIncrement {
@@ -190,6 +197,9 @@ pub struct StudentPolicy {
     seen: Vec<bool>,
     /// Side of the image (+1 left, -1 right) where each episode's fruit was last seen.
     last_side: Vec<f64>,
+    /// Yaw turned by each episode's empty-mask search since the fruit last showed, and the
+    /// heading of its previous frame, radians.
+    searched: Vec<(f64, Option<f64>)>,
     /// Perceptions of the latest batch, in the order of its episodes.
     pub last: Vec<Perception>,
     /// Decisions of the latest batch.
@@ -207,10 +217,40 @@ impl StudentPolicy {
             device,
             seen: vec![false; episodes],
             last_side: vec![1.0; episodes],
+            searched: vec![(0.0, None); episodes],
             last: Vec::new(),
             decisions: Vec::new(),
             error: None,
         }
+    }
+}
+
+/// Counts the yaw of an episode's empty-mask search (its mask has `pixels` pixels, its
+/// heading is `yaw`; `searched` is the yaw turned so far and the previous heading) and
+/// forgets the sighting (`seen`) once the search has turned `search_give_up_deg` without the
+/// fruit showing.
+fn give_up_search(
+    cfg: &ClosedLoopConfig,
+    searched: &mut (f64, Option<f64>),
+    seen: &mut bool,
+    pixels: usize,
+    yaw: f64,
+) {
+    let (turned, previous) = searched;
+    if !(*seen && pixels < cfg.min_mask_pixels.max(1)) {
+        *turned = 0.0;
+        *previous = None;
+        return;
+    }
+    if let Some(p) = *previous {
+        *turned += aviary_sim::math::wrap_angle(yaw - p).abs();
+    }
+    *previous = Some(yaw);
+    let limit = cfg.search_give_up_deg.to_radians();
+    if limit > 0.0 && *turned >= limit {
+        *seen = false;
+        *turned = 0.0;
+        *previous = None;
     }
 }
 
@@ -237,8 +277,15 @@ impl BatchImagePolicy for StudentPolicy {
         }
         self.decisions.clear();
         let mut out = Vec::with_capacity(ids.len());
-        for (&i, p) in ids.iter().zip(&self.last) {
+        for ((&i, p), ep) in ids.iter().zip(&self.last).zip(episodes) {
             let n = p.mask.iter().filter(|&&m| m != 0).count();
+            give_up_search(
+                &self.cfg,
+                &mut self.searched[i],
+                &mut self.seen[i],
+                n,
+                ep.pose().yaw,
+            );
             let d = decide(&self.cfg, n, px, self.seen[i]);
             if n >= self.cfg.min_mask_pixels.max(1) {
                 self.seen[i] = true;
@@ -291,6 +338,63 @@ mod tests {
         assert_eq!((i.dx, i.dy, i.dz), (0.0, 0.0, 0.0));
         // Towards the right, where the fruit was last seen.
         assert!((i.dyaw + 10f64.to_radians()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_search_gives_up_after_turning_its_limit() {
+        let cfg = ClosedLoopConfig {
+            search_give_up_deg: 90.0,
+            ..ClosedLoopConfig::default()
+        };
+        let (mut searched, mut seen) = ((0.0, None), true);
+        let mut step = |pixels: usize, deg: f64, seen: &mut bool| {
+            give_up_search(&cfg, &mut searched, seen, pixels, deg.to_radians());
+        };
+        // 8 frames of 10 degrees: still searching; the fruit showing resets the count.
+        for k in 0..9 {
+            step(0, f64::from(k) * 10.0, &mut seen);
+        }
+        assert!(seen, "80 degrees turned");
+        step(5, 0.0, &mut seen);
+        for k in 0..9 {
+            step(0, -f64::from(k) * 10.0, &mut seen);
+        }
+        assert!(seen, "the count restarted when the fruit showed");
+        step(0, -90.0, &mut seen);
+        assert!(!seen, "gave up at 90 degrees");
+        // Headings wrap: 350 -> 10 degrees is 20 degrees turned, not 340.
+        let (mut searched, mut seen) = ((0.0, None), true);
+        for deg in [350.0, 10.0] {
+            give_up_search(&cfg, &mut searched, &mut seen, 0, f64::to_radians(deg));
+        }
+        assert!((searched.0 - 20f64.to_radians()).abs() < 1e-9 && seen);
+        let never = ClosedLoopConfig::default();
+        for k in 0..100 {
+            give_up_search(&never, &mut searched, &mut seen, 0, f64::from(k));
+        }
+        assert!(seen, "0 never gives up");
+    }
+
+    #[test]
+    fn too_close_hovers_or_backs_away() {
+        let hover = ClosedLoopConfig::default();
+        let c = command(Decision::Hover, &[[0.0; 6]; 3], &hover, 1.0);
+        assert!(matches!(c, Command::Action(Action::Hover)));
+        let back = ClosedLoopConfig {
+            close_backoff_m: 0.1,
+            ..hover
+        };
+        let Command::Action(Action::Waypoints { increments, .. }) =
+            command(Decision::Hover, &[[0.0; 6]; 3], &back, 1.0)
+        else {
+            panic!("not waypoints")
+        };
+        assert_eq!(increments.len(), 1);
+        assert!((increments[0].dx + 0.1).abs() < 1e-12);
+        assert_eq!(
+            (increments[0].dy, increments[0].dz, increments[0].dyaw),
+            (0.0, 0.0, 0.0)
+        );
     }
 
     #[test]

@@ -97,16 +97,17 @@ const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "orchard-imitation",
-        runs: "The documented default orchard learner without DAgger: 300 teacher episodes, the \
-               U-Net segmenter, 12,000 ResNet8 imitation steps, 210 evaluation episodes.",
-        duration: "about 10-20 minutes on 2 cores",
+        runs: "The documented default orchard learner without DAgger: 400 teacher episodes, the \
+               U-Net segmenter, 5,000 ResNet8 imitation steps, 360 evaluation episodes.",
+        duration: "about 8-12 minutes on 2 cores",
         spec: include_str!("../../../examples/jobs/orchard-imitation.json"),
     },
     Preset {
         name: "orchard-dagger",
-        runs: "The full default orchard learner: imitation followed by 6,000 steps of \
-               asynchronous DAgger (BENCHMARKS.md: 82.5% success overall).",
-        duration: "about 17-30 minutes on 2 cores",
+        runs: "The full default orchard learner: imitation followed by 3,000 steps of \
+               synchronous DAgger in 6 rounds (BENCHMARKS.md, three seeds: 83.8% success \
+               overall, 78.3% on hidden fruit).",
+        duration: "about 13-15 minutes on 2 cores",
         spec: include_str!("../../../examples/jobs/orchard-dagger.json"),
     },
     Preset {

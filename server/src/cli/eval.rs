@@ -57,6 +57,13 @@ struct OrchardEvalArgs {
     /// Override the waypoint decoding window (0 = argmax).
     #[arg(long)]
     decode_window: Option<usize>,
+    /// Override how far (degrees) the empty-mask search yaws before the learned search
+    /// takes over again (0 = never).
+    #[arg(long)]
+    search_give_up_deg: Option<f64>,
+    /// Override the large-mask failsafe: back away this far per action, metres (0 = hover).
+    #[arg(long)]
+    close_backoff_m: Option<f64>,
     /// Print JSON instead of Markdown.
     #[arg(long)]
     json: bool,
@@ -98,6 +105,18 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     if let Some(w) = a.decode_window {
         cfg.policy.decode_window = w;
+    }
+    if let Some(g) = a.search_give_up_deg {
+        if !(g.is_finite() && g >= 0.0) {
+            return Err(UsageError("--search-give-up-deg: must be 0 or more".into()).into());
+        }
+        cfg.policy.search_give_up_deg = g;
+    }
+    if let Some(b) = a.close_backoff_m {
+        if !(b.is_finite() && b >= 0.0) {
+            return Err(UsageError("--close-backoff-m: must be 0 or more".into()).into());
+        }
+        cfg.policy.close_backoff_m = b;
     }
     if let Some(n) = a.per_bin {
         cfg.eval.per_occlusion_bin = n;

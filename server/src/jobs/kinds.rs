@@ -467,6 +467,23 @@ mod tests {
     }
 
     #[test]
+    fn ray_jobs_run_dagger_asynchronously() {
+        let ray = |config: serde_json::Value| serde_json::json!({"kind": "orchard-dagger", "executor": "ray", "config": config});
+        let spec = ray(serde_json::json!({"dagger": {"synchronous": true}}));
+        assert_eq!(field_of(spec), "config.dagger.synchronous");
+        let spec = parse_spec(&ray(serde_json::json!({}))).map_err(|e| e.field);
+        let cfg = spec.and_then(|s| orchard_config(&s).map_err(|e| e.field));
+        assert_eq!(cfg.map(|c| c.dagger.synchronous), Ok(false));
+        // Local jobs keep the default, synchronous DAgger.
+        let local = serde_json::json!({"kind": "orchard-dagger"});
+        let cfg = parse_spec(&local).and_then(|s| orchard_config(&s));
+        assert_eq!(
+            cfg.map(|c| c.dagger.synchronous).map_err(|e| e.field),
+            Ok(true)
+        );
+    }
+
+    #[test]
     fn bad_specs_name_the_field_as_a_dotted_path() {
         use serde_json::json;
         assert_eq!(field_of(json!({"kind": "rollout", "colour": 3})), "colour");
