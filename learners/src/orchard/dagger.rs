@@ -142,8 +142,8 @@ impl BatchImagePolicy for LabellingPolicy {
             self.seen[i] |= fruit_visible(f, fruit_id(ep));
         }
         // The states this frame records: a recorded step where the network's output flew
-        // and the target tree is in view (see `target_in_view`). Only they are labelled, as
-        // the teacher's label is a DDP plan, the round's largest cost.
+        // and the target tree is in view (see `target_in_view`). Only they are labelled:
+        // each label is a DDP plan from that state.
         let recorded: Vec<(usize, &Episode)> = ids
             .iter()
             .zip(episodes)
