@@ -338,6 +338,11 @@ pub struct ClosedLoopConfig {
     pub min_mask_pixels: usize,
     /// When the empty-mask failsafe acts.
     pub empty_mask: EmptyMaskMode,
+    /// The empty-mask failsafe waits this many frames with an empty mask before it acts:
+    /// meanwhile the network's last waypoints fly again (the segmenter misses a fruit a few
+    /// pixels across for a frame or two at 1-2 m, and turning away there loses it). 0 acts
+    /// at once (the thesis's rule).
+    pub empty_mask_grace_frames: usize,
     /// Yaw of the empty-mask failsafe per action, degrees, towards the side of the image where
     /// the fruit was last seen (left if it never was).
     pub search_yaw_deg: f64,
@@ -364,6 +369,7 @@ impl Default for ClosedLoopConfig {
             max_mask_fraction: 0.05,
             min_mask_pixels: 1,
             empty_mask: EmptyMaskMode::AfterSeen,
+            empty_mask_grace_frames: 0,
             search_yaw_deg: 10.0,
             close_backoff_m: 0.0,
             search_give_up_deg: 0.0,

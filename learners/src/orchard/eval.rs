@@ -65,13 +65,50 @@ pub struct Failures {
     pub flying_at_end: usize,
 }
 
-/// What an episode's policy did, as [`Failures`] needs it.
+/// What an episode's policy did, as [`Failures`] and [`EpisodeResult`] need it.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Watched {
     /// Whether the fruit showed in any frame.
     pub fruit_shown: bool,
     /// The kind of the last command.
     pub last: CommandKind,
+    /// The closest the drone came to the pre-grasp position at a frame, metres (`None`
+    /// without fruit).
+    pub closest_goal_m: Option<f64>,
+    /// Distance to the pre-grasp position when the policy first turned in place after
+    /// flying, metres: where the fruit was lost.
+    pub lost_at_goal_m: Option<f64>,
+    /// Frames the policy spent turning in place.
+    pub search_frames: u32,
+}
+
+impl Watched {
+    /// Takes in one frame: whether the fruit shows in it, the episode's distance to the
+    /// pre-grasp position (metres) and the policy's command.
+    fn see(&mut self, shown: bool, goal_m: Option<f64>, command: CommandKind) {
+        self.fruit_shown |= shown;
+        if let Some(d) = goal_m {
+            self.closest_goal_m = Some(self.closest_goal_m.map_or(d, |c| c.min(d)));
+        }
+        if command == CommandKind::YawInPlace {
+            self.search_frames += 1;
+            if self.last == CommandKind::Fly && self.lost_at_goal_m.is_none() && self.fruit_shown {
+                self.lost_at_goal_m = goal_m;
+            }
+        }
+        self.last = command;
+    }
+}
+
+/// Distance from the drone to its pre-grasp position, metres (`None` without fruit).
+fn goal_distance(ep: &Episode) -> Option<f64> {
+    match ep.task() {
+        Task::Orchard(o) => o
+            .orchard
+            .pre_grasp
+            .map(|pg| (ep.quadrotor().state().position - pg.position).length()),
+        Task::Arena(_) => None,
+    }
 }
 
 /// A command's kind, recognised from its shape.
@@ -120,29 +157,112 @@ impl BatchImagePolicy for Watcher<'_> {
         let commands = self.inner.act_batch(ids, episodes, frames);
         for (((&i, ep), f), c) in ids.iter().zip(episodes).zip(frames).zip(&commands) {
             if let Some(w) = self.watched.get_mut(i) {
-                w.fruit_shown |= fruit_visible(f, fruit_id(ep));
-                w.last = CommandKind::of(c);
+                w.see(
+                    fruit_visible(f, fruit_id(ep)),
+                    goal_distance(ep),
+                    CommandKind::of(c),
+                );
             }
         }
         commands
     }
 }
 
+/// Why one episode failed: the names of [`Failures`]' fields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureKind {
+    /// See [`Failures::crashed`].
+    Crashed,
+    /// See [`Failures::left_area`].
+    LeftArea,
+    /// See [`Failures::never_visible`].
+    NeverVisible,
+    /// See [`Failures::searching_at_end`].
+    SearchingAtEnd,
+    /// See [`Failures::hovering_at_end`].
+    HoveringAtEnd,
+    /// See [`Failures::flying_at_end`].
+    FlyingAtEnd,
+}
+
+/// Why an episode failed; `None` when it succeeded.
+pub fn failure_kind(s: &EpisodeSummary, w: &Watched) -> Option<FailureKind> {
+    if s.success {
+        return None;
+    }
+    Some(match s.outcome {
+        Outcome::Crash => FailureKind::Crashed,
+        Outcome::LeftPath => FailureKind::LeftArea,
+        _ if !w.fruit_shown => FailureKind::NeverVisible,
+        _ => match w.last {
+            CommandKind::YawInPlace => FailureKind::SearchingAtEnd,
+            CommandKind::Hover => FailureKind::HoveringAtEnd,
+            CommandKind::Fly => FailureKind::FlyingAtEnd,
+        },
+    })
+}
+
 fn failures(flown: &[(EpisodeSummary, Watched)]) -> Failures {
     let mut f = Failures::default();
-    for (s, w) in flown.iter().filter(|(s, _)| !s.success) {
-        match s.outcome {
-            Outcome::Crash => f.crashed += 1,
-            Outcome::LeftPath => f.left_area += 1,
-            _ if !w.fruit_shown => f.never_visible += 1,
-            _ => match w.last {
-                CommandKind::YawInPlace => f.searching_at_end += 1,
-                CommandKind::Hover => f.hovering_at_end += 1,
-                CommandKind::Fly => f.flying_at_end += 1,
-            },
-        }
+    for kind in flown.iter().filter_map(|(s, w)| failure_kind(s, w)) {
+        *match kind {
+            FailureKind::Crashed => &mut f.crashed,
+            FailureKind::LeftArea => &mut f.left_area,
+            FailureKind::NeverVisible => &mut f.never_visible,
+            FailureKind::SearchingAtEnd => &mut f.searching_at_end,
+            FailureKind::HoveringAtEnd => &mut f.hovering_at_end,
+            FailureKind::FlyingAtEnd => &mut f.flying_at_end,
+        } += 1;
     }
     f
+}
+
+/// One evaluated episode (a line of `aviary eval orchard --episodes-out FILE`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// The group it was flown in: `head_on`, `hidden`, `occlusion` or `no_fruit`.
+    pub group: String,
+    /// Its seed (`aviary eval` and the web UI replay it from the seed and scenario).
+    pub seed: u64,
+    /// Why it ended.
+    pub outcome: Outcome,
+    /// Whether it reached the pre-grasp pose.
+    pub success: bool,
+    /// Why it failed (`None` on success and without fruit).
+    pub failure: Option<FailureKind>,
+    /// Sim time at the end, seconds.
+    pub sim_time_s: f64,
+    /// Fraction of the fruit hidden from the start viewpoint, 0..1.
+    pub occlusion: Option<f64>,
+    /// Distance from the final position to the pre-grasp position, metres.
+    pub goal_distance_m: Option<f64>,
+    /// The closest the drone came to the pre-grasp position at a frame, metres.
+    pub closest_goal_m: Option<f64>,
+    /// Distance to the pre-grasp position when the policy first turned in place after
+    /// flying (where the fruit was lost), metres.
+    pub lost_at_goal_m: Option<f64>,
+    /// Frames spent turning in place (the empty-mask search).
+    pub search_frames: u32,
+}
+
+fn episode_results(group: &str, flown: &[(EpisodeSummary, Watched)]) -> Vec<EpisodeResult> {
+    flown
+        .iter()
+        .map(|(s, w)| EpisodeResult {
+            group: group.to_string(),
+            seed: s.seed,
+            outcome: s.outcome,
+            success: s.success,
+            failure: s.goal.and(failure_kind(s, w)),
+            sim_time_s: s.sim_time_s,
+            occlusion: s.occlusion,
+            goal_distance_m: s.goal_distance_m,
+            closest_goal_m: w.closest_goal_m,
+            lost_at_goal_m: w.lost_at_goal_m,
+            search_frames: w.search_frames,
+        })
+        .collect()
 }
 
 /// One occlusion bin.
@@ -190,6 +310,9 @@ pub struct EvalReport {
     /// Wall time of the evaluation, seconds (left out of a training run's `report.json`).
     #[serde(default)]
     pub seconds: f64,
+    /// Every episode, in the order flown (written by `--episodes-out`, not in the report).
+    #[serde(skip)]
+    pub episodes: Vec<EpisodeResult>,
 }
 
 fn group(flown: &[(EpisodeSummary, Watched)]) -> GroupResult {
@@ -232,7 +355,7 @@ pub fn fly(
         .collect())
 }
 
-/// Like [`fly`], with what each episode saw and did last.
+/// Like [`fly`], with what each episode saw and did.
 pub fn fly_watched(
     renderer: &mut Renderer,
     specs: &[EpisodeSpec],
@@ -240,19 +363,9 @@ pub fn fly_watched(
     batch: usize,
     make: &mut PolicyFactory<'_>,
 ) -> Result<Vec<(EpisodeSummary, Watched)>, LearnError> {
-    let mut out = Vec::with_capacity(specs.len());
-    for chunk in specs.chunks(batch.max(1)) {
-        let mut eps = ImageEpisodes::new(chunk, vision.clone()).map_err(sim_err)?;
-        let mut policy = make(chunk.len())?;
-        let mut watcher = Watcher {
-            inner: policy.as_mut(),
-            watched: vec![Watched::default(); chunk.len()],
-        };
-        eps.run_batched(renderer, &mut watcher).map_err(sim_err)?;
-        let watched = watcher.watched;
-        out.extend(eps.episodes().iter().map(Episode::summary).zip(watched));
-    }
-    Ok(out)
+    fly_batches(renderer, specs, vision, batch, make, |ep, w| {
+        (ep.summary(), w)
+    })
 }
 
 /// Like [`fly`], but returns every episode's full record (trajectory, actions, objects).
@@ -263,13 +376,30 @@ pub fn fly_records(
     batch: usize,
     make: &mut PolicyFactory<'_>,
 ) -> Result<Vec<aviary_proto::EpisodeRecord>, LearnError> {
+    fly_batches(renderer, specs, vision, batch, make, |ep, _| ep.record())
+}
+
+/// Flies `specs` in batches of `batch`, a fresh policy from `make` per batch, watched;
+/// `take` keeps what the caller needs of each finished episode.
+fn fly_batches<T>(
+    renderer: &mut Renderer,
+    specs: &[EpisodeSpec],
+    vision: &VisionConfig,
+    batch: usize,
+    make: &mut PolicyFactory<'_>,
+    mut take: impl FnMut(&Episode, Watched) -> T,
+) -> Result<Vec<T>, LearnError> {
     let mut out = Vec::with_capacity(specs.len());
     for chunk in specs.chunks(batch.max(1)) {
         let mut eps = ImageEpisodes::new(chunk, vision.clone()).map_err(sim_err)?;
         let mut policy = make(chunk.len())?;
-        eps.run_batched(renderer, policy.as_mut())
-            .map_err(sim_err)?;
-        out.extend(eps.episodes().iter().map(Episode::record));
+        let mut watcher = Watcher {
+            inner: policy.as_mut(),
+            watched: vec![Watched::default(); chunk.len()],
+        };
+        eps.run_batched(renderer, &mut watcher).map_err(sim_err)?;
+        let watched = watcher.watched;
+        out.extend(eps.episodes().iter().zip(watched).map(|(e, w)| take(e, w)));
     }
     Ok(out)
 }
@@ -327,13 +457,17 @@ pub fn evaluate(
         cfg.batch,
         make,
     )?;
-    let none = fly(
+    let none = fly_watched(
         renderer,
         &specs(OrchardScenario::NoFruit, 200_000, cfg.no_fruit),
         vision,
         cfg.batch,
         make,
     )?;
+    let mut episodes = episode_results("head_on", &head);
+    episodes.extend(episode_results("hidden", &hidden));
+    episodes.extend(episode_results("no_fruit", &none));
+    let none: Vec<EpisodeSummary> = none.into_iter().map(|(s, _)| s).collect();
     let mut occlusion_bins = Vec::new();
     if cfg.per_occlusion_bin > 0 {
         let seeds = occlusion_seeds(EVAL_SEED_BASE + 300_000, cfg.per_occlusion_bin)?;
@@ -343,6 +477,7 @@ pub fn evaluate(
             .map(|&s| orchard_spec(OrchardScenario::HeadOn, s))
             .collect();
         let flown = fly_watched(renderer, &all, vision, cfg.batch, make)?;
+        episodes.extend(episode_results("occlusion", &flown));
         let mut at = 0;
         for (b, s) in seeds.iter().enumerate() {
             occlusion_bins.push(OcclusionBin {
@@ -373,6 +508,7 @@ pub fn evaluate(
         },
         waypoint_error_cm: None,
         seconds: t0.elapsed().as_secs_f64(),
+        episodes,
     })
 }
 
@@ -468,6 +604,28 @@ mod tests {
     }
 
     #[test]
+    fn watching_finds_the_closest_approach_and_where_the_fruit_was_lost() {
+        let mut w = Watched::default();
+        let frames = [
+            (false, 3.0, CommandKind::Fly),
+            (true, 2.0, CommandKind::Fly),
+            (true, 0.5, CommandKind::Fly),
+            (false, 0.6, CommandKind::YawInPlace),
+            (false, 0.6, CommandKind::YawInPlace),
+            (true, 0.4, CommandKind::Fly),
+            (false, 0.7, CommandKind::YawInPlace),
+        ];
+        for (shown, d, c) in frames {
+            w.see(shown, Some(d), c);
+        }
+        assert!(w.fruit_shown);
+        assert_eq!(w.closest_goal_m, Some(0.4));
+        assert_eq!(w.lost_at_goal_m, Some(0.6), "the first loss counts");
+        assert_eq!(w.search_frames, 3);
+        assert_eq!(w.last, CommandKind::YawInPlace);
+    }
+
+    #[test]
     fn failures_are_counted_by_cause() -> Result<(), aviary_sim::SimError> {
         let base = Episode::new(&orchard_spec(OrchardScenario::Hidden, 3))?.summary();
         let ended = |outcome: Outcome| EpisodeSummary {
@@ -478,6 +636,7 @@ mod tests {
         let seen = |last: CommandKind| Watched {
             fruit_shown: true,
             last,
+            ..Watched::default()
         };
         let flown = vec![
             (ended(Outcome::Success), seen(CommandKind::Fly)),

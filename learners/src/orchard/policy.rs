@@ -109,6 +109,8 @@ pub enum Decision {
     Hover,
     /// Mask empty: yaw in place.
     Search,
+    /// Mask empty for no longer than the grace period: the last network waypoints again.
+    Hold,
 }
 
 /// The failsafe logic for one frame, given the mask's pixel count and whether the fruit was
@@ -140,6 +142,22 @@ pub fn network_acts(cfg: &ClosedLoopConfig, mask: &[u8], seen: bool) -> bool {
     decide(cfg, n, mask.len(), seen && n == 0) == Decision::Network
 }
 
+/// Turns the first `grace` frames of an empty-mask search (`empty_run` counts the mask's
+/// consecutive empty frames, this one included) into holds of the network's last waypoints,
+/// where there are any (`have_waypoints`).
+pub fn hold_through_dropouts(
+    decision: Decision,
+    empty_run: usize,
+    grace: usize,
+    have_waypoints: bool,
+) -> Decision {
+    if decision == Decision::Search && empty_run <= grace && have_waypoints {
+        Decision::Hold
+    } else {
+        decision
+    }
+}
+
 /// The command of a decision. The empty-mask search yaws towards `side` (+1: left, -1:
 /// right): the side of the image where the fruit was last seen, so that turning in place
 /// brings it back instead of sweeping the long way round.
@@ -150,7 +168,7 @@ pub fn command(
     side: f64,
 ) -> Command {
     match decision {
-        Decision::Network => Command::Action(Action::Waypoints {
+        Decision::Network | Decision::Hold => Command::Action(Action::Waypoints {
             increments: super::sample::increments_of(waypoints).to_vec(),
             period_s: WAYPOINT_PERIOD_S,
         }),
@@ -200,6 +218,10 @@ pub struct StudentPolicy {
     /// Yaw turned by each episode's empty-mask search since the fruit last showed, and the
     /// heading of its previous frame, radians.
     searched: Vec<(f64, Option<f64>)>,
+    /// Consecutive frames each episode's mask has been empty.
+    empty_run: Vec<usize>,
+    /// Each episode's latest network waypoints since its last search (what a hold flies).
+    last_waypoints: Vec<Option<Waypoints>>,
     /// Perceptions of the latest batch, in the order of its episodes.
     pub last: Vec<Perception>,
     /// Decisions of the latest batch.
@@ -218,6 +240,8 @@ impl StudentPolicy {
             seen: vec![false; episodes],
             last_side: vec![1.0; episodes],
             searched: vec![(0.0, None); episodes],
+            empty_run: vec![0; episodes],
+            last_waypoints: vec![None; episodes],
             last: Vec::new(),
             decisions: Vec::new(),
             error: None,
@@ -286,15 +310,34 @@ impl BatchImagePolicy for StudentPolicy {
                 n,
                 ep.pose().yaw,
             );
-            let d = decide(&self.cfg, n, px, self.seen[i]);
-            if n >= self.cfg.min_mask_pixels.max(1) {
+            let empty = n < self.cfg.min_mask_pixels.max(1);
+            self.empty_run[i] = if empty { self.empty_run[i] + 1 } else { 0 };
+            let d = hold_through_dropouts(
+                decide(&self.cfg, n, px, self.seen[i]),
+                self.empty_run[i],
+                self.cfg.empty_mask_grace_frames,
+                self.last_waypoints[i].is_some(),
+            );
+            let waypoints = match d {
+                Decision::Network => {
+                    self.last_waypoints[i] = Some(p.waypoints);
+                    p.waypoints
+                }
+                Decision::Hold => self.last_waypoints[i].unwrap_or(p.waypoints),
+                Decision::Search => {
+                    self.last_waypoints[i] = None;
+                    p.waypoints
+                }
+                Decision::Hover => p.waypoints,
+            };
+            if !empty {
                 self.seen[i] = true;
                 if let Some(side) = mask_side(&p.mask, self.nets.size.width) {
                     self.last_side[i] = side;
                 }
             }
             self.decisions.push(d);
-            out.push(command(d, &p.waypoints, &self.cfg, self.last_side[i]));
+            out.push(command(d, &waypoints, &self.cfg, self.last_side[i]));
         }
         out
     }
@@ -373,6 +416,23 @@ mod tests {
             give_up_search(&never, &mut searched, &mut seen, 0, f64::from(k));
         }
         assert!(seen, "0 never gives up");
+    }
+
+    #[test]
+    fn short_dropouts_hold_the_last_waypoints() {
+        let hold = |run, grace, have| hold_through_dropouts(Decision::Search, run, grace, have);
+        assert_eq!(
+            hold(1, 0, true),
+            Decision::Search,
+            "no grace: the thesis's rule"
+        );
+        assert_eq!(hold(1, 3, true), Decision::Hold);
+        assert_eq!(hold(3, 3, true), Decision::Hold);
+        assert_eq!(hold(4, 3, true), Decision::Search, "the grace is over");
+        assert_eq!(hold(1, 3, false), Decision::Search, "nothing to hold");
+        for d in [Decision::Network, Decision::Hover] {
+            assert_eq!(hold_through_dropouts(d, 1, 3, true), d);
+        }
     }
 
     #[test]

@@ -54,6 +54,10 @@ struct OrchardEvalArgs {
     /// Override the empty-mask failsafe: never, always, after-seen.
     #[arg(long)]
     empty_mask: Option<String>,
+    /// Override how many frames the mask may stay empty before the empty-mask failsafe acts
+    /// (the network's last waypoints fly meanwhile; 0 = at once).
+    #[arg(long)]
+    empty_mask_grace_frames: Option<usize>,
     /// Override the waypoint decoding window (0 = argmax).
     #[arg(long)]
     decode_window: Option<usize>,
@@ -64,6 +68,10 @@ struct OrchardEvalArgs {
     /// Override the large-mask failsafe: back away this far per action, metres (0 = hover).
     #[arg(long)]
     close_backoff_m: Option<f64>,
+    /// Also write every episode (seed, outcome, why it failed, closest approach, where the
+    /// fruit was lost) to this file, one JSON object per line.
+    #[arg(long)]
+    episodes_out: Option<PathBuf>,
     /// Print JSON instead of Markdown.
     #[arg(long)]
     json: bool,
@@ -103,6 +111,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
                 ))
             })?;
     }
+    if let Some(g) = a.empty_mask_grace_frames {
+        cfg.policy.empty_mask_grace_frames = g;
+    }
     if let Some(w) = a.decode_window {
         cfg.policy.decode_window = w;
     }
@@ -133,6 +144,15 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     };
     let report =
         evaluate_policy(&cfg, &mut renderer, policy, label, &device).map_err(super::learn_error)?;
+    if let Some(path) = &a.episodes_out {
+        let mut lines = String::new();
+        for e in &report.episodes {
+            lines.push_str(&serde_json::to_string(e).context("episode")?);
+            lines.push('\n');
+        }
+        std::fs::write(path, lines)
+            .with_context(|| format!("--episodes-out {}", path.display()))?;
+    }
     if a.json {
         println!(
             "{}",
