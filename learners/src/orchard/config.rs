@@ -334,7 +334,14 @@ pub struct ClosedLoopConfig {
     /// about 0.2 m of the fruit, two thirds of the pre-grasp distance).
     #[schema(exclusive_minimum = 0, maximum = 1)]
     pub max_mask_fraction: f64,
-    /// A mask with fewer pixels counts as empty.
+    /// A pixel is fruit where the segmenter's probability exceeds this (0.5: its plain
+    /// decision; lower finds smaller, farther fruit and more false positives).
+    #[schema(exclusive_minimum = 0, exclusive_maximum = 1)]
+    pub mask_threshold: f64,
+    /// A mask with fewer pixels counts as empty: it neither counts as a sighting nor stops
+    /// the empty-mask failsafe (the network still sees it). 3 by default: a fruit 2-2.5 m
+    /// away is 1-2 pixels across behind leaves, and a one-frame blip the segmenter drops again
+    /// used to start a turn in place that never found it (issue 18's per-episode results).
     pub min_mask_pixels: usize,
     /// When the empty-mask failsafe acts.
     pub empty_mask: EmptyMaskMode,
@@ -346,10 +353,15 @@ pub struct ClosedLoopConfig {
     /// Yaw of the empty-mask failsafe per action, degrees, towards the side of the image where
     /// the fruit was last seen (left if it never was).
     pub search_yaw_deg: f64,
+    /// The empty-mask search also backs away this far along the heading per action, metres
+    /// (0: turns in place, the thesis's rule). Fruit lost within about a metre has mostly
+    /// left the frame or gone behind leaves near it, where turning alone does not find it.
+    #[schema(minimum = 0)]
+    pub search_backoff_m: f64,
     /// What the large-mask failsafe does, metres: 0 hovers (the thesis's rule), more backs
     /// away this far along the heading per action (0.5 s), so that the network, which flies
     /// again once the mask is small enough, can retry the approach instead of hovering short
-    /// of the pre-grasp pose until time runs out.
+    /// of the pre-grasp pose until time runs out (0.1 by default).
     #[schema(minimum = 0)]
     pub close_backoff_m: f64,
     /// The empty-mask failsafe gives up after yawing this far without the fruit showing
@@ -367,11 +379,13 @@ impl Default for ClosedLoopConfig {
     fn default() -> Self {
         Self {
             max_mask_fraction: 0.05,
-            min_mask_pixels: 1,
+            mask_threshold: 0.5,
+            min_mask_pixels: 3,
             empty_mask: EmptyMaskMode::AfterSeen,
             empty_mask_grace_frames: 0,
             search_yaw_deg: 10.0,
-            close_backoff_m: 0.0,
+            search_backoff_m: 0.0,
+            close_backoff_m: 0.1,
             search_give_up_deg: 0.0,
             decode_window: 0,
         }
@@ -526,6 +540,7 @@ impl OrchardTrainConfig {
         }
         for (field, v) in [
             ("policy.close_backoff_m", self.policy.close_backoff_m),
+            ("policy.search_backoff_m", self.policy.search_backoff_m),
             ("policy.search_give_up_deg", self.policy.search_give_up_deg),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -536,6 +551,12 @@ impl OrchardTrainConfig {
             return Err(FieldError::new(
                 "policy.max_mask_fraction",
                 "must be in (0, 1]",
+            ));
+        }
+        if !(self.policy.mask_threshold > 0.0 && self.policy.mask_threshold < 1.0) {
+            return Err(FieldError::new(
+                "policy.mask_threshold",
+                "must be in (0, 1)",
             ));
         }
         if !self.segmenter.dice_weight.is_finite() || self.segmenter.dice_weight < 0.0 {

@@ -58,8 +58,8 @@ pub struct Failures {
     pub never_visible: usize,
     /// Seen, then still yawing in place (the empty-mask failsafe) when time ran out.
     pub searching_at_end: usize,
-    /// Seen, then hovering (the large-mask failsafe) when time ran out: close, but not at
-    /// the pre-grasp pose.
+    /// Seen, then in the large-mask failsafe (hovering or backing away) when time ran out:
+    /// close, but not at the pre-grasp pose.
     pub hovering_at_end: usize,
     /// Seen, and the network still flying when time ran out (a slow or wrong approach).
     pub flying_at_end: usize,
@@ -80,6 +80,8 @@ pub struct Watched {
     pub lost_at_goal_m: Option<f64>,
     /// Frames the policy spent turning in place.
     pub search_frames: u32,
+    /// Of those, frames in which the fruit showed (so the policy's mask missed it).
+    pub search_frames_in_view: u32,
 }
 
 impl Watched {
@@ -92,6 +94,7 @@ impl Watched {
         }
         if command == CommandKind::YawInPlace {
             self.search_frames += 1;
+            self.search_frames_in_view += u32::from(shown);
             if self.last == CommandKind::Fly && self.lost_at_goal_m.is_none() && self.fruit_shown {
                 self.lost_at_goal_m = goal_m;
             }
@@ -114,9 +117,9 @@ fn goal_distance(ep: &Episode) -> Option<f64> {
 /// A command's kind, recognised from its shape.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum CommandKind {
-    /// Hover in place.
+    /// Hover in place, or a single straight step back (the large-mask failsafe).
     Hover,
-    /// A single pure-yaw increment (the empty-mask search).
+    /// A single yaw increment, still or backing away (the empty-mask search).
     YawInPlace,
     /// Anything else (the network's waypoints, an expert's reference).
     #[default]
@@ -129,7 +132,16 @@ impl CommandKind {
             Command::Action(Action::Hover) => Self::Hover,
             Command::Action(Action::Waypoints { increments, .. })
                 if increments.len() == 1
-                    && increments[0].dx == 0.0
+                    && increments[0].dx < 0.0
+                    && increments[0].dy == 0.0
+                    && increments[0].dz == 0.0
+                    && increments[0].dyaw == 0.0 =>
+            {
+                Self::Hover
+            }
+            Command::Action(Action::Waypoints { increments, .. })
+                if increments.len() == 1
+                    && increments[0].dx <= 0.0
                     && increments[0].dy == 0.0
                     && increments[0].dz == 0.0
                     && increments[0].dyaw != 0.0 =>
@@ -244,6 +256,8 @@ pub struct EpisodeResult {
     pub lost_at_goal_m: Option<f64>,
     /// Frames spent turning in place (the empty-mask search).
     pub search_frames: u32,
+    /// Of those, frames in which the fruit showed (the policy's segmenter missed it).
+    pub search_frames_in_view: u32,
 }
 
 fn episode_results(group: &str, flown: &[(EpisodeSummary, Watched)]) -> Vec<EpisodeResult> {
@@ -261,6 +275,7 @@ fn episode_results(group: &str, flown: &[(EpisodeSummary, Watched)]) -> Vec<Epis
             closest_goal_m: w.closest_goal_m,
             lost_at_goal_m: w.lost_at_goal_m,
             search_frames: w.search_frames,
+            search_frames_in_view: w.search_frames_in_view,
         })
         .collect()
 }
@@ -596,7 +611,9 @@ mod tests {
         };
         assert_eq!(CommandKind::of(&yaw(0.17, 0.0)), CommandKind::YawInPlace);
         assert_eq!(CommandKind::of(&yaw(0.17, 0.1)), CommandKind::Fly);
+        assert_eq!(CommandKind::of(&yaw(-0.17, -0.05)), CommandKind::YawInPlace);
         assert_eq!(CommandKind::of(&yaw(0.0, 0.0)), CommandKind::Fly);
+        assert_eq!(CommandKind::of(&yaw(0.0, -0.1)), CommandKind::Hover);
         assert_eq!(
             CommandKind::of(&Command::Action(Action::Hover)),
             CommandKind::Hover
@@ -622,6 +639,9 @@ mod tests {
         assert_eq!(w.closest_goal_m, Some(0.4));
         assert_eq!(w.lost_at_goal_m, Some(0.6), "the first loss counts");
         assert_eq!(w.search_frames, 3);
+        assert_eq!(w.search_frames_in_view, 0);
+        w.see(true, Some(0.7), CommandKind::YawInPlace);
+        assert_eq!((w.search_frames, w.search_frames_in_view), (4, 1));
         assert_eq!(w.last, CommandKind::YawInPlace);
     }
 

@@ -56,7 +56,7 @@ impl Networks {
         &self,
         frames: &[Frame],
         fruit: &[Option<u32>],
-        decode_window: usize,
+        cfg: &ClosedLoopConfig,
         device: &Device,
     ) -> Result<Vec<Perception>, crate::LearnError> {
         if frames.is_empty() {
@@ -70,9 +70,10 @@ impl Networks {
         let rgbs: Vec<&[u8]> = small.iter().map(|s| s.0.as_slice()).collect();
         let logits = to_vec(self.segmenter.forward(rgb_batch(&rgbs, self.size, device)))?;
         let px = self.size.pixels();
+        let cut = mask_logit(cfg.mask_threshold);
         let masks: Vec<Vec<u8>> = logits
             .chunks(px)
-            .map(|c| c.iter().map(|&l| u8::from(l > 0.0)).collect())
+            .map(|c| c.iter().map(|&l| u8::from(l > cut)).collect())
             .collect();
         let mrefs: Vec<&[u8]> = masks.iter().map(Vec::as_slice).collect();
         let out = to_vec(self.student.forward(student_batch(
@@ -87,7 +88,9 @@ impl Networks {
             .zip(masks)
             .zip(out.chunks(LOGITS))
             .map(|(((rgb, true_mask), mask), logits)| {
-                let incs = self.bins.decode_logits_local_mean(logits, decode_window);
+                let incs = self
+                    .bins
+                    .decode_logits_local_mean(logits, cfg.decode_window);
                 let waypoints = incs.and_then(|i| waypoints_of(&i)).unwrap_or([[0.0; 6]; 3]);
                 Perception {
                     rgb,
@@ -98,6 +101,13 @@ impl Networks {
             })
             .collect())
     }
+}
+
+/// The segmenter's logit at a fruit probability `p` (0 < p < 1): pixels above it count as
+/// fruit.
+pub fn mask_logit(p: f64) -> f32 {
+    let p = p.clamp(1e-6, 1.0 - 1e-6);
+    (p / (1.0 - p)).ln() as f32
 }
 
 /// Which rule chose a command.
@@ -182,6 +192,8 @@ pub fn command(
         Decision::Hover => Command::Action(Action::Hover),
         Decision::Search => Command::Action(Action::Waypoints {
             increments: vec![PoseIncrement {
+                // `0.0 - b`, not `-b`: no search logs a negative zero.
+                dx: 0.0 - cfg.search_backoff_m,
                 dyaw: side.signum() * cfg.search_yaw_deg.to_radians(),
                 ..PoseIncrement::default()
             }],
@@ -287,10 +299,7 @@ impl BatchImagePolicy for StudentPolicy {
     ) -> Vec<Command> {
         let fruit: Vec<Option<u32>> = episodes.iter().map(|e| fruit_id(e)).collect();
         let px = self.nets.size.pixels();
-        match self
-            .nets
-            .perceive(frames, &fruit, self.cfg.decode_window, &self.device)
-        {
+        match self.nets.perceive(frames, &fruit, &self.cfg, &self.device) {
             Ok(p) => self.last = p,
             Err(e) => {
                 self.error = Some(e);
@@ -356,6 +365,9 @@ mod tests {
         // Empty before the fruit was ever seen: the learned search flies.
         assert_eq!(decide(&cfg, 0, px, false), Decision::Network);
         assert_eq!(decide(&cfg, 0, px, true), Decision::Search);
+        // Fewer than `min_mask_pixels` (3) is empty too.
+        assert_eq!(decide(&cfg, 2, px, true), Decision::Search);
+        assert_eq!(decide(&cfg, 3, px, true), Decision::Network);
         let always = ClosedLoopConfig {
             empty_mask: EmptyMaskMode::Always,
             ..cfg.clone()
@@ -379,8 +391,20 @@ mod tests {
         assert_eq!(increments.len(), 1);
         let i = increments[0];
         assert_eq!((i.dx, i.dy, i.dz), (0.0, 0.0, 0.0));
+        assert!(i.dx.is_sign_positive());
         // Towards the right, where the fruit was last seen.
         assert!((i.dyaw + 10f64.to_radians()).abs() < 1e-12);
+        let backing = ClosedLoopConfig {
+            search_backoff_m: 0.05,
+            ..cfg
+        };
+        let Command::Action(Action::Waypoints { increments, .. }) =
+            command(Decision::Search, &[[0.0; 6]; 3], &backing, 1.0)
+        else {
+            panic!("not waypoints")
+        };
+        assert_eq!((increments[0].dx, increments[0].dy), (-0.05, 0.0));
+        assert!(increments[0].dyaw > 0.0);
     }
 
     #[test]
@@ -419,6 +443,13 @@ mod tests {
     }
 
     #[test]
+    fn the_mask_threshold_is_a_probability() {
+        assert_eq!(mask_logit(0.5), 0.0);
+        assert!((mask_logit(0.25) - (1.0f32 / 3.0).ln()).abs() < 1e-6);
+        assert!(mask_logit(0.1) < mask_logit(0.2));
+    }
+
+    #[test]
     fn short_dropouts_hold_the_last_waypoints() {
         let hold = |run, grace, have| hold_through_dropouts(Decision::Search, run, grace, have);
         assert_eq!(
@@ -437,7 +468,10 @@ mod tests {
 
     #[test]
     fn too_close_hovers_or_backs_away() {
-        let hover = ClosedLoopConfig::default();
+        let hover = ClosedLoopConfig {
+            close_backoff_m: 0.0,
+            ..ClosedLoopConfig::default()
+        };
         let c = command(Decision::Hover, &[[0.0; 6]; 3], &hover, 1.0);
         assert!(matches!(c, Command::Action(Action::Hover)));
         let back = ClosedLoopConfig {

@@ -58,6 +58,12 @@ struct OrchardEvalArgs {
     /// (the network's last waypoints fly meanwhile; 0 = at once).
     #[arg(long)]
     empty_mask_grace_frames: Option<usize>,
+    /// Override the fewest mask pixels that count as a sighting (fewer: the mask is empty).
+    #[arg(long)]
+    min_mask_pixels: Option<usize>,
+    /// Override the segmenter probability above which a pixel is fruit (0.5 by default).
+    #[arg(long)]
+    mask_threshold: Option<f64>,
     /// Override the waypoint decoding window (0 = argmax).
     #[arg(long)]
     decode_window: Option<usize>,
@@ -65,6 +71,10 @@ struct OrchardEvalArgs {
     /// takes over again (0 = never).
     #[arg(long)]
     search_give_up_deg: Option<f64>,
+    /// Override how far the empty-mask search backs away per action, metres (0 = turn in
+    /// place).
+    #[arg(long)]
+    search_backoff_m: Option<f64>,
     /// Override the large-mask failsafe: back away this far per action, metres (0 = hover).
     #[arg(long)]
     close_backoff_m: Option<f64>,
@@ -114,6 +124,15 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if let Some(g) = a.empty_mask_grace_frames {
         cfg.policy.empty_mask_grace_frames = g;
     }
+    if let Some(n) = a.min_mask_pixels {
+        cfg.policy.min_mask_pixels = n;
+    }
+    if let Some(t) = a.mask_threshold {
+        if !(t > 0.0 && t < 1.0) {
+            return Err(UsageError("--mask-threshold: must be between 0 and 1".into()).into());
+        }
+        cfg.policy.mask_threshold = t;
+    }
     if let Some(w) = a.decode_window {
         cfg.policy.decode_window = w;
     }
@@ -122,6 +141,12 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             return Err(UsageError("--search-give-up-deg: must be 0 or more".into()).into());
         }
         cfg.policy.search_give_up_deg = g;
+    }
+    if let Some(b) = a.search_backoff_m {
+        if !(b.is_finite() && b >= 0.0) {
+            return Err(UsageError("--search-backoff-m: must be 0 or more".into()).into());
+        }
+        cfg.policy.search_backoff_m = b;
     }
     if let Some(b) = a.close_backoff_m {
         if !(b.is_finite() && b >= 0.0) {
