@@ -160,6 +160,12 @@ pub fn synthetic_flight() -> OracleEpisode {
         success: true,
         bounds_min: [0.0, 0.0],
         bounds_max: [4.7, 4.7],
+        landmarks: vec![crate::pvn::oracle_data::LandmarkLabel {
+            class: 0,
+            position: [3.8, 3.8],
+            radius: 0.2,
+        }],
+        mentioned: vec![0],
         steps,
     }
 }

@@ -9,7 +9,8 @@
 //! level k's skip = its kernel applied to enc_k (24 channels)
 //! decoder, deepest first: cat(skip_k, dec_{k+1}) -> 3x3 conv -> LeakyReLU -> nearest x2 ->
 //!   3x3 conv (-> LeakyReLU, except the last) ... -> 2 channels @ n
-//! outside scores: enc3 -> 3x3 conv stride 2 -> LeakyReLU -> 3x3 conv stride 2 -> mean -> 2
+//! outside scores (`outside_from`): cat(skip_1, dec_2) (the top decoder's input, drif's
+//!   `convoob(x19)`) or enc3 -> 3x3 conv stride 2 -> LeakyReLU -> 3x3 conv stride 2 -> mean -> 2
 //! ```
 //! The outputs are the trajectory- and goal-visitation logits over the `n x n` cells plus one
 //! "outside the observed region" logit each.
@@ -53,6 +54,20 @@ pub struct LingUNetConfig {
     /// Output channels of each level's instruction-conditioned 1x1 kernel (drif: 24).
     #[schema(minimum = 1, maximum = 1024)]
     pub text_kernels: usize,
+    /// Where the two "outside" scores are computed from (drif: `decoder`).
+    pub outside_from: OutsideFrom,
+}
+
+/// The features LingUNet's "outside" scores read.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutsideFrom {
+    /// The language-filtered top skip and the decoder's features beside it (drif's
+    /// `convoob(x19)`): P(outside) can follow the instruction.
+    #[default]
+    Decoder,
+    /// The third encoder level, before any language filter (aviary before issue 34).
+    Encoder,
 }
 
 impl Default for LingUNetConfig {
@@ -64,6 +79,7 @@ impl Default for LingUNetConfig {
             channels: 48,
             text: 50,
             text_kernels: 24,
+            outside_from: OutsideFrom::Decoder,
         }
     }
 }
@@ -131,15 +147,21 @@ impl LingUNetConfig {
                 }
             })
             .collect();
+        let outside_in = match self.outside_from {
+            OutsideFrom::Decoder if levels > 1 => k + c,
+            OutsideFrom::Decoder => k,
+            OutsideFrom::Encoder => c,
+        };
         LingUNet {
             encoders,
             norms,
             kernels,
             decoders,
-            outside_a: conv(c, c, 2, device),
+            outside_a: conv(outside_in, c, 2, device),
             outside_b: conv(c, 2, 2, device),
             channels: c,
             text_kernels: k,
+            from_decoder: self.outside_from == OutsideFrom::Decoder,
         }
     }
 }
@@ -162,6 +184,7 @@ pub struct LingUNet {
     outside_b: Conv2d,
     channels: usize,
     text_kernels: usize,
+    from_decoder: bool,
 }
 
 /// LingUNet's outputs: logits over `n * n` cells followed by the outside logit.
@@ -197,11 +220,12 @@ impl LingUNet {
         let text = text.div(norm);
         let mut x = map;
         let mut skips = Vec::with_capacity(self.encoders.len());
-        let mut level3 = None;
+        // What the outside scores read (see `OutsideFrom`).
+        let mut outside_input = None;
         for (l, (enc, norm)) in self.encoders.iter().zip(&self.norms).enumerate() {
             x = leaky_relu(instance_norm(norm, conv2d(enc, x)), SLOPE);
-            if l == 2 {
-                level3 = Some(x.clone());
+            if l == 2 && !self.from_decoder {
+                outside_input = Some(x.clone());
             }
             let kernel = self.kernels[l].forward(text.clone()).reshape([
                 b,
@@ -218,6 +242,9 @@ impl LingUNet {
                 Some(u) => Tensor::cat(vec![skip, u], 1),
                 None => skip,
             };
+            if l == 0 && self.from_decoder {
+                outside_input = Some(input.clone());
+            }
             let [_, _, h, w] = input.dims();
             let dec = &self.decoders[l];
             let y = conv2d_leaky_relu(&dec.a, input, SLOPE);
@@ -232,7 +259,7 @@ impl LingUNet {
             });
         }
         let cells = up.unwrap_or_else(|| Tensor::zeros([b, 2, n, n], &text.device()));
-        let outside = match level3 {
+        let outside = match outside_input {
             Some(e) => {
                 let y = conv2d_leaky_relu(&self.outside_a, e, SLOPE);
                 conv2d(&self.outside_b, y)
@@ -274,6 +301,7 @@ mod tests {
             channels: 8,
             text: 6,
             text_kernels: 4,
+            outside_from: OutsideFrom::Decoder,
         };
         cfg.validate().unwrap_or_else(|e| panic!("{e:?}"));
         let net = cfg.init(&device);

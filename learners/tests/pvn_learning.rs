@@ -44,6 +44,7 @@ fn lingunet_learns_goals_that_depend_on_the_instruction() {
         channels: 16,
         text: 16,
         text_kernels: 8,
+        ..Default::default()
     };
     let mut model = Stage1 {
         text: TextEncoderConfig {

@@ -47,8 +47,10 @@ fn stage1_learns_visitation_from_oracle_flights() {
             channels: 16,
             text: 16,
             text_kernels: 8,
+            ..Default::default()
         },
         embedding: 16,
+        ..Default::default()
     };
     cfg.validate().unwrap();
     let device = Device::flex();

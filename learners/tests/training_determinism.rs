@@ -29,8 +29,10 @@ fn small() -> Stage1Config {
             channels: 16,
             text: 16,
             text_kernels: 8,
+            ..Default::default()
         },
         embedding: 16,
+        ..Default::default()
     }
 }
 

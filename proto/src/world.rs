@@ -143,6 +143,55 @@ pub struct ArenaConfig {
     pub segments_min: usize,
     /// Most instruction segments merged into one episode.
     pub segments_max: usize,
+    /// Which way the drone faces at the start of a generated instruction.
+    #[serde(default)]
+    pub start_heading: StartHeading,
+    /// With `along-path`: the start yaw is the path's first direction plus a uniform draw in
+    /// `[-noise, noise]`, degrees.
+    #[serde(default = "default_start_heading_noise_deg")]
+    pub start_heading_noise_deg: f64,
+}
+
+/// The default of [`ArenaConfig::start_heading_noise_deg`].
+fn default_start_heading_noise_deg() -> f64 {
+    DEFAULT_START_HEADING_NOISE_DEG
+}
+
+/// The start-yaw noise of the `along-path` presets, degrees: small enough that a first target
+/// straight ahead stays "straight" in the words (the generator calls bearings under 20 degrees
+/// straight).
+pub const DEFAULT_START_HEADING_NOISE_DEG: f64 = 15.0;
+
+/// How a generated instruction's drone is oriented at the start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum StartHeading {
+    /// Facing along the first step of the ground-truth path, with a little noise (drif's
+    /// template data: `start_dir = curve[1] - curve[0]`).
+    #[default]
+    AlongPath,
+    /// A uniformly random yaw: the goal often starts out of view and the instruction says
+    /// which way to turn (the harder variant, where exploration matters).
+    Random,
+}
+
+impl StartHeading {
+    /// The JSON and command-line spelling.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            StartHeading::AlongPath => "along-path",
+            StartHeading::Random => "random",
+        }
+    }
+
+    /// Parses the command-line spelling.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "along-path" => Some(StartHeading::AlongPath),
+            "random" => Some(StartHeading::Random),
+            _ => None,
+        }
+    }
 }
 
 impl ArenaConfig {
@@ -166,6 +215,8 @@ impl ArenaConfig {
             success_fraction: 0.1,
             segments_min: 1,
             segments_max: 2,
+            start_heading: StartHeading::AlongPath,
+            start_heading_noise_deg: DEFAULT_START_HEADING_NOISE_DEG,
         }
     }
 
@@ -189,6 +240,8 @@ impl ArenaConfig {
             success_fraction: 0.1,
             segments_min: 1,
             segments_max: 2,
+            start_heading: StartHeading::AlongPath,
+            start_heading_noise_deg: DEFAULT_START_HEADING_NOISE_DEG,
         }
     }
 

@@ -185,7 +185,13 @@ pub fn grounded_flights(
 ) -> Result<Vec<GroundedFlight>, LearnError> {
     let size = models.frame_size();
     let vision = flight_vision(models);
-    let specs = oracle_specs_in(WorldKind::ArenaCage, set, first_seed, n);
+    let specs = oracle_specs_in(
+        WorldKind::ArenaCage,
+        set,
+        aviary_proto::world::StartHeading::default(),
+        first_seed,
+        n,
+    );
     let db_phrases: Vec<String> = database
         .entries()
         .iter()

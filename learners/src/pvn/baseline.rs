@@ -82,6 +82,8 @@ mod tests {
             success: true,
             bounds_min: [0.0, 0.0],
             bounds_max: [1.0, 1.0],
+            landmarks: vec![],
+            mentioned: vec![],
             steps: actions
                 .iter()
                 .map(|&action| OracleStep {

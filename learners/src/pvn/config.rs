@@ -12,7 +12,7 @@ use super::few_shot::Pvn2Grounding;
 use super::stage1::Stage1Config;
 use crate::grounding::training::GroundingTrainConfig;
 use crate::sureal::concurrent::SurealConfig;
-use aviary_proto::world::LandmarkSet;
+use aviary_proto::world::{LandmarkSet, StartHeading};
 
 /// Everything a PVN2 training run needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -134,6 +134,9 @@ pub struct OracleDataConfig {
     /// Which objects the generated arenas hold (`catalogue`, `seen`: the catalogue and the
     /// training novel objects, `unseen`: the held-out novel objects only).
     pub landmarks: LandmarkSet,
+    /// Which way the drone faces at the start of a generated flight: `along-path` (drif's
+    /// template data) or `random`.
+    pub start_heading: StartHeading,
 }
 
 impl Default for OracleDataConfig {
@@ -145,6 +148,7 @@ impl Default for OracleDataConfig {
             instructions: None,
             min_word_count: 1,
             landmarks: LandmarkSet::Catalogue,
+            start_heading: StartHeading::AlongPath,
         }
     }
 }
@@ -193,6 +197,22 @@ pub struct Stage2TrainConfig {
     pub learning_rate: f64,
     /// Which distributions Stage 2 learns from.
     pub inputs: Stage2Inputs,
+    /// Learn only from the oracle flights that stopped at the goal (a failed flight teaches
+    /// the wrong stop or a path the oracle could not follow).
+    pub successful_only: bool,
+    /// DAgger rounds on ground-truth maps after behaviour cloning (drif's corl_2019 Stage 2
+    /// DAgger): Stage 2 flies `dagger_flights` training layouts on the oracle's maps, the
+    /// oracle labels every state it visits, those join the data, `dagger_steps` more steps.
+    pub dagger_rounds: usize,
+    /// Flights per DAgger round.
+    #[schema(minimum = 1)]
+    pub dagger_flights: usize,
+    /// Optimizer steps after each DAgger round.
+    pub dagger_steps: usize,
+    /// The start headings DAgger's flights are split over, evenly (empty: the training
+    /// flights' `data.start_heading`), so Stage 2 also learns the states of the tasks it was
+    /// not cloned on.
+    pub dagger_start_headings: Vec<StartHeading>,
 }
 
 impl Default for Stage2TrainConfig {
@@ -202,6 +222,11 @@ impl Default for Stage2TrainConfig {
             batch: 256,
             learning_rate: 1e-3,
             inputs: Stage2Inputs::Oracle,
+            successful_only: true,
+            dagger_rounds: 2,
+            dagger_flights: 400,
+            dagger_steps: 500,
+            dagger_start_headings: vec![StartHeading::AlongPath, StartHeading::Random],
         }
     }
 }
@@ -249,15 +274,23 @@ pub struct Pvn2EvalConfig {
     pub references: bool,
     /// Which objects the evaluation's arenas hold (as `data.landmarks`).
     pub landmarks: LandmarkSet,
+    /// The start heading of the evaluation's task (the report's `eval`, `oracle` and
+    /// `baseline`).
+    pub start_heading: StartHeading,
+    /// Also fly the random-heading task (the harder variant, where the goal often starts out
+    /// of view), reported as `random_heading`.
+    pub random_heading: bool,
 }
 
 impl Default for Pvn2EvalConfig {
     fn default() -> Self {
         Self {
-            episodes: 200,
+            episodes: 400,
             batch: 25,
             references: true,
             landmarks: LandmarkSet::Catalogue,
+            start_heading: StartHeading::AlongPath,
+            random_heading: true,
         }
     }
 }
@@ -309,6 +342,12 @@ impl Pvn2TrainConfig {
             return Err(FieldError::new(
                 "stage2_training.batch",
                 "must be at least 1",
+            ));
+        }
+        if s.dagger_rounds > 0 && s.dagger_flights == 0 {
+            return Err(FieldError::new(
+                "stage2_training.dagger_flights",
+                "must be at least 1 with dagger_rounds",
             ));
         }
         if !(0.0..=1.0).contains(&self.policy.stop_threshold) {

@@ -7,7 +7,9 @@
 use std::collections::BTreeMap;
 
 use aviary_proto::metrics::{EpisodeMetrics, MetricsAggregate, wilson_interval};
-use aviary_proto::{Action, EpisodeSpec, PolicySpec, VelocityCommand, WorldKind, WorldSpec};
+use aviary_proto::{
+    Action, EpisodeSpec, Outcome, PolicySpec, VelocityCommand, WorldKind, WorldSpec,
+};
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes, VisionConfig};
 use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
 use aviary_sim::instructions::InstructionSet;
@@ -20,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::LearnError;
 
 use super::oracle_data::oracle_specs_in;
-use aviary_proto::world::LandmarkSet;
+use aviary_proto::world::{LandmarkSet, StartHeading};
 
 fn sim_err(e: impl std::fmt::Display) -> LearnError {
     LearnError::Sim(e.to_string())
@@ -35,6 +37,8 @@ pub enum EvalSet {
         world: WorldKind,
         /// Which objects the arenas hold.
         landmarks: LandmarkSet,
+        /// Which way the drone faces at the start.
+        start_heading: StartHeading,
         /// First episode seed.
         first_seed: u64,
         /// Episodes.
@@ -81,11 +85,13 @@ impl EvalSet {
             EvalSet::Generated {
                 world,
                 landmarks,
+                start_heading,
                 first_seed,
                 ..
             } => oracle_specs_in(
                 *world,
                 *landmarks,
+                *start_heading,
                 first_seed + range.start as u64,
                 range.len(),
             )
@@ -196,8 +202,42 @@ pub struct EpisodeResult {
     pub segments: usize,
     /// Whether the goal was visible from the start.
     pub goal_visible: bool,
+    /// How the episode ended (`success`, `missed`: stopped away from the goal, `timeout`,
+    /// `left-path`, `crash`); absent in reports written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outcome: Option<Outcome>,
     /// Its metrics.
     pub metrics: EpisodeMetrics,
+}
+
+impl EpisodeResult {
+    /// Why a failed episode failed (`None` for a success): `stopped-away` (the policy stopped
+    /// outside the success radius), `timeout` (still flying at the action limit, away from
+    /// the goal), `left-path`, `crash`, or `unknown` for a result without its outcome.
+    pub fn failure(&self) -> Option<&'static str> {
+        if self.metrics.success {
+            return None;
+        }
+        Some(match self.outcome {
+            Some(Outcome::Missed) => "stopped-away",
+            Some(Outcome::Timeout) => "timeout",
+            Some(Outcome::LeftPath) => "left-path",
+            Some(Outcome::Crash) => "crash",
+            // A success outcome with the stop outside the radius cannot happen in an arena.
+            Some(Outcome::Success) | None => "unknown",
+        })
+    }
+}
+
+/// Failed episodes by cause ([`EpisodeResult::failure`]).
+fn failures<'a>(results: impl Iterator<Item = &'a EpisodeResult>) -> BTreeMap<String, usize> {
+    let mut out = BTreeMap::new();
+    for r in results {
+        if let Some(f) = r.failure() {
+            *out.entry(f.to_string()).or_insert(0) += 1;
+        }
+    }
+    out
 }
 
 /// What `aviary eval pvn2 --json` prints.
@@ -205,6 +245,10 @@ pub struct EpisodeResult {
 pub struct EvalReport {
     /// Which policy flew (`student`, `oracle` or `baseline`).
     pub policy: String,
+    /// The start heading of generated episodes (`along-path` or `random`); absent for an
+    /// instruction file's episodes, whose start poses the file gives.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_heading: Option<StartHeading>,
     /// All episodes.
     #[serde(flatten)]
     pub all: GroupMetrics,
@@ -214,6 +258,12 @@ pub struct EvalReport {
     pub goal_not_visible: GroupMetrics,
     /// By instruction segment count (`"1"`, `"2"`, ...).
     pub by_segments: BTreeMap<String, GroupMetrics>,
+    /// Failed episodes by cause (`stopped-away`, `timeout`, `left-path`, `crash`).
+    #[serde(default)]
+    pub failures: BTreeMap<String, usize>,
+    /// Failed episodes by cause, by instruction segment count.
+    #[serde(default)]
+    pub failures_by_segments: BTreeMap<String, BTreeMap<String, usize>>,
     /// Every episode.
     pub results: Vec<EpisodeResult>,
 }
@@ -228,7 +278,12 @@ impl EvalReport {
         let mut counts: Vec<usize> = results.iter().map(|r| r.segments).collect();
         counts.sort_unstable();
         counts.dedup();
+        let mut failures_by_segments = BTreeMap::new();
         for k in counts {
+            failures_by_segments.insert(
+                k.to_string(),
+                failures(results.iter().filter(|r| r.segments == k)),
+            );
             let m: Vec<EpisodeMetrics> = results
                 .iter()
                 .filter(|r| r.segments == k)
@@ -241,19 +296,25 @@ impl EvalReport {
         }
         Self {
             policy: policy.to_string(),
+            start_heading: None,
             all: s.all.into(),
             goal_visible: s.goal_visible.into(),
             goal_not_visible: s.goal_not_visible.into(),
             by_segments,
+            failures: failures(results.iter()),
+            failures_by_segments,
             results,
         }
     }
 
     /// A Markdown table of the groups.
     pub fn markdown(&self) -> String {
+        let name = match self.start_heading {
+            Some(h) => format!("{} ({} start)", self.policy, h.as_str()),
+            None => self.policy.clone(),
+        };
         let mut out = format!(
-            "| {} | episodes | success (95% interval) | EMD (m) | nEMD | SEMD | stop dist. median (m) |\n|---|---|---|---|---|---|---|\n",
-            self.policy
+            "| {name} | episodes | success (95% interval) | EMD (m) | nEMD | SEMD | stop dist. median (m) |\n|---|---|---|---|---|---|---|\n",
         );
         let mut row = |name: &str, g: &GroupMetrics| {
             out.push_str(&format!(
@@ -273,6 +334,14 @@ impl EvalReport {
         row("goal not visible", &self.goal_not_visible);
         for (k, g) in &self.by_segments {
             row(&format!("{k} segment(s)"), g);
+        }
+        if !self.failures.is_empty() {
+            let causes: Vec<String> = self
+                .failures
+                .iter()
+                .map(|(cause, n)| format!("{cause} {n}"))
+                .collect();
+            out.push_str(&format!("\nFailures by cause: {}.\n", causes.join(", ")));
         }
         out
     }
@@ -308,6 +377,7 @@ pub fn episode_result(ep: &Episode, segments: usize) -> Option<EpisodeResult> {
         instruction: a.instruction.text.clone(),
         segments,
         goal_visible: a.instruction.goal_visible_from_start(),
+        outcome: ep.outcome(),
         metrics: episode_metrics(&flown, &gt, a.arena.config.size_m),
     })
 }
@@ -341,5 +411,9 @@ pub fn evaluate(
         start += batch;
         progress(results.len());
     }
-    Ok(EvalReport::new(label, results))
+    let mut report = EvalReport::new(label, results);
+    if let EvalSet::Generated { start_heading, .. } = set {
+        report.start_heading = Some(*start_heading);
+    }
+    Ok(report)
 }

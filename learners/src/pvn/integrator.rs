@@ -1,8 +1,9 @@
 //! The leaky integrator of PVN2's Stage 1 (REFERENCE.md A2): each frame's projected features
 //! blend into the map where the frame sees, and cells it does not see keep their value:
 //! `map = (1 - l) map + l (obs * cov) + l (map * (1 - cov))`, `l = 0.2`; the accumulated
-//! coverage is `clamp(acc + cov, 0, 1)`. Before the first frame, a wedge in front of the start
-//! pose and a disc around the drone count as observed.
+//! coverage is `clamp(acc + cov, 0, 1)`. A wedge in front of the drone and a disc around it
+//! (the near field a level camera never images) count as observed, at the start pose and, by
+//! default, at every frame's pose (`Stage1Config::near_field`).
 
 use burn::tensor::{Device, Tensor, TensorData};
 
@@ -74,6 +75,20 @@ pub fn start_wedge(
     device: &Device,
 ) -> Tensor<2> {
     let n = grid.cells;
+    let v = wedge_cells(grid, position, yaw, half_angle, radius, disc);
+    Tensor::from_data(TensorData::new(v, [n, n]), device)
+}
+
+/// [`start_wedge`]'s mask as row-major values, for any pose of the drone.
+pub fn wedge_cells(
+    grid: &MapGrid,
+    position: aviary_sim::math::DVec2,
+    yaw: f64,
+    half_angle: f64,
+    radius: f64,
+    disc: f64,
+) -> Vec<f32> {
+    let n = grid.cells;
     let mut v = vec![0.0f32; n * n];
     for r in 0..n {
         for c in 0..n {
@@ -85,7 +100,7 @@ pub fn start_wedge(
             }
         }
     }
-    Tensor::from_data(TensorData::new(v, [n, n]), device)
+    v
 }
 
 #[cfg(test)]

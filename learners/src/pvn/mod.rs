@@ -1,6 +1,8 @@
 //! PVN2 (Blukis et al. 2019; `../shared/REFERENCE.md` A and A2): the instruction-following
 //! policy that first predicts where it will go (visitation distributions over a map) and only
 //! then how to fly there. This module holds its map machinery, one concept per file:
+//! - [`auxiliary`]: Stage 1's auxiliary objectives (grounding map, landmark classes,
+//!   mentioned landmarks) and the grounding map's language gate;
 //! - [`baseline`]: drif's instruction-blind AVERAGE baseline (the mean action sequence);
 //! - [`config`]: the training configuration (`aviary train pvn2 --config`);
 //! - [`control`]: Stage 2, the control network (actions from visitation distributions);
@@ -19,11 +21,14 @@
 //! - [`oracle_data`]: carrot-planner flights recorded frame by frame, as safetensors shards;
 //! - [`start_from`]: continuing from another run's oracle flights and Stage 1 checkpoint;
 //! - [`stage1`]: the assembled Stage 1 (features, maps, LingUNet) and its training step;
+//! - [`stage2_dagger`]: Stage 2 flying on ground-truth maps, relabelled by the oracle
+//!   (DAgger);
 //! - [`text`]: the tokenizer, vocabulary and LSTM sentence encoder;
 //! - [`visitation`]: distributions over cells plus the outside outcome, and their loss.
 //!
 //! The instruction-conditioned network itself is [`crate::lingunet`].
 
+pub mod auxiliary;
 pub mod baseline;
 pub mod config;
 pub mod control;
@@ -39,6 +44,7 @@ pub mod pipeline;
 pub mod policy;
 pub mod projection;
 pub mod stage1;
+pub mod stage2_dagger;
 pub mod start_from;
 pub mod text;
 pub mod visitation;

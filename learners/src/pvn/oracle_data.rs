@@ -10,7 +10,7 @@
 
 use std::collections::HashMap;
 
-use aviary_proto::world::{ArenaConfig, LandmarkSet};
+use aviary_proto::world::{ArenaConfig, LandmarkSet, StartHeading};
 use aviary_proto::{
     Action, EpisodeSpec, Point2, PolicySpec, VelocityCommand, WorldKind, WorldSpec,
 };
@@ -34,6 +34,52 @@ pub struct OracleStep {
     pub action: [f32; 3],
 }
 
+/// Where one landmark of a flight's layout stands and what it is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LandmarkLabel {
+    /// Its class ([`aviary_sim::world::landmarks::class_index`]).
+    pub class: usize,
+    /// Base centre on the ground plane, metres (world ENU).
+    pub position: Point2,
+    /// Footprint radius, metres.
+    pub radius: f64,
+}
+
+impl LandmarkLabel {
+    /// The labels of an arena's landmarks, and the classes its instruction mentions.
+    pub fn of_task(a: &aviary_sim::episode::ArenaTask) -> (Vec<Self>, Vec<usize>) {
+        use aviary_sim::world::landmarks::class_index;
+        let labels = a
+            .arena
+            .landmarks
+            .iter()
+            .filter_map(|l| {
+                Some(Self {
+                    class: class_index(l.def.name)?,
+                    position: [l.position.x, l.position.y],
+                    radius: l.radius,
+                })
+            })
+            .collect();
+        let class_of = |id: u32| {
+            a.arena
+                .landmarks
+                .iter()
+                .find(|l| l.object_id == id)
+                .and_then(|l| class_index(l.def.name))
+        };
+        let mut mentioned: Vec<usize> = Vec::new();
+        for s in &a.instruction.segments {
+            for c in s.landmarks.iter().filter_map(|&id| class_of(id)) {
+                if !mentioned.contains(&c) {
+                    mentioned.push(c);
+                }
+            }
+        }
+        (labels, mentioned)
+    }
+}
+
 /// One oracle flight.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OracleEpisode {
@@ -51,31 +97,49 @@ pub struct OracleEpisode {
     pub bounds_min: Point2,
     /// Upper corner of the world's area, metres.
     pub bounds_max: Point2,
+    /// The layout's landmarks (the labels of Stage 1's auxiliary losses); empty in shards
+    /// recorded before they were kept.
+    #[serde(default)]
+    pub landmarks: Vec<LandmarkLabel>,
+    /// Classes of the landmarks the instruction mentions, in order of mention (empty when
+    /// unknown, e.g. an instruction file without segment landmarks).
+    #[serde(default)]
+    pub mentioned: Vec<usize>,
     /// The recorded steps (not in the JSON: they are the shard's tensors).
     #[serde(skip)]
     pub steps: Vec<OracleStep>,
 }
 
-/// Arena episode specs for oracle flights: `n` seeds from `first_seed` in world `kind`.
+/// Arena episode specs for oracle flights: `n` seeds from `first_seed` in world `kind`'s
+/// preset.
 pub fn oracle_specs(kind: WorldKind, first_seed: u64, n: usize) -> Vec<EpisodeSpec> {
-    oracle_specs_in(kind, LandmarkSet::Catalogue, first_seed, n)
+    oracle_specs_in(
+        kind,
+        LandmarkSet::Catalogue,
+        StartHeading::default(),
+        first_seed,
+        n,
+    )
 }
 
-/// [`oracle_specs`] whose arenas draw their landmarks from `set`.
+/// [`oracle_specs`] whose arenas draw their landmarks from `set` and whose drone starts
+/// facing as `heading` says.
 pub fn oracle_specs_in(
     kind: WorldKind,
     set: LandmarkSet,
+    heading: StartHeading,
     first_seed: u64,
     n: usize,
 ) -> Vec<EpisodeSpec> {
     let mut world = WorldSpec::preset(kind);
-    if set != LandmarkSet::Catalogue {
-        let mut arena = if kind == WorldKind::ArenaLarge {
-            ArenaConfig::large()
-        } else {
-            ArenaConfig::cage()
-        };
+    let mut arena = if kind == WorldKind::ArenaLarge {
+        ArenaConfig::large()
+    } else {
+        ArenaConfig::cage()
+    };
+    if set != arena.landmark_set || heading != arena.start_heading {
         arena.landmark_set = set;
+        arena.start_heading = heading;
         world.arena = Some(arena);
     }
     (0..n as u64)
@@ -167,6 +231,7 @@ pub fn record_oracle_episodes(
                 ep.spec().seed
             )));
         };
+        let (landmarks, mentioned) = LandmarkLabel::of_task(a);
         out.push(OracleEpisode {
             seed: ep.spec().seed,
             instruction: a.instruction.text.clone(),
@@ -175,6 +240,8 @@ pub fn record_oracle_episodes(
             success: ep.summary().success,
             bounds_min: [a.arena.world.bounds_min.x, a.arena.world.bounds_min.y],
             bounds_max: [a.arena.world.bounds_max.x, a.arena.world.bounds_max.y],
+            landmarks,
+            mentioned,
             steps,
         });
     }

@@ -16,6 +16,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use aviary_proto::world::StartHeading;
 use aviary_sim::episode::Episode;
 use aviary_sim::episode::Task;
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes};
@@ -49,6 +50,7 @@ use super::policy::{MapSource, Pvn2Networks, Pvn2Policy, VisitationTrace};
 use super::stage1::{
     EpisodeGeometry, Stage1, Stage1Config, Stage1Example, Stage1Trainer, held_out_loss, load_stage1,
 };
+use super::stage2_dagger::fly_and_relabel;
 use super::text::Vocabulary;
 use super::visitation::visitation_emd_m;
 use crate::sureal::concurrent::{SurealReport, run_sureal};
@@ -119,6 +121,10 @@ pub struct Pvn2Report {
     /// What a few-shot run (`"grounding": "few-shot"`) grounded against.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grounding: Option<FewShotSummary>,
+    /// The same policies on the random-heading task (`eval.random_heading`), when the main
+    /// evaluation's task is not already that one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub random_heading: Option<TaskEvaluations>,
     /// Wall time of this invocation, seconds (a resumed run counts only its own part).
     pub seconds: f64,
 }
@@ -162,10 +168,14 @@ impl Pvn2Report {
                 r.seconds,
             ));
         }
+        let random = self.random_heading.as_ref();
         for r in [
             Some(&self.eval),
             self.oracle.as_ref(),
             self.baseline.as_ref(),
+            random.map(|t| &t.eval),
+            random.and_then(|t| t.oracle.as_ref()),
+            random.and_then(|t| t.baseline.as_ref()),
         ]
         .into_iter()
         .flatten()
@@ -177,6 +187,17 @@ impl Pvn2Report {
     }
 }
 
+/// The closed-loop reports of one start-heading task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskEvaluations {
+    /// The trained policy.
+    pub eval: EvalReport,
+    /// The carrot oracle.
+    pub oracle: Option<EvalReport>,
+    /// The instruction-blind average baseline.
+    pub baseline: Option<EvalReport>,
+}
+
 fn data_err(path: &Path, e: impl std::fmt::Display) -> LearnError {
     LearnError::Data {
         path: path.display().to_string(),
@@ -184,11 +205,18 @@ fn data_err(path: &Path, e: impl std::fmt::Display) -> LearnError {
     }
 }
 
-/// The evaluation episodes of a run: `n` generated held-out instructions.
+/// The evaluation episodes of a run: `n` generated held-out instructions of its evaluation
+/// task (`eval.start_heading`).
 pub fn eval_set(cfg: &Pvn2TrainConfig, n: usize) -> EvalSet {
+    eval_set_with(cfg, n, cfg.eval.start_heading)
+}
+
+/// [`eval_set`] with the drone starting as `heading` says.
+pub fn eval_set_with(cfg: &Pvn2TrainConfig, n: usize, heading: StartHeading) -> EvalSet {
     EvalSet::Generated {
         world: cfg.world,
         landmarks: cfg.eval.landmarks,
+        start_heading: heading,
         first_seed: EVAL_SEED_BASE,
         episodes: n,
     }
@@ -250,6 +278,7 @@ fn oracle_split(
                 &oracle_specs_in(
                     cfg.world,
                     cfg.data.landmarks,
+                    cfg.data.start_heading,
                     base + range.start as u64,
                     range.len(),
                 ),
@@ -371,6 +400,12 @@ pub fn stage1_quality(
     })
 }
 
+/// Whether Stage 2's behaviour cloning learns from flight `ep`: it has steps, and it reached
+/// the goal unless `stage2_training.successful_only` is off.
+fn learns_from(cfg: &Pvn2TrainConfig, ep: &OracleEpisode) -> bool {
+    !ep.steps.is_empty() && (ep.success || !cfg.stage2_training.successful_only)
+}
+
 /// Stage 2's inputs and targets for recorded flights, from the oracle's visitation labels:
 /// `(visitation, structure, outside, actions)` rows of 512, 512 and 2 values and 3 targets.
 struct ControlRows {
@@ -381,11 +416,23 @@ struct ControlRows {
 }
 
 impl ControlRows {
-    fn new(
-        cfg: &Stage1Config,
-        eps: &[OracleEpisode],
-        vision: &aviary_sim::episode::vision::VisionConfig,
-    ) -> Result<Self, LearnError> {
+    fn new(cfg: &Pvn2TrainConfig, eps: &[OracleEpisode]) -> Result<Self, LearnError> {
+        let device = Device::flex();
+        let mut rows = Self {
+            visitation: vec![],
+            structure: vec![],
+            outside: vec![],
+            actions: vec![],
+        };
+        for ep in eps.iter().filter(|e| learns_from(cfg, e)) {
+            rows.push_flight(cfg, ep, &device)?;
+        }
+        Ok(rows)
+    }
+
+    /// Rows of Stage 2's own flights on ground-truth maps, every visited state labelled by
+    /// the oracle (failed flights included: their states are what DAgger is for).
+    fn visited(cfg: &Pvn2TrainConfig, eps: &[OracleEpisode]) -> Result<Self, LearnError> {
         let device = Device::flex();
         let mut rows = Self {
             visitation: vec![],
@@ -394,13 +441,31 @@ impl ControlRows {
             actions: vec![],
         };
         for ep in eps.iter().filter(|e| !e.steps.is_empty()) {
-            let geo = EpisodeGeometry::new(cfg, ep, vision);
-            let (t, g) = geo.labels(ep, &device);
-            let (c, i) = geo.ego_structure(&device);
-            let x = ControlInput::from_distributions(t, g, c, i, cfg.ego_cells);
-            rows.push(x, ep)?;
+            rows.push_flight(cfg, ep, &device)?;
         }
         Ok(rows)
+    }
+
+    /// Appends `other`'s rows.
+    fn extend(&mut self, other: Self) {
+        self.visitation.extend(other.visitation);
+        self.structure.extend(other.structure);
+        self.outside.extend(other.outside);
+        self.actions.extend(other.actions);
+    }
+
+    /// Appends the inputs of flight `ep` on its ground-truth maps, and its actions.
+    fn push_flight(
+        &mut self,
+        cfg: &Pvn2TrainConfig,
+        ep: &OracleEpisode,
+        device: &Device,
+    ) -> Result<(), LearnError> {
+        let geo = EpisodeGeometry::new(&cfg.stage1, ep, &cfg.vision);
+        let (t, g) = geo.labels(ep, device);
+        let (c, i) = geo.ego_structure(device);
+        let x = ControlInput::from_distributions(t, g, c, i, cfg.stage1.ego_cells);
+        self.push(x, ep)
     }
 
     /// Appends one flight's inputs and the oracle's actions.
@@ -427,7 +492,7 @@ impl ControlRows {
             outside: vec![],
             actions: vec![],
         };
-        for (k, ep) in eps.iter().enumerate().filter(|(_, e)| !e.steps.is_empty()) {
+        for (k, ep) in eps.iter().enumerate().filter(|(_, e)| learns_from(cfg, e)) {
             let g = grounded.and_then(|g| g.get(k));
             let ex = example(cfg, ep, g, vocab, &device);
             let logits = model.forward(
@@ -481,6 +546,79 @@ impl ControlRows {
                 .copied()
                 .unwrap_or(f32::NAN),
         ))
+    }
+}
+
+/// The training layouts Stage 2 DAgger round `round` flies: `dagger_flights` of them, split
+/// evenly over `dagger_start_headings` (the training seeds, round after round further on).
+fn dagger_specs(cfg: &Pvn2TrainConfig, round: usize) -> Vec<aviary_proto::EpisodeSpec> {
+    let s2 = &cfg.stage2_training;
+    let headings: &[StartHeading] = if s2.dagger_start_headings.is_empty() {
+        std::slice::from_ref(&cfg.data.start_heading)
+    } else {
+        &s2.dagger_start_headings
+    };
+    let n = s2.dagger_flights;
+    let mut specs = Vec::with_capacity(n);
+    for (k, &heading) in headings.iter().enumerate() {
+        let share = n * (k + 1) / headings.len() - n * k / headings.len();
+        let first = (round * n + n * k / headings.len()) % cfg.data.episodes.max(1);
+        specs.extend(oracle_specs_in(
+            cfg.world,
+            cfg.data.landmarks,
+            heading,
+            cfg.seed.wrapping_mul(1_000_000) + first as u64,
+            share,
+        ));
+    }
+    specs
+}
+
+/// Behaviour cloning's optimizer and sampling state across Stage 2's phases (the oracle's
+/// flights, then each DAgger round's aggregate).
+struct BehaviourCloning {
+    optim: ModuleOptimizer,
+    rng: u64,
+    step: usize,
+    learning_rate: f64,
+    batch: usize,
+}
+
+impl BehaviourCloning {
+    /// `n` Adam steps on mini-batches drawn (with replacement) from `rows`.
+    fn steps(
+        &mut self,
+        mut net: ControlNet,
+        rows: &ControlRows,
+        n: usize,
+        ad: &Device,
+        progress: &mut dyn Progress,
+    ) -> Result<ControlNet, LearnError> {
+        for _ in 0..n {
+            check_cancelled(progress)?;
+            let idx: Vec<usize> = (0..self.batch.min(rows.len()))
+                .map(|_| {
+                    self.rng ^= self.rng << 13;
+                    self.rng ^= self.rng >> 7;
+                    self.rng ^= self.rng << 17;
+                    (self.rng % rows.len().max(1) as u64) as usize
+                })
+                .collect();
+            if idx.is_empty() {
+                break;
+            }
+            self.step += 1;
+            let (x, y) = rows.batch(&idx, ad);
+            let loss = bc_loss(&net.forward(&x), y);
+            if self.step.is_multiple_of(50) {
+                let l = f64::from(to_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN));
+                progress.update(self.step as u64, &format!("BC loss {l:.3}"));
+                progress.metric("stage2/bc_loss", self.step as u64, l);
+            }
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            net = self.optim.step(self.learning_rate, net, grads);
+        }
+        Ok(net)
     }
 }
 
@@ -901,7 +1039,7 @@ fn train_stage2(
     let s2 = &cfg.stage2_training;
     run.stage(
         "stage2",
-        s2.steps as u64,
+        (s2.steps + s2.dagger_rounds * s2.dagger_steps) as u64,
         progress,
         |dir| {
             let ck = checkpoint::load_config(dir)?;
@@ -914,7 +1052,7 @@ fn train_stage2(
         },
         |dir, progress| {
             let rows = |eps: (&[OracleEpisode], Option<&[GroundedEpisode]>)| match s2.inputs {
-                Stage2Inputs::Oracle => ControlRows::new(&cfg.stage1, eps.0, &cfg.vision),
+                Stage2Inputs::Oracle => ControlRows::new(cfg, eps.0),
                 Stage2Inputs::Predicted => ControlRows::predicted(stage1, cfg, eps.0, eps.1, vocab),
             };
             let g = flights.grounded.as_ref();
@@ -925,34 +1063,45 @@ fn train_stage2(
             let ad = device.clone().autodiff();
             let mut net = crate::seeded_init::seeded(&ad, cfg.seed ^ 0xc0a7, ControlNet::new);
             let before = held_rows.loss(&net.valid(), device)?;
-            let mut optim: ModuleOptimizer = AdamConfig::new().init();
-            let mut rng = cfg.seed ^ 0x5eed_c0a7;
-            for step in 1..=s2.steps {
-                check_cancelled(progress)?;
-                let idx: Vec<usize> = (0..s2.batch.min(rows.len()))
-                    .map(|_| {
-                        rng ^= rng << 13;
-                        rng ^= rng >> 7;
-                        rng ^= rng << 17;
-                        (rng % rows.len().max(1) as u64) as usize
-                    })
-                    .collect();
-                if idx.is_empty() {
-                    break;
-                }
-                let (x, y) = rows.batch(&idx, &ad);
-                let loss = bc_loss(&net.forward(&x), y);
-                if step % 50 == 0 || step == s2.steps {
-                    let l = f64::from(to_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN));
-                    progress.update(step as u64, &format!("BC loss {l:.3}"));
-                    progress.metric("stage2/bc_loss", step as u64, l);
-                }
-                let grads = GradientsParams::from_grads(loss.backward(), &net);
-                net = optim.step(s2.learning_rate, net, grads);
+            let mut bc = BehaviourCloning {
+                optim: AdamConfig::new().init(),
+                rng: cfg.seed ^ 0x5eed_c0a7,
+                step: 0,
+                learning_rate: s2.learning_rate,
+                batch: s2.batch,
+            };
+            let mut rows = rows;
+            net = bc.steps(net, &rows, s2.steps, &ad, progress)?;
+            for round in 0..s2.dagger_rounds {
+                let specs = dagger_specs(cfg, round);
+                let flown = fly_and_relabel(
+                    &cfg.stage1,
+                    &cfg.vision,
+                    &net.valid(),
+                    &specs,
+                    cfg.policy.stop_threshold,
+                    device,
+                )?;
+                let reached = flown.iter().filter(|f| f.success).count();
+                let visited = ControlRows::visited(cfg, &flown)?;
+                progress.log(&format!(
+                    "stage 2 DAgger round {}: {reached}/{} flights on ground-truth maps \
+                     reached the goal; {} states relabelled by the oracle",
+                    round + 1,
+                    flown.len(),
+                    visited.len()
+                ));
+                progress.metric(
+                    "stage2/dagger_success",
+                    (round + 1) as u64,
+                    reached as f64 / flown.len().max(1) as f64,
+                );
+                rows.extend(visited);
+                net = bc.steps(net, &rows, s2.dagger_steps, &ad, progress)?;
             }
             let net = net.valid();
             let q = Stage2Quality {
-                steps: s2.steps as u64,
+                steps: bc.step as u64,
                 samples: rows.len(),
                 held_out_loss_before: before,
                 held_out_loss: held_rows.loss(&net, device)?,
@@ -1036,25 +1185,26 @@ fn train_sureal(
     )
 }
 
-/// The closed-loop reports of a run: the student's, and the oracle's and the baseline's.
-type Evaluations = (EvalReport, Option<EvalReport>, Option<EvalReport>);
-
 /// Step 5: the closed-loop evaluation of the student (and the references) on the run's
-/// held-out generated instructions.
+/// held-out generated instructions of the task `heading`.
 fn evaluate_all(
     cfg: &Pvn2TrainConfig,
+    heading: StartHeading,
     nets: &Pvn2Networks,
     baseline: &AverageBaseline,
     renderer: &mut Renderer,
     device: &Device,
     progress: &mut dyn Progress,
-) -> Result<Evaluations, LearnError> {
-    let set = eval_set(cfg, cfg.eval.episodes);
+) -> Result<TaskEvaluations, LearnError> {
+    let set = eval_set_with(cfg, cfg.eval.episodes, heading);
     let mut policies = vec![Pvn2EvalPolicy::Student(nets)];
     if cfg.eval.references {
         policies.extend([Pvn2EvalPolicy::Oracle, Pvn2EvalPolicy::Baseline(baseline)]);
     }
-    progress.stage("evaluation", (policies.len() * set.len()) as u64);
+    progress.stage(
+        &format!("evaluation ({})", heading.as_str()),
+        (policies.len() * set.len()) as u64,
+    );
     let mut reports = Vec::with_capacity(policies.len());
     for (i, policy) in policies.into_iter().enumerate() {
         check_cancelled(progress)?;
@@ -1063,8 +1213,9 @@ fn evaluate_all(
             progress.update(base + k as u64, policy.label());
         })?;
         progress.log(&format!(
-            "{}: success {:.1}% on {} episodes, EMD {:.3} m",
+            "{} ({}): success {:.1}% on {} episodes, EMD {:.3} m",
             r.policy,
+            heading.as_str(),
             100.0 * r.all.success_rate,
             r.all.episodes,
             r.all.emd_m
@@ -1072,10 +1223,14 @@ fn evaluate_all(
         reports.push(r);
     }
     let mut reports = reports.into_iter();
-    let student = reports
+    let eval = reports
         .next()
         .ok_or_else(|| LearnError::Sim("no evaluation was flown".into()))?;
-    Ok((student, reports.next(), reports.next()))
+    Ok(TaskEvaluations {
+        eval,
+        oracle: reports.next(),
+        baseline: reports.next(),
+    })
 }
 
 /// Runs (or resumes) a whole PVN2 training run into `out`.
@@ -1145,8 +1300,29 @@ pub fn train_pvn2_from(
         vocab,
         grounder,
     };
-    let (eval, oracle, baseline_report) =
-        evaluate_all(cfg, &nets, &baseline, &mut renderer, device, progress)?;
+    let main = evaluate_all(
+        cfg,
+        cfg.eval.start_heading,
+        &nets,
+        &baseline,
+        &mut renderer,
+        device,
+        progress,
+    )?;
+    let random_heading =
+        if cfg.eval.random_heading && cfg.eval.start_heading != StartHeading::Random {
+            Some(evaluate_all(
+                cfg,
+                StartHeading::Random,
+                &nets,
+                &baseline,
+                &mut renderer,
+                device,
+                progress,
+            )?)
+        } else {
+            None
+        };
     let report = Pvn2Report {
         train_episodes: flights.train.len(),
         oracle_train_successes: flights.oracle_successes,
@@ -1154,11 +1330,12 @@ pub fn train_pvn2_from(
         vocabulary: nets.vocab.len(),
         stage1: quality,
         stage2,
-        eval,
-        oracle,
-        baseline: baseline_report,
+        eval: main.eval,
+        oracle: main.oracle,
+        baseline: main.baseline,
         sureal,
         grounding: flights.grounded.map(|g| g.summary),
+        random_heading,
         seconds: t0.elapsed().as_secs_f64(),
     };
     run.write_report(&report, &report.markdown())?;

@@ -327,8 +327,7 @@ impl Pvn2Policy {
         let logits = self
             .nets
             .stage1
-            .lingunet
-            .forward(Tensor::cat(inputs, 0), Tensor::cat(texts, 0));
+            .plan(Tensor::cat(inputs, 0), Tensor::cat(texts, 0));
         let plane = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [b, e, e]), &self.device);
         let input = match self.source {
             MapSource::Predicted => {

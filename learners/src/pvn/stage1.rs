@@ -1,8 +1,10 @@
 //! PVN2's Stage 1 (REFERENCE.md A, A2): frames -> feature net -> projection onto the global
-//! map -> leaky integrator -> egocentric map at each step -> LingUNet under the instruction ->
-//! trajectory- and goal-visitation distributions over the egocentric cells plus "outside".
-//! Trained by soft cross-entropy against labels from the ground-truth path, masked by what the
-//! drone has observed so far.
+//! map -> leaky integrator -> egocentric map at each step -> (the language-gated grounding
+//! map joins it) -> LingUNet under the instruction -> trajectory- and goal-visitation
+//! distributions over the egocentric cells plus "outside". Trained by soft cross-entropy
+//! against labels from the ground-truth path, masked by what the drone has observed so far
+//! (the near-field wedge at every frame's pose included), plus the auxiliary losses of
+//! [`super::auxiliary`].
 
 use aviary_sim::episode::vision::VisionConfig;
 use aviary_sim::math::{DVec2, DVec3, quat_from_ypr};
@@ -20,9 +22,10 @@ use crate::lingunet::{LingUNet, LingUNetConfig, VisitationLogits};
 use crate::orchard::sample::ImageSize;
 use crate::orchard::tensors::{rgb_batch, to_vec};
 
+use super::auxiliary::{AuxHeads, AuxLabels, AuxWeights, GROUNDING_CHANNELS, aux_loss};
 use super::feature_net::FeatureNet;
 use super::few_shot::{GroundedEpisode, GroundingHead, MaskMap, Pvn2Grounding, planes_tensor};
-use super::integrator::{LeakyIntegrator, start_wedge};
+use super::integrator::{LeakyIntegrator, wedge_cells};
 use super::labels::{goal_label, trajectory_label};
 use super::map::MapGrid;
 use super::oracle_data::OracleEpisode;
@@ -30,6 +33,7 @@ use super::projection::{BilinearSampler, ProjectionPlan, map_transform};
 use super::text::{TextEncoder, TextEncoderConfig, Vocabulary};
 use super::visitation::{label_batch, soft_cross_entropy};
 use crate::grounding::placeholder_context::encode;
+use aviary_sim::world::landmarks::class_count;
 
 /// Sizes of Stage 1.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -48,11 +52,33 @@ pub struct Stage1Config {
     /// The leaky integrator's rate (drif: 0.2).
     #[schema(exclusive_minimum = 0, maximum = 1)]
     pub lambda: f32,
-    /// The LingUNet; its input is the features plus 3 maps (coverage, inside the world, start).
+    /// The LingUNet; its input is the features, 3 maps (coverage, inside the world, start)
+    /// and, with `grounding_map`, the grounding map's 3 channels.
     pub lingunet: LingUNetConfig,
     /// Word embedding and sentence embedding sizes (drif: 50, 50).
     #[schema(minimum = 1, maximum = 4096)]
     pub embedding: usize,
+    /// Where the near-field wedge (what a level camera never images: the ground just ahead
+    /// and around the drone) counts as observed: at `every-frame`'s pose (drif's
+    /// `cover_init_pos` with the per-step camera poses) or only at the `start`.
+    pub near_field: NearField,
+    /// drif's language-gated grounding map (drif: on): 3 channels computed from the map's
+    /// features by a 1x1 kernel that the sentence embedding produces, added to LingUNet's
+    /// input (then `lingunet.input_channels` = `feature_channels` + 6; without it, + 3).
+    pub grounding_map: bool,
+    /// Weights of the auxiliary losses ([`AuxWeights`]; drif: 1.0 each, here 0 by default).
+    pub aux: AuxWeights,
+}
+
+/// Which poses add the near-field wedge to the observed-so-far coverage.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum NearField {
+    /// Every frame's pose (drif).
+    #[default]
+    EveryFrame,
+    /// The start pose only (aviary before issue 34).
+    Start,
 }
 
 impl Default for Stage1Config {
@@ -64,6 +90,11 @@ impl Default for Stage1Config {
             lambda: 0.2,
             lingunet: LingUNetConfig::default(),
             embedding: 50,
+            near_field: NearField::EveryFrame,
+            // drif's auxiliary objectives measured worse at this budget (BENCHMARKS.md, PVN2
+            // ablation: 35.0% -> 28.5%): off by default, drif's values one field away.
+            grounding_map: false,
+            aux: AuxWeights::none(),
         }
     }
 }
@@ -74,12 +105,19 @@ impl Stage1Config {
         self.lingunet
             .validate()
             .map_err(|e| FieldError::new(format!("lingunet.{}", e.field), e.problem))?;
-        if self.lingunet.input_channels != self.feature_channels + 3 {
+        if self.lingunet.input_channels != self.lingunet_input_channels() {
             return Err(FieldError::new(
                 "lingunet.input_channels",
-                "must be feature_channels + 3",
+                if self.grounding_map {
+                    "must be feature_channels + 6 (3 maps and the 3 grounding-map channels)"
+                } else {
+                    "must be feature_channels + 3"
+                },
             ));
         }
+        self.aux
+            .validate(self.grounding_map)
+            .map_err(|e| FieldError::new(format!("aux.{}", e.field), e.problem))?;
         if self.lingunet.size != self.ego_cells {
             return Err(FieldError::new("lingunet.size", "must equal ego_cells"));
         }
@@ -102,6 +140,18 @@ impl Stage1Config {
         Ok(())
     }
 
+    /// The channels LingUNet reads: the features, 3 maps (coverage, inside, start) and the
+    /// grounding map's channels when it is on.
+    pub fn lingunet_input_channels(&self) -> usize {
+        self.feature_channels
+            + 3
+            + if self.grounding_map {
+                GROUNDING_CHANNELS
+            } else {
+                0
+            }
+    }
+
     /// The networks, freshly initialised, for a vocabulary of `vocabulary` ids.
     pub fn init(&self, vocabulary: usize, device: &Device) -> Stage1 {
         self.init_with(Pvn2Grounding::None, vocabulary, device)
@@ -115,6 +165,15 @@ impl Stage1Config {
         device: &Device,
     ) -> Stage1 {
         let few_shot = grounding == Pvn2Grounding::FewShot;
+        // A few-shot policy never sees object identity: no class or mention heads.
+        let weights = if few_shot {
+            AuxWeights {
+                grounding: self.aux.grounding,
+                ..AuxWeights::none()
+            }
+        } else {
+            self.aux.clone()
+        };
         Stage1 {
             features: (!few_shot).then(|| FeatureNet::new(self.feature_channels, device)),
             grounding: few_shot
@@ -126,6 +185,14 @@ impl Stage1Config {
             }
             .init(device),
             lingunet: self.lingunet.init(device),
+            aux: AuxHeads::new(
+                self.grounding_map,
+                &weights,
+                self.feature_channels,
+                self.embedding,
+                class_count(),
+                device,
+            ),
         }
     }
 }
@@ -141,6 +208,21 @@ pub struct Stage1 {
     pub text: TextEncoder,
     /// The map-to-distribution network.
     pub lingunet: LingUNet,
+    /// The grounding map's gate and the auxiliary objectives' heads.
+    pub aux: AuxHeads,
+}
+
+/// What Stage 1 computed for a batch of steps besides its distributions (the auxiliary
+/// losses' inputs).
+pub struct Stage1Outputs {
+    /// The visitation logits.
+    pub logits: VisitationLogits,
+    /// The egocentric feature maps LingUNet read, `[t, c, e, e]`.
+    pub features: Tensor<4>,
+    /// The grounding map `[t, 3, e, e]`, when on.
+    pub grounding: Option<Tensor<4>>,
+    /// The sentence embedding `[1, embedding]`.
+    pub text: Tensor<2>,
 }
 
 /// The global grid over a world's area (square, `cells` across the longer side).
@@ -162,6 +244,9 @@ pub struct StepGeometry {
     pub plan: ProjectionPlan,
     /// The global-to-egocentric resampling.
     pub to_ego: BilinearSampler,
+    /// What this frame adds to the observed-so-far coverage of the global map: the image's
+    /// coverage, and the near-field wedge at this pose when `near_field` is `every-frame`.
+    pub observed: Vec<f32>,
 }
 
 impl StepGeometry {
@@ -187,7 +272,16 @@ impl StepGeometry {
         let plan = ProjectionPlan::new(global, &camera, feature_size, FeatureNet::DOWNSCALE as f64);
         let ego = MapGrid::egocentric(global, cfg.ego_cells, DVec2::new(p[0], p[1]), p[3]);
         let to_ego = map_transform(global, &ego);
-        Self { ego, plan, to_ego }
+        let mut observed = plan.coverage();
+        if cfg.near_field == NearField::EveryFrame {
+            accumulate(&mut observed, &wedge(global, pose));
+        }
+        Self {
+            ego,
+            plan,
+            to_ego,
+            observed,
+        }
     }
 }
 
@@ -224,7 +318,7 @@ impl EpisodeGeometry {
         let mut coverage = Vec::with_capacity(ep.steps.len());
         for s in &ep.steps {
             let step = StepGeometry::new(cfg, &global, s.pose, vision);
-            accumulate(&mut acc, &step.plan.coverage());
+            accumulate(&mut acc, &step.observed);
             coverage.push(acc.clone());
             steps.push(step);
         }
@@ -271,21 +365,11 @@ impl EpisodeGeometry {
     }
 }
 
-/// The start wedge of a flight starting at `pose` (drif: 43 degrees half-angle, 8 cells
-/// deep, a 2-cell disc around the drone).
+/// The near-field wedge of a drone at `pose` (drif: 43 degrees half-angle, 8 cells deep, a
+/// 2-cell disc around the drone).
 fn wedge(grid: &MapGrid, pose: [f32; 6]) -> Vec<f32> {
-    let device = Device::flex();
     let xy = DVec2::new(f64::from(pose[0]), f64::from(pose[1]));
-    let t = start_wedge(
-        grid,
-        xy,
-        f64::from(pose[3]),
-        43f64.to_radians(),
-        8.0,
-        2.0,
-        &device,
-    );
-    to_vec(t).unwrap_or_else(|_| vec![0.0; grid.len()])
+    wedge_cells(grid, xy, f64::from(pose[3]), 43f64.to_radians(), 8.0, 2.0)
 }
 
 fn plane(values: Vec<f32>, n: usize, device: &Device) -> Tensor<3> {
@@ -367,7 +451,7 @@ impl FlightMap {
     /// [`FlightMap::observe`] does besides the features; the few-shot policy calls it
     /// beside its [`MaskMap`].)
     pub fn observe_structure(&mut self, step: &StepGeometry) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-        accumulate(&mut self.coverage, &step.plan.coverage());
+        accumulate(&mut self.coverage, &step.observed);
         (
             step.to_ego.sample_plane(&self.coverage),
             step.to_ego.coverage(),
@@ -396,6 +480,18 @@ impl Stage1 {
         start_pose: [f32; 6],
         words: &[usize],
     ) -> VisitationLogits {
+        self.forward_all(cfg, obs, geo, start_pose, words).logits
+    }
+
+    /// [`Stage1::forward`] with what the auxiliary losses read.
+    pub fn forward_all(
+        &self,
+        cfg: &Stage1Config,
+        obs: &Stage1Observations,
+        geo: &EpisodeGeometry,
+        start_pose: [f32; 6],
+        words: &[usize],
+    ) -> Stage1Outputs {
         match obs {
             Stage1Observations::Frames(frames) => {
                 self.forward_frames(cfg, frames.clone(), geo, start_pose, words)
@@ -410,9 +506,46 @@ impl Stage1 {
                 let t = planes.dims()[0];
                 let input =
                     self.grounded_input(planes.clone(), structure.clone(), words, positions);
-                self.lingunet
-                    .forward(input, Tensor::cat(vec![text; t.max(1)], 0))
+                self.plan_all(input, Tensor::cat(vec![text.clone(); t.max(1)], 0), text)
             }
+        }
+    }
+
+    /// The visitation logits of LingUNet inputs `[b, c + 3, e, e]` (features, coverage,
+    /// inside, start) under sentence embeddings `[b, embedding]`: the grounding map, when on,
+    /// joins the input first. What a flying policy calls at each step.
+    pub fn plan(&self, input: Tensor<4>, texts: Tensor<2>) -> VisitationLogits {
+        self.plan_with_grounding(input, texts).0
+    }
+
+    fn plan_with_grounding(
+        &self,
+        input: Tensor<4>,
+        texts: Tensor<2>,
+    ) -> (VisitationLogits, Option<Tensor<4>>) {
+        let [_, c3, _, _] = input.dims();
+        let features = input.clone().narrow(1, 0, c3.saturating_sub(3));
+        match self.aux.grounding_map(features, texts.clone()) {
+            Some(g) => (
+                self.lingunet
+                    .forward(Tensor::cat(vec![input, g.clone()], 1), texts),
+                Some(g),
+            ),
+            None => (self.lingunet.forward(input, texts), None),
+        }
+    }
+
+    /// [`Stage1::plan`] of one flight's steps, keeping the auxiliary losses' inputs (`text`:
+    /// the flight's one sentence embedding).
+    fn plan_all(&self, input: Tensor<4>, texts: Tensor<2>, text: Tensor<2>) -> Stage1Outputs {
+        let [_, c3, _, _] = input.dims();
+        let features = input.clone().narrow(1, 0, c3.saturating_sub(3));
+        let (logits, grounding) = self.plan_with_grounding(input, texts);
+        Stage1Outputs {
+            logits,
+            features,
+            grounding,
+            text,
         }
     }
 
@@ -443,14 +576,19 @@ impl Stage1 {
         geo: &EpisodeGeometry,
         start_pose: [f32; 6],
         words: &[usize],
-    ) -> VisitationLogits {
+    ) -> Stage1Outputs {
         let device = frames.device();
         let Some(net) = &self.features else {
             let t = frames.dims()[0];
             let e = cfg.ego_cells;
-            return VisitationLogits {
-                trajectory: Tensor::zeros([t, e * e + 1], &device),
-                goal: Tensor::zeros([t, e * e + 1], &device),
+            return Stage1Outputs {
+                logits: VisitationLogits {
+                    trajectory: Tensor::zeros([t, e * e + 1], &device),
+                    goal: Tensor::zeros([t, e * e + 1], &device),
+                },
+                features: Tensor::zeros([t, cfg.feature_channels, e, e], &device),
+                grounding: None,
+                text: Tensor::zeros([1, cfg.embedding], &device),
             };
         };
         let feats = net.forward(frames);
@@ -467,8 +605,8 @@ impl Stage1 {
             })
             .collect();
         let text = self.text.forward(&[words.to_vec()], &device);
-        let texts = Tensor::cat(vec![text; inputs.len().max(1)], 0);
-        self.lingunet.forward(Tensor::cat(inputs, 0), texts)
+        let texts = Tensor::cat(vec![text.clone(); inputs.len().max(1)], 0);
+        self.plan_all(Tensor::cat(inputs, 0), texts, text)
     }
 }
 
@@ -504,6 +642,8 @@ pub struct Stage1Example {
     pub trajectory: Tensor<2>,
     /// Goal labels.
     pub goal: Tensor<2>,
+    /// The auxiliary losses' labels (empty for a few-shot example).
+    pub aux: AuxLabels,
 }
 
 impl Stage1Example {
@@ -522,6 +662,7 @@ impl Stage1Example {
         let images: Vec<&[u8]> = ep.steps.iter().map(|s| s.rgb.as_slice()).collect();
         let geometry = EpisodeGeometry::new(cfg, ep, vision);
         let (trajectory, goal) = geometry.labels(ep, device);
+        let aux = AuxLabels::new(ep, &geometry, class_count());
         Self {
             observations: Stage1Observations::Frames(rgb_batch(&images, size, device)),
             geometry,
@@ -529,6 +670,7 @@ impl Stage1Example {
             start_pose: ep.steps.first().map(|s| s.pose).unwrap_or_default(),
             trajectory,
             goal,
+            aux,
         }
     }
 
@@ -572,11 +714,13 @@ impl Stage1Example {
             start_pose: ep.steps.first().map(|s| s.pose).unwrap_or_default(),
             trajectory: trajectory.narrow(0, 0, t),
             goal: goal.narrow(0, 0, t),
+            aux: AuxLabels::default(),
         }
     }
 }
 
-/// Stage 1's loss on one example: trajectory plus goal soft cross-entropy, nats per step.
+/// Stage 1's visitation loss on one example: trajectory plus goal soft cross-entropy, nats
+/// per step.
 pub fn stage1_loss(model: &Stage1, cfg: &Stage1Config, ex: &Stage1Example) -> Tensor<1> {
     let out = model.forward(
         cfg,
@@ -587,6 +731,29 @@ pub fn stage1_loss(model: &Stage1, cfg: &Stage1Config, ex: &Stage1Example) -> Te
     );
     soft_cross_entropy(out.trajectory, ex.trajectory.clone())
         + soft_cross_entropy(out.goal, ex.goal.clone())
+}
+
+/// What training minimises on one example: [`stage1_loss`] plus the weighted auxiliary
+/// losses ([`super::auxiliary`]).
+pub fn stage1_training_loss(model: &Stage1, cfg: &Stage1Config, ex: &Stage1Example) -> Tensor<1> {
+    let out = model.forward_all(
+        cfg,
+        &ex.observations,
+        &ex.geometry,
+        ex.start_pose,
+        &ex.words,
+    );
+    let visitation = soft_cross_entropy(out.logits.trajectory, ex.trajectory.clone())
+        + soft_cross_entropy(out.logits.goal, ex.goal.clone());
+    visitation
+        + aux_loss(
+            &model.aux,
+            &cfg.aux,
+            out.features,
+            out.grounding,
+            out.text,
+            &ex.aux,
+        )
 }
 
 /// Stage 1 under training (on an autodiff device).
@@ -631,7 +798,7 @@ impl Stage1Trainer {
         ex: &Stage1Example,
         learning_rate: f64,
     ) -> Result<f32, LearnError> {
-        let loss = stage1_loss(&self.model, &self.cfg, ex);
+        let loss = stage1_training_loss(&self.model, &self.cfg, ex);
         let value = to_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN);
         let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         self.model = self.optim.step(learning_rate, self.model.clone(), grads);
@@ -758,4 +925,38 @@ pub fn held_out_loss(
         );
     }
     Ok(total / examples.len().max(1) as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_frame_counts_the_ground_under_the_drone_as_observed() {
+        let vision = VisionConfig::default();
+        let pose = [1.0f32, 2.35, 0.7, 0.0, 0.0, 0.0];
+        let under = |cfg: &Stage1Config| {
+            let global = global_grid(cfg, [0.0, 0.0], [4.7, 4.7]);
+            let step = StepGeometry::new(cfg, &global, pose, &vision);
+            let (r, c) = global
+                .cell_of(DVec2::new(1.0, 2.35))
+                .unwrap_or_else(|| panic!("the drone is on the map"));
+            (
+                step.observed[r * global.cells + c],
+                step.plan.coverage()[r * global.cells + c],
+            )
+        };
+        let every = Stage1Config::default();
+        assert_eq!(every.near_field, NearField::EveryFrame);
+        // A level camera never images the ground under the drone...
+        let (observed, imaged) = under(&every);
+        assert_eq!(imaged, 0.0);
+        // ...but with drif's per-frame wedge it counts as observed at every pose.
+        assert_eq!(observed, 1.0);
+        let start_only = Stage1Config {
+            near_field: NearField::Start,
+            ..Stage1Config::default()
+        };
+        assert_eq!(under(&start_only).0, 0.0);
+    }
 }

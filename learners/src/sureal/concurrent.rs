@@ -250,6 +250,7 @@ fn greedy_eval(
     let set = crate::pvn::eval::EvalSet::Generated {
         world,
         landmarks: aviary_proto::world::LandmarkSet::Catalogue,
+        start_heading: aviary_proto::world::StartHeading::default(),
         first_seed: crate::pvn::pipeline::EVAL_SEED_BASE,
         episodes,
     };

@@ -20,7 +20,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::LearnError;
 use crate::orchard::tensors::to_vec;
 use crate::pvn::control::{ActionDistribution, CROP, ControlInput, ControlNet, SPEED_SCALE};
-use crate::pvn::oracle_data::{OracleEpisode, OracleStep};
+use crate::pvn::oracle_data::{LandmarkLabel, OracleEpisode, OracleStep};
 use crate::pvn::policy::{Pvn2Networks, Pvn2Policy, VisitationFrame, stop};
 use crate::rl::distributions::{
     bernoulli_entropy, bernoulli_log_prob, normal_entropy, normal_log_prob, sample_bernoulli,
@@ -248,6 +248,7 @@ impl RlRolloutPolicy {
             .map(|(t, ep)| {
                 let mut out = t.episode;
                 if record && let Task::Arena(a) = ep.task() {
+                    let (landmarks, mentioned) = LandmarkLabel::of_task(a);
                     out.visited = Some(OracleEpisode {
                         seed: ep.spec().seed,
                         instruction: a.instruction.text.clone(),
@@ -256,6 +257,8 @@ impl RlRolloutPolicy {
                         success: ep.summary().success,
                         bounds_min: [a.arena.world.bounds_min.x, a.arena.world.bounds_min.y],
                         bounds_max: [a.arena.world.bounds_max.x, a.arena.world.bounds_max.y],
+                        landmarks,
+                        mentioned,
                         steps: t.states,
                     });
                 }

@@ -1,6 +1,6 @@
 //! `aviary eval pvn2 --checkpoint DIR [--instructions FILE.json] [--episodes N]
-//! [--policy student|oracle|baseline] [--stop-threshold P] [--landmarks SET]
-//! [--objects DB] [--json]`: flies a trained PVN2 (or the carrot oracle, or the
+//! [--policy student|oracle|baseline|ground-truth-maps] [--stop-threshold P]
+//! [--landmarks SET] [--start-heading along-path|random] [--objects DB] [--json]`: flies a trained PVN2 (or the carrot oracle, or the
 //! instruction-blind average baseline of the run) in rendered episodes and scores them with
 //! drif's metrics. Without `--instructions` it flies the run's held-out generated
 //! evaluation episodes (in arenas of `--landmarks` objects); with it, exactly the
@@ -18,7 +18,7 @@ use aviary_learners::pvn::few_shot::Pvn2Grounding;
 use aviary_learners::pvn::pipeline::{
     Pvn2EvalPolicy, eval_set, evaluate_policy, load_baseline, load_networks_with, read_config,
 };
-use aviary_proto::world::LandmarkSet;
+use aviary_proto::world::{LandmarkSet, StartHeading};
 use aviary_sim::instructions::InstructionSet;
 use clap::{Args, ValueEnum};
 
@@ -63,9 +63,19 @@ pub struct Pvn2EvalArgs {
     /// The object database a few-shot run grounds through (a saved database directory).
     #[arg(long)]
     objects: Option<PathBuf>,
+    /// Which way the drone faces at the start of a generated episode: along-path (drif's
+    /// template data) or random (the goal often starts out of view); default: the run's
+    /// `eval.start_heading`.
+    #[arg(long, value_parser = parse_start_heading)]
+    start_heading: Option<StartHeading>,
     /// Print one JSON object instead of Markdown.
     #[arg(long)]
     json: bool,
+}
+
+/// Parses `--start-heading`.
+fn parse_start_heading(s: &str) -> Result<StartHeading, String> {
+    StartHeading::parse(s).ok_or_else(|| format!("{s:?}: must be along-path or random"))
 }
 
 /// Records which objects the generated arenas held.
@@ -93,6 +103,16 @@ pub fn run(a: Pvn2EvalArgs) -> anyhow::Result<()> {
             .into());
         }
         cfg.eval.landmarks = set;
+    }
+    if let Some(h) = a.start_heading {
+        if a.instructions.is_some() {
+            return Err(UsageError(
+                "--start-heading: the start poses of --instructions are given; use one of the two"
+                    .into(),
+            )
+            .into());
+        }
+        cfg.eval.start_heading = h;
     }
     if a.objects.is_some() && cfg.grounding != Pvn2Grounding::FewShot {
         return Err(UsageError(

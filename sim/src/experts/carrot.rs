@@ -25,6 +25,10 @@ pub struct CarrotParams {
     pub k_yaw: f64,
     /// Actions over which the speed ramps up from rest.
     pub ramp_steps: u32,
+    /// With a heading error above this the planner turns in place instead of flying a loop,
+    /// radians: a path that doubles back at a segment's end (a "towards" segment ends just
+    /// before its landmark) is otherwise cut through the landmark. `pi` or more: never.
+    pub turn_in_place_rad: f64,
 }
 
 impl Default for CarrotParams {
@@ -36,6 +40,7 @@ impl Default for CarrotParams {
             stop_dst: 0.25,
             k_yaw: 1.2,
             ramp_steps: 3,
+            turn_in_place_rad: std::f64::consts::FRAC_PI_2,
         }
     }
 }
@@ -121,7 +126,11 @@ impl CarrotPlanner {
             carrot - position
         };
         let dyaw = wrap_angle(to.y.atan2(to.x) - yaw);
-        let mut v = p.v_max / (1.0 + 2.0 * dyaw.abs() / std::f64::consts::PI);
+        let mut v = if dyaw.abs() > p.turn_in_place_rad {
+            0.0
+        } else {
+            p.v_max / (1.0 + 2.0 * dyaw.abs() / std::f64::consts::PI)
+        };
         v *= (self.steps as f64 / p.ramp_steps.max(1) as f64).min(1.0);
         if d_end < p.end_dst {
             v *= d_end / p.end_dst;

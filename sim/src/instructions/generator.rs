@@ -8,6 +8,8 @@ use crate::math::{DVec2, wrap_angle};
 use crate::path;
 use crate::rng::SimRng;
 use crate::world::arena::{Arena, Landmark};
+use crate::world::occlusion::HALF_FOV_RAD;
+use aviary_proto::world::StartHeading;
 
 use super::phrasing::{Turn, paragraph, sentence};
 use super::{Instruction, Segment, SegmentKind};
@@ -104,11 +106,23 @@ fn arc(c: DVec2, r: f64, a0: f64, sweep: f64, step: f64) -> Vec<DVec2> {
         .collect()
 }
 
+/// Where `target` lies for a drone at `from` heading `heading` (radians, world frame), and
+/// whether its camera sees that direction. `None`: the drone will face along the segment's
+/// path (an `along-path` start), so the target counts as straight ahead.
+fn turn_to(from: DVec2, heading: Option<f64>, target: DVec2) -> (Turn, bool) {
+    let Some(h) = heading else {
+        return (Turn::Straight, true);
+    };
+    let d = target - from;
+    let bearing = wrap_angle(d.y.atan2(d.x) - h);
+    (Turn::of_bearing(bearing), bearing.abs() < HALF_FOV_RAD)
+}
+
 fn towards(
     arena: &Arena,
     p: &GeneratorParams,
     from: DVec2,
-    heading: f64,
+    heading: Option<f64>,
     l: &Landmark,
     rng: &mut SimRng,
 ) -> Option<Segment> {
@@ -121,20 +135,11 @@ fn towards(
     if len < p.min_length || len > p.max_length || !path_is_clear(arena, p, &pts) {
         return None;
     }
-    let bearing = wrap_angle(u.y.atan2(u.x) - heading);
-    let turn = if bearing.abs() < 0.35 {
-        Turn::Straight
-    } else if bearing.abs() > 2.4 {
-        Turn::Behind
-    } else if bearing > 0.0 {
-        Turn::Left
-    } else {
-        Turn::Right
-    };
+    let (turn, in_view) = turn_to(from, heading, l.position);
     let a = phrase(arena, l, rng);
     Some(Segment {
         kind: SegmentKind::Towards,
-        text: sentence(SegmentKind::Towards, turn, &a, "", rng),
+        text: sentence(SegmentKind::Towards, turn, in_view, &a, "", rng),
         landmarks: vec![l.object_id],
         path: pts,
     })
@@ -144,6 +149,7 @@ fn pass(
     arena: &Arena,
     p: &GeneratorParams,
     from: DVec2,
+    heading: Option<f64>,
     l: &Landmark,
     keep_left: bool,
     rng: &mut SimRng,
@@ -168,10 +174,11 @@ fn pass(
     } else {
         SegmentKind::PassRight
     };
+    let (turn, in_view) = turn_to(from, heading, l.position);
     let a = phrase(arena, l, rng);
     Some(Segment {
         kind,
-        text: sentence(kind, Turn::Straight, &a, "", rng),
+        text: sentence(kind, turn, in_view, &a, "", rng),
         landmarks: vec![l.object_id],
         path: pts,
     })
@@ -181,6 +188,7 @@ fn between(
     arena: &Arena,
     p: &GeneratorParams,
     from: DVec2,
+    heading: Option<f64>,
     a: &Landmark,
     b: &Landmark,
     rng: &mut SimRng,
@@ -210,10 +218,11 @@ fn between(
     if len < p.min_length || len > p.max_length || !path_is_clear(arena, p, &pts) {
         return None;
     }
+    let (turn, in_view) = turn_to(from, heading, mid);
     let (pa, pb) = (phrase(arena, a, rng), phrase(arena, b, rng));
     Some(Segment {
         kind: SegmentKind::Between,
-        text: sentence(SegmentKind::Between, Turn::Straight, &pa, &pb, rng),
+        text: sentence(SegmentKind::Between, turn, in_view, &pa, &pb, rng),
         landmarks: vec![a.object_id, b.object_id],
         path: pts,
     })
@@ -223,6 +232,7 @@ fn around(
     arena: &Arena,
     p: &GeneratorParams,
     from: DVec2,
+    heading: Option<f64>,
     l: &Landmark,
     keep_left: bool,
     rng: &mut SimRng,
@@ -255,22 +265,25 @@ fn around(
     } else {
         SegmentKind::AroundRight
     };
+    let (turn, in_view) = turn_to(from, heading, l.position);
     let a = phrase(arena, l, rng);
     Some(Segment {
         kind,
-        text: sentence(kind, Turn::Straight, &a, "", rng),
+        text: sentence(kind, turn, in_view, &a, "", rng),
         landmarks: vec![l.object_id],
         path: pts,
     })
 }
 
-/// One segment starting at `from` with the drone heading `heading`, or `None` when no
-/// segment of any kind fits the layout from there.
+/// One segment starting at `from` with the drone heading `heading` (radians, world frame;
+/// `None`: the drone will be turned to face along the segment's path), or `None` when no
+/// segment of any kind fits the layout from there. Its words say which way to turn when its
+/// target is out of the camera's view.
 pub fn generate_segment(
     arena: &Arena,
     p: &GeneratorParams,
     from: DVec2,
-    heading: f64,
+    heading: Option<f64>,
     rng: &mut SimRng,
 ) -> Option<Segment> {
     let mut order: Vec<usize> = (0..arena.landmarks.len()).collect();
@@ -283,16 +296,16 @@ pub fn generate_segment(
                 towards(arena, p, from, heading, l, rng)
             } else if roll < 0.62 {
                 let left = rng.random_bool(0.5);
-                pass(arena, p, from, l, left, rng)
+                pass(arena, p, from, heading, l, left, rng)
             } else if roll < 0.8 {
                 let j = order[rng.random_range(0..order.len())];
                 if j == i {
                     continue;
                 }
-                between(arena, p, from, l, &arena.landmarks[j], rng)
+                between(arena, p, from, heading, l, &arena.landmarks[j], rng)
             } else {
                 let left = rng.random_bool(0.5);
-                around(arena, p, from, l, left, rng)
+                around(arena, p, from, heading, l, left, rng)
             };
             if seg.is_some() {
                 return seg;
@@ -305,8 +318,9 @@ pub fn generate_segment(
         .find_map(|&i| towards(arena, p, from, heading, &arena.landmarks[i], rng))
 }
 
-/// A paragraph of `segments` segments (1-4) from a random clear start pose, or `None` if the
-/// layout leaves no room (callers draw another seed or layout).
+/// A paragraph of `segments` segments (1-4) from a random clear start position, facing as
+/// the arena's `start_heading` says, or `None` if the layout leaves no room (callers draw
+/// another seed or layout).
 pub fn generate_instruction(
     arena: &Arena,
     segments: usize,
@@ -324,15 +338,16 @@ pub fn generate_instruction(
         if arena.footprint_clearance(start, None) < 1.5 * p.clearance {
             continue;
         }
-        let start_yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let along = arena.config.start_heading == StartHeading::AlongPath;
+        let mut start_yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let mut pos = start;
-        let mut heading = start_yaw;
+        let mut heading = (!along).then_some(start_yaw);
         let mut segs: Vec<Segment> = Vec::with_capacity(segments);
         for _ in 0..segments {
             match generate_segment(arena, &p, pos, heading, rng) {
                 Some(s) => {
                     pos = s.path.last().copied().unwrap_or(pos);
-                    heading = path::end_heading(&s.path);
+                    heading = Some(path::end_heading(&s.path));
                     segs.push(s);
                 }
                 None => break,
@@ -341,10 +356,19 @@ pub fn generate_instruction(
         if segs.len() != segments {
             continue;
         }
-        // A drone that starts facing away from its path flies a turning loop first (the carrot
-        // planner keeps moving while it turns): demand room for it.
         let first = path::resample(&segs[0].path, p.step);
         let lead = first.get(first.len().min(4) - 1).copied().unwrap_or(start) - start;
+        if along {
+            let noise = arena.config.start_heading_noise_deg.to_radians();
+            let jitter = if noise > 0.0 {
+                rng.random_range(-noise..=noise)
+            } else {
+                0.0
+            };
+            start_yaw = wrap_angle(lead.y.atan2(lead.x) + jitter);
+        }
+        // A drone that starts facing away from its path flies a turning loop first (the carrot
+        // planner keeps moving while it turns): demand room for it.
         let turn = wrap_angle(lead.y.atan2(lead.x) - start_yaw).abs();
         let loop_room = p.clearance
             + LOOP_RADIUS * arena.config.landmark_scale * 2.0 * turn / std::f64::consts::PI;
@@ -430,6 +454,85 @@ mod tests {
         assert_eq!(kinds.len(), 6, "every kind appears: {kinds:?}");
     }
 
+    fn arena_facing(seed: u64, heading: StartHeading) -> Arena {
+        let mut config = ArenaConfig::cage();
+        config.start_heading = heading;
+        Arena::generate(WorldKind::ArenaCage, &config, &mut stream(seed, 1), seed).expect("arena")
+    }
+
+    /// The bearing of the path's lead point (where the start-loop check looks) from the
+    /// start yaw.
+    fn lead_bearing(ins: &Instruction) -> f64 {
+        let first = path::resample(&ins.segments[0].path, 0.04);
+        let lead = first[first.len().min(4) - 1] - ins.start();
+        wrap_angle(lead.y.atan2(lead.x) - ins.start_yaw)
+    }
+
+    #[test]
+    fn an_along_path_start_faces_the_first_step_and_a_random_one_says_where_to_turn() {
+        let (mut visible_along, mut visible_random, mut n) = (0, 0, 0);
+        for seed in 0..100 {
+            let a = arena_facing(seed, StartHeading::AlongPath);
+            let Some(ins) = generate_instruction(&a, 1, &mut stream(seed, 2)) else {
+                continue;
+            };
+            let noise = a.config.start_heading_noise_deg.to_radians();
+            assert!(
+                lead_bearing(&ins).abs() <= noise + 1e-9,
+                "{}",
+                lead_bearing(&ins)
+            );
+            // Facing along its path, no first sentence needs a turn.
+            assert!(!ins.segments[0].text.starts_with("turn"), "{}", ins.text);
+            visible_along += usize::from(ins.goal_visible_from_start());
+            n += 1;
+            let r = arena_facing(seed, StartHeading::Random);
+            let Some(ins) = generate_instruction(&r, 1, &mut stream(seed, 2)) else {
+                continue;
+            };
+            visible_random += usize::from(ins.goal_visible_from_start());
+            let s = &ins.segments[0];
+            let target = match s.kind {
+                SegmentKind::Between => {
+                    let pos = |id: u32| {
+                        r.landmarks
+                            .iter()
+                            .find(|l| l.object_id == id)
+                            .map(|l| l.position)
+                            .expect("landmark")
+                    };
+                    (pos(s.landmarks[0]) + pos(s.landmarks[1])) * 0.5
+                }
+                _ => {
+                    r.landmarks
+                        .iter()
+                        .find(|l| l.object_id == s.landmarks[0])
+                        .expect("landmark")
+                        .position
+                }
+            };
+            let d = target - ins.start();
+            let bearing = wrap_angle(d.y.atan2(d.x) - ins.start_yaw);
+            // The gap's centre and the midpoint differ a little; keep clear of the edge.
+            if bearing.abs() > HALF_FOV_RAD + 0.2 {
+                let t = &s.text;
+                let says_turn = match s.kind {
+                    SegmentKind::Towards => {
+                        t.contains("turn") || t.contains("left") || t.contains("right")
+                    }
+                    _ => t.starts_with("turn"),
+                };
+                assert!(
+                    says_turn,
+                    "out of view ({bearing:.2} rad) without turn words: {t}"
+                );
+            }
+        }
+        assert!(n >= 95, "{n}");
+        assert!(visible_along >= 85 * n / 100, "{visible_along} of {n}");
+        assert!(visible_random < 60 * n / 100, "{visible_random} of {n}");
+    }
+
     #[test]
     fn around_keeps_the_landmark_on_the_named_side() {
         let a = arena(5);
@@ -438,7 +541,7 @@ mod tests {
         let from = DVec2::new(0.4, 0.4);
         let mut rng = stream(1, 9);
         for left in [true, false] {
-            let Some(s) = around(&a, &p, from, l, left, &mut rng) else {
+            let Some(s) = around(&a, &p, from, Some(0.0), l, left, &mut rng) else {
                 continue;
             };
             // The cross product of travel direction and direction to the landmark is positive

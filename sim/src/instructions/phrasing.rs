@@ -60,17 +60,21 @@ const AROUND_LEFT: &[&str] = &[
     "go around {a} keeping it on your left",
     "circle around {a} to its far side with it on your left",
     "loop around {a}, keeping it to your left",
-    "go around {a}",
+    "go around {a} counter-clockwise",
 ];
 const AROUND_RIGHT: &[&str] = &[
     "go around {a} keeping it on your right",
     "circle around {a} to its far side with it on your right",
     "loop around {a}, keeping it to your right",
-    "go around {a}",
+    "go around {a} clockwise",
 ];
+/// Turn phrases put before a pass, between or around sentence whose landmark is out of view.
+const TURN_FIRST_LEFT: &[&str] = &["turn left and ", "turn to your left and "];
+const TURN_FIRST_RIGHT: &[&str] = &["turn right and ", "turn to your right and "];
+const TURN_FIRST_BEHIND: &[&str] = &["turn around and ", "turn back and "];
 const CONNECTORS: &[&str] = &["then ", "after that, ", "next, ", "now ", ""];
 
-/// Relative bearing class of a `towards` target.
+/// Relative bearing class of a segment's target as the drone starts the segment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Turn {
     Straight,
@@ -79,27 +83,59 @@ pub(super) enum Turn {
     Behind,
 }
 
-/// Fills a template for `kind` with phrases `a` (and `b`).
+impl Turn {
+    /// The class of a target at `bearing` radians (positive: to the left).
+    pub(super) fn of_bearing(bearing: f64) -> Self {
+        if bearing.abs() < 0.35 {
+            Turn::Straight
+        } else if bearing.abs() > 2.4 {
+            Turn::Behind
+        } else if bearing > 0.0 {
+            Turn::Left
+        } else {
+            Turn::Right
+        }
+    }
+}
+
+/// Fills a template for `kind` with phrases `a` (and `b`). `turn` is where the target lies;
+/// `in_view` whether the camera sees it as the segment starts. A target out of view always
+/// gets words that say which way to turn, so the sentence alone fixes the path.
 pub(super) fn sentence(
     kind: SegmentKind,
     turn: Turn,
+    in_view: bool,
     a: &str,
     b: &str,
     rng: &mut SimRng,
 ) -> String {
+    let towards = |specific, rng: &mut SimRng| {
+        if in_view {
+            pick_table(specific, TOWARDS, rng)
+        } else {
+            specific
+        }
+    };
     let table = match (kind, turn) {
-        (SegmentKind::Towards, Turn::Straight) => pick_table(STRAIGHT, TOWARDS, rng),
-        (SegmentKind::Towards, Turn::Left) => pick_table(LEFT, TOWARDS, rng),
-        (SegmentKind::Towards, Turn::Right) => pick_table(RIGHT, TOWARDS, rng),
-        (SegmentKind::Towards, Turn::Behind) => pick_table(BEHIND, TOWARDS, rng),
+        (SegmentKind::Towards, Turn::Straight) => towards(STRAIGHT, rng),
+        (SegmentKind::Towards, Turn::Left) => towards(LEFT, rng),
+        (SegmentKind::Towards, Turn::Right) => towards(RIGHT, rng),
+        (SegmentKind::Towards, Turn::Behind) => towards(BEHIND, rng),
         (SegmentKind::PassLeft, _) => PASS_LEFT,
         (SegmentKind::PassRight, _) => PASS_RIGHT,
         (SegmentKind::Between, _) => BETWEEN,
         (SegmentKind::AroundLeft, _) => AROUND_LEFT,
         (SegmentKind::AroundRight, _) => AROUND_RIGHT,
     };
+    let prefix = match (kind, in_view, turn) {
+        (SegmentKind::Towards, _, _) | (_, true, _) => "",
+        (_, false, Turn::Behind) => TURN_FIRST_BEHIND.choose(rng).copied().unwrap_or(""),
+        (_, false, Turn::Right) => TURN_FIRST_RIGHT.choose(rng).copied().unwrap_or(""),
+        // Out of view is never straight ahead; left is the remaining side.
+        (_, false, _) => TURN_FIRST_LEFT.choose(rng).copied().unwrap_or(""),
+    };
     let t = table.choose(rng).copied().unwrap_or("go to {a}");
-    t.replace("{a}", a).replace("{b}", b)
+    format!("{prefix}{}", t.replace("{a}", a).replace("{b}", b))
 }
 
 /// Mostly the specific table, sometimes the generic one.
@@ -139,5 +175,72 @@ fn capitalise(s: &str) -> String {
     match c.next() {
         Some(f) => f.to_uppercase().collect::<String>() + c.as_str(),
         None => String::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every table of one meaning, by the direction it names.
+    fn direction_tables() -> Vec<(&'static str, &'static [&'static str])> {
+        vec![
+            ("straight", STRAIGHT),
+            ("left", LEFT),
+            ("right", RIGHT),
+            ("behind", BEHIND),
+            ("pass left", PASS_LEFT),
+            ("pass right", PASS_RIGHT),
+            ("between", BETWEEN),
+            ("around left", AROUND_LEFT),
+            ("around right", AROUND_RIGHT),
+            ("turn first left", TURN_FIRST_LEFT),
+            ("turn first right", TURN_FIRST_RIGHT),
+            ("turn first behind", TURN_FIRST_BEHIND),
+        ]
+    }
+
+    #[test]
+    fn no_template_is_shared_by_two_directions() {
+        let tables = direction_tables();
+        for (i, (na, a)) in tables.iter().enumerate() {
+            for (nb, b) in &tables[i + 1..] {
+                for t in *a {
+                    assert!(!b.contains(t), "{t:?} is in both {na} and {nb}");
+                }
+            }
+            // The generic "towards" words name no direction, so they may stand for any
+            // turn only when the target is in view; no directional table holds them.
+            for t in TOWARDS {
+                assert!(!a.contains(t), "{t:?} of the generic table is in {na}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_target_out_of_view_always_gets_turn_words() {
+        let mut rng = crate::rng::stream(3, 1);
+        for _ in 0..200 {
+            for (kind, turn, words) in [
+                (SegmentKind::Towards, Turn::Behind, "turn"),
+                (SegmentKind::Towards, Turn::Left, "left"),
+                (SegmentKind::PassLeft, Turn::Behind, "turn"),
+                (SegmentKind::Between, Turn::Right, "turn"),
+                (SegmentKind::AroundRight, Turn::Left, "turn"),
+            ] {
+                let s = sentence(kind, turn, false, "the tree", "the box", &mut rng);
+                assert!(s.contains(words), "{kind:?} {turn:?}: {s}");
+            }
+        }
+        // In view, the pass words need no turn.
+        let s = sentence(
+            SegmentKind::PassLeft,
+            Turn::Left,
+            true,
+            "the tree",
+            "",
+            &mut rng,
+        );
+        assert!(!s.starts_with("turn"), "{s}");
     }
 }

@@ -132,6 +132,17 @@ pub fn validate_config(c: &ArenaConfig) -> Result<(), FieldError> {
     if c.horizon_actions == 0 {
         return Err(FieldError::new("arena.horizon_actions", "must be >= 1"));
     }
+    if !(c.start_heading_noise_deg.is_finite()
+        && (0.0..=180.0).contains(&c.start_heading_noise_deg))
+    {
+        return Err(FieldError::new(
+            "arena.start_heading_noise_deg",
+            format!(
+                "must be between 0 and 180, got {}",
+                c.start_heading_noise_deg
+            ),
+        ));
+    }
     if c.segments_min == 0 || c.segments_min > c.segments_max || c.segments_max > 4 {
         return Err(FieldError::new(
             "arena.segments_min",

@@ -742,6 +742,21 @@ pub fn find(name: &str) -> Option<&'static LandmarkDef> {
         .find(|d| d.name == name)
 }
 
+/// Every landmark identity a learner may be asked to tell apart: the catalogue's entries,
+/// then the novel objects (the size of a landmark-class output).
+pub fn class_count() -> usize {
+    CATALOGUE.len() + novel_objects().len()
+}
+
+/// The class of the landmark called `name`, `0..class_count()`: its catalogue index, or the
+/// catalogue's length plus its index among the novel objects.
+pub fn class_index(name: &str) -> Option<usize> {
+    CATALOGUE
+        .iter()
+        .chain(novel_objects().iter())
+        .position(|d| d.name == name)
+}
+
 /// The landmarks an arena of `set` draws from; `landmark_pool` is the catalogue prefix
 /// (unused by [`LandmarkSet::Unseen`]).
 pub fn pool(set: LandmarkSet, landmark_pool: usize) -> Vec<&'static LandmarkDef> {
@@ -761,6 +776,19 @@ pub fn pool(set: LandmarkSet, landmark_pool: usize) -> Vec<&'static LandmarkDef>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_landmark_has_one_class() {
+        let n = class_count();
+        let mut seen = std::collections::HashSet::new();
+        for d in CATALOGUE.iter().chain(novel_objects().iter()) {
+            let c = class_index(d.name).unwrap_or(usize::MAX);
+            assert!(c < n, "{}", d.name);
+            assert!(seen.insert(c), "{} shares class {c}", d.name);
+        }
+        assert_eq!(class_index(CATALOGUE[3].name), Some(3));
+        assert_eq!(class_index("no such object"), None);
+    }
 
     #[test]
     fn pools_split_the_novel_objects_by_name() {

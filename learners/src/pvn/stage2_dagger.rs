@@ -1,0 +1,182 @@
+//! Stage 2 DAgger on ground-truth maps (drif's corl_2019 `eval_pvn2_stage2_dagger`): the
+//! control network flies episodes on the oracle's visitation distributions (no rendering:
+//! the maps come from the ground-truth path and the camera's geometry), and at every state it
+//! visits the carrot planner says what it would do there. Those states, labelled by the
+//! planner, join behaviour cloning's data, so Stage 2 learns to recover from the states its
+//! own mistakes lead to (a flight that overshoots a landmark where the oracle turns in place).
+
+use aviary_proto::{Action, EpisodeSpec};
+use aviary_sim::episode::vision::VisionConfig;
+use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
+use burn::tensor::{Device, Tensor};
+
+use crate::LearnError;
+
+use super::control::{ControlInput, ControlNet, greedy_commands};
+use super::labels::{goal_label, trajectory_label};
+use super::oracle_data::{OracleEpisode, OracleStep};
+use super::stage1::{FlightMap, Stage1Config, StepGeometry, global_grid};
+use super::visitation::label_batch;
+
+/// One flight under way.
+struct Flight {
+    episode: Episode,
+    expert: ExpertPolicy,
+    map: FlightMap,
+    record: OracleEpisode,
+}
+
+fn pose_of(ep: &Episode) -> [f32; 6] {
+    let p = ep.pose();
+    [
+        p.position[0] as f32,
+        p.position[1] as f32,
+        p.position[2] as f32,
+        p.yaw as f32,
+        p.pitch as f32,
+        p.roll as f32,
+    ]
+}
+
+/// The planner's action as the `[v, w, stop]` triple the recorded steps store.
+fn action_of(command: &Command) -> [f32; 3] {
+    match command {
+        Command::Action(Action::Velocity(v)) => [
+            v.v_forward as f32,
+            v.yaw_rate as f32,
+            f32::from(u8::from(v.stop)),
+        ],
+        _ => [0.0, 0.0, 1.0],
+    }
+}
+
+/// Flies `specs` with `net` on ground-truth maps (stopping when P(stop) exceeds
+/// `stop_threshold`) and returns each flight's visited states, each labelled with the carrot
+/// planner's action there (`success`: whether the network's flight stopped at the goal).
+pub fn fly_and_relabel(
+    cfg: &Stage1Config,
+    vision: &VisionConfig,
+    net: &ControlNet,
+    specs: &[EpisodeSpec],
+    stop_threshold: f64,
+    device: &Device,
+) -> Result<Vec<OracleEpisode>, LearnError> {
+    let sim = |e: aviary_sim::SimError| LearnError::Sim(e.to_string());
+    let mut flights = Vec::with_capacity(specs.len());
+    for spec in specs {
+        let episode = Episode::new(spec).map_err(sim)?;
+        let Task::Arena(a) = episode.task() else {
+            return Err(LearnError::Sim(format!(
+                "episode {} is not an arena episode: Stage 2 DAgger flies instructions",
+                spec.seed
+            )));
+        };
+        let bounds_min = [a.arena.world.bounds_min.x, a.arena.world.bounds_min.y];
+        let bounds_max = [a.arena.world.bounds_max.x, a.arena.world.bounds_max.y];
+        let record = OracleEpisode {
+            seed: spec.seed,
+            instruction: a.instruction.text.clone(),
+            segments: a.instruction.segments.len(),
+            path: a.instruction.path.iter().map(|p| [p.x, p.y]).collect(),
+            success: false,
+            bounds_min,
+            bounds_max,
+            landmarks: Vec::new(),
+            mentioned: Vec::new(),
+            steps: Vec::new(),
+        };
+        let map = FlightMap::new(
+            cfg,
+            global_grid(cfg, bounds_min, bounds_max),
+            pose_of(&episode),
+        );
+        flights.push(Flight {
+            episode,
+            expert: ExpertPolicy::new(),
+            map,
+            record,
+        });
+    }
+    let e = cfg.ego_cells;
+    loop {
+        let live: Vec<usize> = (0..flights.len())
+            .filter(|&i| flights[i].episode.outcome().is_none())
+            .collect();
+        if live.is_empty() {
+            break;
+        }
+        let (mut traj, mut goal, mut cov, mut inside) = (vec![], vec![], vec![], vec![]);
+        for &i in &live {
+            let f = &mut flights[i];
+            let pose = pose_of(&f.episode);
+            let step = StepGeometry::new(cfg, &f.map.global, pose, vision);
+            let (c, ins, _) = f.map.observe_structure(&step);
+            traj.push(trajectory_label(&step.ego, &f.record.path, &c));
+            goal.push(goal_label(&step.ego, &f.record.path, &c));
+            cov.extend(c);
+            inside.extend(ins);
+            let label = f.expert.act(&f.episode);
+            f.record.steps.push(OracleStep {
+                rgb: Vec::new(),
+                pose,
+                action: action_of(&label),
+            });
+        }
+        let b = live.len();
+        let plane = |v: Vec<f32>| {
+            Tensor::<3>::from_data(burn::tensor::TensorData::new(v, [b, e, e]), device)
+        };
+        let x = ControlInput::from_distributions(
+            label_batch(&traj.iter().collect::<Vec<_>>(), device),
+            label_batch(&goal.iter().collect::<Vec<_>>(), device),
+            plane(cov),
+            plane(inside),
+            e,
+        );
+        let commands = greedy_commands(&net.forward(&x), stop_threshold);
+        for (&i, v) in live.iter().zip(commands) {
+            let f = &mut flights[i];
+            let command = Command::Action(Action::Velocity(v));
+            f.episode.step(&command).map_err(sim)?;
+        }
+    }
+    Ok(flights
+        .into_iter()
+        .map(|mut f| {
+            f.record.success = f.episode.summary().success;
+            f.record
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pvn::oracle_data::oracle_specs;
+    use aviary_proto::WorldKind;
+
+    #[test]
+    fn every_visited_state_is_labelled_by_the_planner() -> Result<(), LearnError> {
+        let device = Device::flex();
+        let cfg = Stage1Config::default();
+        let net = crate::seeded_init::seeded(&device, 3, ControlNet::new);
+        let specs = oracle_specs(WorldKind::ArenaCage, 40, 3);
+        let flown = fly_and_relabel(&cfg, &VisionConfig::default(), &net, &specs, 0.5, &device)?;
+        assert_eq!(flown.len(), 3);
+        for f in &flown {
+            assert!(!f.steps.is_empty());
+            // The first state is the start: the planner's first action ramps up from rest.
+            let first = f.steps[0].action;
+            assert!(
+                first[0] >= 0.0 && first[0] <= 0.7 && first[2] == 0.0,
+                "{first:?}"
+            );
+            // Poses follow the network's flight: they change from step to step unless it
+            // stopped at once.
+            if f.steps.len() > 2 {
+                assert_ne!(f.steps[0].pose, f.steps[2].pose);
+            }
+        }
+        Ok(())
+    }
+}
