@@ -26,6 +26,9 @@ fn ci_config() -> Pvn2TrainConfig {
     cfg.stage1_training.steps = 1500;
     cfg.eval.episodes = 200;
     cfg.eval.batch = 25;
+    // The random-heading task would double the evaluation; the margin is measured on the
+    // default task.
+    cfg.eval.random_heading = false;
     cfg
 }
 
