@@ -113,9 +113,11 @@ const PRESETS: &[Preset] = &[
     Preset {
         name: "pvn2-supervised",
         runs: "The documented default PVN2 learner (drif's network sizes): oracle flights over \
-               generated 1-2 segment arena-cage instructions, Stage 1 visitation prediction, \
-               Stage 2 by behaviour cloning, 200 evaluation episodes against the oracle and the \
-               instruction-blind baseline (BENCHMARKS.md has its numbers).",
+               generated 1-2 segment arena-cage instructions starting along their paths, \
+               Stage 1 visitation prediction, Stage 2 by behaviour cloning and DAgger on \
+               ground-truth maps, 400 evaluation episodes of each start-heading task against \
+               the oracle and the instruction-blind baseline (BENCHMARKS.md: 37.5% along-path, \
+               17.0% random-heading).",
         duration: "about an hour on 2 cores",
         spec: include_str!("../../../examples/jobs/pvn2-supervised.json"),
     },
