@@ -1201,10 +1201,13 @@ fn evaluate_all(
     if cfg.eval.references {
         policies.extend([Pvn2EvalPolicy::Oracle, Pvn2EvalPolicy::Baseline(baseline)]);
     }
-    progress.stage(
-        &format!("evaluation ({})", heading.as_str()),
-        (policies.len() * set.len()) as u64,
-    );
+    // The main task's stage keeps the name clients know; the extra task's says which it is.
+    let stage = if heading == cfg.eval.start_heading {
+        "evaluation".to_string()
+    } else {
+        format!("evaluation ({} heading)", heading.as_str())
+    };
+    progress.stage(&stage, (policies.len() * set.len()) as u64);
     let mut reports = Vec::with_capacity(policies.len());
     for (i, policy) in policies.into_iter().enumerate() {
         check_cancelled(progress)?;
