@@ -204,7 +204,8 @@ impl Pvn2Policy {
     }
 }
 
-fn pose_of(ep: &Episode) -> [f32; 6] {
+/// The drone's pose as Stage 1 reads it: x, y, z metres, yaw, pitch, roll radians.
+pub(crate) fn pose_of(ep: &Episode) -> [f32; 6] {
     let p = ep.pose();
     [
         p.position[0] as f32,

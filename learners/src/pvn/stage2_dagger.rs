@@ -15,6 +15,7 @@ use crate::LearnError;
 use super::control::{ControlInput, ControlNet, greedy_commands};
 use super::labels::{goal_label, trajectory_label};
 use super::oracle_data::{OracleEpisode, OracleStep};
+use super::policy::pose_of;
 use super::stage1::{FlightMap, Stage1Config, StepGeometry, global_grid};
 use super::visitation::label_batch;
 
@@ -24,18 +25,6 @@ struct Flight {
     expert: ExpertPolicy,
     map: FlightMap,
     record: OracleEpisode,
-}
-
-fn pose_of(ep: &Episode) -> [f32; 6] {
-    let p = ep.pose();
-    [
-        p.position[0] as f32,
-        p.position[1] as f32,
-        p.position[2] as f32,
-        p.yaw as f32,
-        p.pitch as f32,
-        p.roll as f32,
-    ]
 }
 
 /// The planner's action as the `[v, w, stop]` triple the recorded steps store.
