@@ -75,8 +75,8 @@ def first_n_success(report, n):
     return sum(1 for r in rs if r["metrics"]["success"]) / max(1, len(rs))
 
 
-def svg(curves, path, title):
-    """A minimal line plot: curves = {name: (colour, [(minutes, success)])}."""
+def svg(curves, path, title, x_label="minutes after the shared supervised start"):
+    """A minimal line plot: curves = {name: (colour, [(x, success)])}, x along `x_label`."""
     w, h, m = 640, 400, 56
     xs = [x for _, pts in curves.values() for x, _ in pts] or [1.0]
     ys = [y for _, pts in curves.values() for _, y in pts] or [1.0]
@@ -96,8 +96,7 @@ def svg(curves, path, title):
         f'<text x="{w / 2}" y="20" text-anchor="middle" font-size="14">{title}</text>',
         f'<line x1="{m}" y1="{h - m}" x2="{w - m}" y2="{h - m}" stroke="black"/>',
         f'<line x1="{m}" y1="{m}" x2="{m}" y2="{h - m}" stroke="black"/>',
-        f'<text x="{w / 2}" y="{h - 16}" text-anchor="middle">'
-        "minutes after the shared supervised start</text>",
+        f'<text x="{w / 2}" y="{h - 16}" text-anchor="middle">{x_label}</text>',
         f'<text x="16" y="{h / 2}" text-anchor="middle" '
         f'transform="rotate(-90 16 {h / 2})">success on held-out instructions</text>',
     ]

@@ -1,9 +1,11 @@
-//! The whole PVN2 pipeline at CI size (~3 minutes in the test profile on 2 cores): oracle
-//! flights, Stage 1, Stage 2 by behaviour cloning, then closed-loop flights on 200 held-out
-//! generated instructions. Stage 1 must learn (held-out visitation loss under 0.6x the uniform
-//! distribution's) and the trained policy must succeed more often than drif's
-//! instruction-blind average baseline on the same episodes. A rerun on the same directory
-//! resumes: it trains nothing and reports the same evaluation.
+//! The whole PVN2 pipeline at CI size (under 3 minutes in the test profile on 2 cores): oracle
+//! flights, Stage 1, Stage 2 by behaviour cloning and a DAgger round, then closed-loop flights
+//! on 200 held-out generated instructions. Stage 1 must learn (held-out visitation loss under
+//! 0.6x the uniform distribution's) and the trained policy must succeed on at least 8 points
+//! more of the episodes than drif's instruction-blind average baseline (measured on the Intel
+//! Xeon development VM, 2026-12-21: 28.0% against 12.0%, 56 against 24 of 200; with 1,500
+//! flights and steps 35.5%, but over the CI guide). A rerun on the same directory resumes:
+//! it trains nothing and reports the same evaluation.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::time::Instant;
@@ -22,8 +24,8 @@ fn ci_config() -> Pvn2TrainConfig {
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let mut cfg: Pvn2TrainConfig = serde_json::from_value(spec["config"].clone()).unwrap();
     cfg.seed = spec["seed"].as_u64().unwrap();
-    cfg.data.episodes = 1500;
-    cfg.stage1_training.steps = 1500;
+    cfg.data.episodes = 1000;
+    cfg.stage1_training.steps = 1000;
     cfg.eval.episodes = 200;
     cfg.eval.batch = 25;
     // The random-heading task would double the evaluation; the margin is measured on the
@@ -52,7 +54,7 @@ fn pvn2_learns_to_follow_instructions_better_than_the_instruction_blind_baseline
         s1.uniform_loss_nats
     );
     assert!(
-        report.eval.all.success_rate > base.all.success_rate,
+        report.eval.all.success_rate >= base.all.success_rate + 0.08,
         "student {:.3} vs baseline {:.3}",
         report.eval.all.success_rate,
         base.all.success_rate

@@ -168,6 +168,10 @@ pub struct Stage1TrainConfig {
     pub checkpoint_every: usize,
     /// Steps between held-out losses reported as metrics (0: only at the end).
     pub validate_every: usize,
+    /// Also keep the checkpoint of every step that is a multiple of this (0: keep only the
+    /// newest two). What a learning curve reads (`bench/pvn2_learning_curve.py`); a multiple
+    /// of `checkpoint_every`, or the checkpoints it names are never written.
+    pub keep_every: usize,
 }
 
 impl Default for Stage1TrainConfig {
@@ -177,6 +181,7 @@ impl Default for Stage1TrainConfig {
             learning_rate: 1e-3,
             checkpoint_every: 200,
             validate_every: 500,
+            keep_every: 0,
         }
     }
 }
@@ -329,6 +334,12 @@ impl Pvn2TrainConfig {
             return Err(FieldError::new(
                 "stage1_training.checkpoint_every",
                 "must be at least 1",
+            ));
+        }
+        if !t.keep_every.is_multiple_of(t.checkpoint_every) {
+            return Err(FieldError::new(
+                "stage1_training.keep_every",
+                "must be 0 or a multiple of stage1_training.checkpoint_every",
             ));
         }
         let s = &self.stage2_training;

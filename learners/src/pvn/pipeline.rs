@@ -932,7 +932,8 @@ fn train_stage1(
             example(cfg, e, g, vocab, device)
         })
         .collect();
-    let checkpoints = StepCheckpoints::new(&run.path("stage1"));
+    let checkpoints = StepCheckpoints::new(&run.path("stage1"))
+        .keeping_every(cfg.stage1_training.keep_every as u64);
     let mut trainer = match checkpoints.latest() {
         Some(dir) => {
             let t = Stage1Trainer::resume_with(

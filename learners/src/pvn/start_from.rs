@@ -68,7 +68,7 @@ fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> O
 
 /// Checks that `cfg` can continue from a run of `start`: the same seed, world, vision,
 /// oracle data and Stage 1 networks, and Stage 1 training that differs at most in its step
-/// count and bookkeeping (checkpoint and validation intervals). Stage 2, the policy, the
+/// count and bookkeeping (checkpoint, validation and keeping intervals). Stage 2, the policy, the
 /// evaluation and the method are the new run's own.
 pub fn check_compatible(start: &Pvn2TrainConfig, cfg: &Pvn2TrainConfig) -> Result<(), LearnError> {
     let shared = |c: &Pvn2TrainConfig| -> Result<serde_json::Value, LearnError> {
@@ -76,6 +76,7 @@ pub fn check_compatible(start: &Pvn2TrainConfig, cfg: &Pvn2TrainConfig) -> Resul
         training.steps = 0;
         training.checkpoint_every = 1;
         training.validate_every = 0;
+        training.keep_every = 0;
         serde_json::to_value(serde_json::json!({
             "seed": c.seed,
             "world": c.world,
