@@ -90,7 +90,12 @@ def main():
     with open(os.path.join(a.run, "report.json")) as f:
         report = json.load(f)
     final_step = report["stage1"]["steps"]
-    final = report["eval"] if a.start_heading == "along-path" else report["random_heading"]
+    # The run's own evaluation of its final checkpoint, on the task asked for.
+    final = report["eval"]
+    if final.get("start_heading") != a.start_heading:
+        final = (report.get("random_heading") or {}).get("eval")
+        if final is None or final.get("start_heading") != a.start_heading:
+            sys.exit(f"{a.run}/report.json has no {a.start_heading} evaluation")
     steps = sorted(
         (s, os.path.join(a.checkpoints, n))
         for n in os.listdir(a.checkpoints)

@@ -169,8 +169,8 @@ pub struct Stage1TrainConfig {
     /// Steps between held-out losses reported as metrics (0: only at the end).
     pub validate_every: usize,
     /// Also keep the checkpoint of every step that is a multiple of this (0: keep only the
-    /// newest two). What a learning curve reads (`bench/pvn2_learning_curve.py`); a multiple
-    /// of `checkpoint_every`, or the checkpoints it names are never written.
+    /// newest two). What a learning curve reads (`bench/pvn2_learning_curve.py`); 0 or a
+    /// multiple of `checkpoint_every`, since only those steps are written.
     pub keep_every: usize,
 }
 

@@ -68,8 +68,8 @@ fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> O
 
 /// Checks that `cfg` can continue from a run of `start`: the same seed, world, vision,
 /// oracle data and Stage 1 networks, and Stage 1 training that differs at most in its step
-/// count and bookkeeping (checkpoint, validation and keeping intervals). Stage 2, the policy, the
-/// evaluation and the method are the new run's own.
+/// count and bookkeeping (checkpoint, validation and keeping intervals). Stage 2, the policy,
+/// the evaluation and the method are the new run's own.
 pub fn check_compatible(start: &Pvn2TrainConfig, cfg: &Pvn2TrainConfig) -> Result<(), LearnError> {
     let shared = |c: &Pvn2TrainConfig| -> Result<serde_json::Value, LearnError> {
         let mut training = c.stage1_training.clone();
