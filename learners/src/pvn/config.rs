@@ -218,6 +218,12 @@ pub struct Stage2TrainConfig {
     /// flights' `data.start_heading`), so Stage 2 also learns the states of the tasks it was
     /// not cloned on.
     pub dagger_start_headings: Vec<StartHeading>,
+    /// DAgger rounds after those on ground-truth maps in which the whole student flies
+    /// (rendered frames, Stage 1's predictions, Stage 2) and the oracle labels every state it
+    /// visits; Stage 2 learns those states on Stage 1's predicted maps. Each round flies
+    /// `dagger_flights` training layouts over `dagger_start_headings` and takes `dagger_steps`
+    /// more steps. drif has no such rounds (its RL stage plays this part); 0 turns them off.
+    pub predicted_dagger_rounds: usize,
 }
 
 impl Default for Stage2TrainConfig {
@@ -232,6 +238,7 @@ impl Default for Stage2TrainConfig {
             dagger_flights: 400,
             dagger_steps: 500,
             dagger_start_headings: vec![StartHeading::AlongPath, StartHeading::Random],
+            predicted_dagger_rounds: 0,
         }
     }
 }
@@ -355,10 +362,10 @@ impl Pvn2TrainConfig {
                 "must be at least 1",
             ));
         }
-        if s.dagger_rounds > 0 && s.dagger_flights == 0 {
+        if (s.dagger_rounds > 0 || s.predicted_dagger_rounds > 0) && s.dagger_flights == 0 {
             return Err(FieldError::new(
                 "stage2_training.dagger_flights",
-                "must be at least 1 with dagger_rounds",
+                "must be at least 1 with dagger_rounds or predicted_dagger_rounds",
             ));
         }
         if !(0.0..=1.0).contains(&self.policy.stop_threshold) {

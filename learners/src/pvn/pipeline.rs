@@ -50,7 +50,7 @@ use super::policy::{MapSource, Pvn2Networks, Pvn2Policy, VisitationTrace};
 use super::stage1::{
     EpisodeGeometry, Stage1, Stage1Config, Stage1Example, Stage1Trainer, held_out_loss, load_stage1,
 };
-use super::stage2_dagger::fly_and_relabel;
+use super::stage2_dagger::{fly_and_relabel, fly_student_and_relabel};
 use super::text::Vocabulary;
 use super::visitation::visitation_emd_m;
 use crate::sureal::concurrent::{SurealReport, run_sureal};
@@ -470,10 +470,16 @@ impl ControlRows {
 
     /// Appends one flight's inputs and the oracle's actions.
     fn push(&mut self, x: ControlInput, ep: &OracleEpisode) -> Result<(), LearnError> {
+        let actions: Vec<[f32; 3]> = ep.steps.iter().map(|s| s.action).collect();
+        self.push_actions(x, &actions)
+    }
+
+    /// Appends a batch of inputs, one row per action of `actions`.
+    fn push_actions(&mut self, x: ControlInput, actions: &[[f32; 3]]) -> Result<(), LearnError> {
         self.visitation.extend(to_vec(x.visitation)?);
         self.structure.extend(to_vec(x.structure)?);
         self.outside.extend(to_vec(x.outside)?);
-        self.actions.extend(ep.steps.iter().map(|s| s.action));
+        self.actions.extend_from_slice(actions);
         Ok(())
     }
 
@@ -1027,20 +1033,25 @@ fn train_stage1(
     Ok((stage1, quality))
 }
 
-/// Step 4: Stage 2 by behaviour cloning (on the oracle's distributions, or Stage 1's).
+/// Step 4: Stage 2 by behaviour cloning (on the oracle's distributions, or Stage 1's), then
+/// its DAgger rounds (on ground-truth maps, then with the whole student flying).
+#[allow(clippy::too_many_arguments)]
 fn train_stage2(
     run: &RunDir,
     cfg: &Pvn2TrainConfig,
     flights: &Flights,
     stage1: &Stage1,
     vocab: &Vocabulary,
+    grounder: Option<&FewShotGrounder>,
+    renderer: &mut Renderer,
     device: &Device,
     progress: &mut dyn Progress,
 ) -> Result<(ControlNet, Stage2Quality), LearnError> {
     let s2 = &cfg.stage2_training;
+    let rounds = s2.dagger_rounds + s2.predicted_dagger_rounds;
     run.stage(
         "stage2",
-        (s2.steps + s2.dagger_rounds * s2.dagger_steps) as u64,
+        (s2.steps + rounds * s2.dagger_steps) as u64,
         progress,
         |dir| {
             let ck = checkpoint::load_config(dir)?;
@@ -1098,6 +1109,43 @@ fn train_stage2(
                     reached as f64 / flown.len().max(1) as f64,
                 );
                 rows.extend(visited);
+                net = bc.steps(net, &rows, s2.dagger_steps, &ad, progress)?;
+            }
+            for round in 0..s2.predicted_dagger_rounds {
+                let specs = dagger_specs(cfg, s2.dagger_rounds + round);
+                let nets = Pvn2Networks {
+                    cfg: cfg.stage1.clone(),
+                    stage1: stage1.clone(),
+                    control: net.valid(),
+                    vocab: vocab.clone(),
+                    grounder: grounder.cloned(),
+                };
+                let flown = fly_student_and_relabel(
+                    renderer,
+                    &nets,
+                    &cfg.vision,
+                    &specs,
+                    cfg.policy.stop_threshold,
+                    cfg.eval.batch,
+                    device,
+                )?;
+                let before = rows.len();
+                for (x, actions) in flown.steps {
+                    rows.push_actions(x, &actions)?;
+                }
+                progress.log(&format!(
+                    "stage 2 DAgger round {} on predicted maps: {}/{} student flights reached \
+                     the goal; {} states relabelled by the oracle",
+                    round + 1,
+                    flown.reached,
+                    flown.flights,
+                    rows.len() - before
+                ));
+                progress.metric(
+                    "stage2/predicted_dagger_success",
+                    (round + 1) as u64,
+                    flown.reached as f64 / flown.flights.max(1) as f64,
+                );
                 net = bc.steps(net, &rows, s2.dagger_steps, &ad, progress)?;
             }
             let net = net.valid();
@@ -1289,7 +1337,17 @@ pub fn train_pvn2_from(
     };
     let (vocab, baseline) = vocabulary_and_baseline(&run, cfg, &flights)?;
     let (stage1, quality) = train_stage1(&run, cfg, &flights, &vocab, device, progress)?;
-    let (control, stage2) = train_stage2(&run, cfg, &flights, &stage1, &vocab, device, progress)?;
+    let (control, stage2) = train_stage2(
+        &run,
+        cfg,
+        &flights,
+        &stage1,
+        &vocab,
+        grounder.as_ref(),
+        &mut renderer,
+        device,
+        progress,
+    )?;
     let (stage1, control, sureal) = match cfg.method {
         Pvn2Method::Supervised => (stage1, control, None),
         Pvn2Method::Sureal => {

@@ -62,6 +62,15 @@ pub struct Stage1Config {
     /// and around the drone) counts as observed: at `every-frame`'s pose (drif's
     /// `cover_init_pos` with the per-step camera poses) or only at the `start`.
     pub near_field: NearField,
+    /// Radius of the near field's disc around the drone, in cells of the map (drif: 2, i.e.
+    /// 0.29 m in the arena). Inside it the path counts as observed whichever way it goes, so
+    /// the labels say which way a path turns off where the drone is (a second segment that
+    /// leaves the camera's view at once), not only that it leaves the observed region. The
+    /// start marker keeps drif's shape. Checkpoints written before the field existed read
+    /// as 2.
+    #[serde(default = "drif_near_field_disc")]
+    #[schema(minimum = 0, maximum = 64)]
+    pub near_field_disc_cells: f64,
     /// drif's language-gated grounding map (drif: on): 3 channels computed from the map's
     /// features by a 1x1 kernel that the sentence embedding produces, added to LingUNet's
     /// input (then `lingunet.input_channels` = `feature_channels` + 6; without it, + 3).
@@ -91,6 +100,7 @@ impl Default for Stage1Config {
             lingunet: LingUNetConfig::default(),
             embedding: 50,
             near_field: NearField::EveryFrame,
+            near_field_disc_cells: drif_near_field_disc(),
             // drif's auxiliary objectives measured worse at this budget (BENCHMARKS.md, PVN2
             // ablation: 35.0% -> 28.5%): off by default, drif's values one field away.
             grounding_map: false,
@@ -136,6 +146,12 @@ impl Stage1Config {
         }
         if !(self.lambda > 0.0 && self.lambda <= 1.0) {
             return Err(FieldError::new("lambda", "must be in (0, 1]"));
+        }
+        if !(0.0..=64.0).contains(&self.near_field_disc_cells) {
+            return Err(FieldError::new(
+                "near_field_disc_cells",
+                "must be between 0 and 64 cells",
+            ));
         }
         Ok(())
     }
@@ -274,7 +290,10 @@ impl StepGeometry {
         let to_ego = map_transform(global, &ego);
         let mut observed = plan.coverage();
         if cfg.near_field == NearField::EveryFrame {
-            accumulate(&mut observed, &wedge(global, pose));
+            accumulate(
+                &mut observed,
+                &wedge_with_disc(global, pose, cfg.near_field_disc_cells),
+            );
         }
         Self {
             ego,
@@ -368,8 +387,18 @@ impl EpisodeGeometry {
 /// The near-field wedge of a drone at `pose` (drif: 43 degrees half-angle, 8 cells deep, a
 /// 2-cell disc around the drone).
 fn wedge(grid: &MapGrid, pose: [f32; 6]) -> Vec<f32> {
+    wedge_with_disc(grid, pose, drif_near_field_disc())
+}
+
+/// drif's wedge with a disc of `disc` cells around the drone.
+fn wedge_with_disc(grid: &MapGrid, pose: [f32; 6], disc: f64) -> Vec<f32> {
     let xy = DVec2::new(f64::from(pose[0]), f64::from(pose[1]));
-    wedge_cells(grid, xy, f64::from(pose[3]), 43f64.to_radians(), 8.0, 2.0)
+    wedge_cells(grid, xy, f64::from(pose[3]), 43f64.to_radians(), 8.0, disc)
+}
+
+/// drif's near-field disc, in cells (`Stage1Config::near_field_disc_cells`).
+fn drif_near_field_disc() -> f64 {
+    2.0
 }
 
 fn plane(values: Vec<f32>, n: usize, device: &Device) -> Tensor<3> {
@@ -958,5 +987,45 @@ mod tests {
             ..Stage1Config::default()
         };
         assert_eq!(under(&start_only).0, 0.0);
+    }
+
+    /// The disc reaches behind the drone, where neither the camera nor drif's wedge sees:
+    /// 0.6 m behind it is observed with a 5-cell disc and not with drif's 2 cells; a config
+    /// written before the field existed reads as drif's.
+    #[test]
+    fn the_near_field_disc_covers_the_ground_behind_the_drone() -> Result<(), serde_json::Error> {
+        let vision = VisionConfig::default();
+        let pose = [2.35f32, 2.35, 0.7, 0.0, 0.0, 0.0];
+        let behind = |cfg: &Stage1Config| {
+            let global = global_grid(cfg, [0.0, 0.0], [4.7, 4.7]);
+            let step = StepGeometry::new(cfg, &global, pose, &vision);
+            let (r, c) = global
+                .cell_of(DVec2::new(2.35 - 0.6, 2.35))
+                .unwrap_or_else(|| panic!("the point is on the map"));
+            step.observed[r * global.cells + c]
+        };
+        let drif = Stage1Config::default();
+        assert_eq!(drif.near_field_disc_cells, 2.0);
+        assert_eq!(behind(&drif), 0.0);
+        let wide = Stage1Config {
+            near_field_disc_cells: 5.0,
+            ..Stage1Config::default()
+        };
+        assert_eq!(behind(&wide), 1.0);
+        let mut old = serde_json::to_value(&wide)?;
+        if let Some(o) = old.as_object_mut() {
+            o.remove("near_field_disc_cells");
+        }
+        let read: Stage1Config = serde_json::from_value(old)?;
+        assert_eq!(read.near_field_disc_cells, 2.0);
+        assert!(
+            Stage1Config {
+                near_field_disc_cells: -1.0,
+                ..Stage1Config::default()
+            }
+            .validate()
+            .is_err_and(|e| e.field == "near_field_disc_cells")
+        );
+        Ok(())
     }
 }

@@ -4,10 +4,16 @@
 //! visits the carrot planner says what it would do there. Those states, labelled by the
 //! planner, join behaviour cloning's data, so Stage 2 learns to recover from the states its
 //! own mistakes lead to (a flight that overshoots a landmark where the oracle turns in place).
+//!
+//! [`fly_student_and_relabel`] is the same on the maps the trained policy really flies on:
+//! the whole student flies (rendered frames, Stage 1's predictions, Stage 2), so Stage 2 also
+//! learns what the oracle would do in the states Stage 1's mistakes lead to, seeing the
+//! blurred or wrong distributions that led there.
 
 use aviary_proto::{Action, EpisodeSpec};
-use aviary_sim::episode::vision::VisionConfig;
+use aviary_sim::episode::vision::{BatchImagePolicy, VisionConfig};
 use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
+use aviary_sim::render::{Frame, Renderer};
 use burn::tensor::{Device, Tensor};
 
 use crate::LearnError;
@@ -15,7 +21,7 @@ use crate::LearnError;
 use super::control::{ControlInput, ControlNet, greedy_commands};
 use super::labels::{goal_label, trajectory_label};
 use super::oracle_data::{OracleEpisode, OracleStep};
-use super::policy::pose_of;
+use super::policy::{Pvn2Networks, Pvn2Policy, pose_of, stop};
 use super::stage1::{FlightMap, Stage1Config, StepGeometry, global_grid};
 use super::visitation::label_batch;
 
@@ -138,6 +144,103 @@ pub fn fly_and_relabel(
         .collect())
 }
 
+/// What the whole student's DAgger flights give Stage 2: at each step of the batch, Stage 2's
+/// inputs from Stage 1's predictions (one row per flight still flying) and the carrot
+/// planner's action for each of those flights.
+#[derive(Debug)]
+pub struct StudentRelabels {
+    /// One entry per decision step of a batch.
+    pub steps: Vec<(ControlInput, Vec<[f32; 3]>)>,
+    /// Flights flown.
+    pub flights: usize,
+    /// Flights that stopped at the goal.
+    pub reached: usize,
+}
+
+/// PVN2 flying on its own predictions while the carrot planner, one per flight, says what it
+/// would do at every state.
+struct RelabellingPolicy {
+    inner: Pvn2Policy,
+    stop_threshold: f64,
+    experts: Vec<ExpertPolicy>,
+    steps: Vec<(ControlInput, Vec<[f32; 3]>)>,
+}
+
+impl BatchImagePolicy for RelabellingPolicy {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        let Some(step) = self.inner.stage1_step(ids, episodes, frames) else {
+            return ids.iter().map(|_| stop()).collect();
+        };
+        let labels = ids
+            .iter()
+            .zip(episodes)
+            .map(|(&id, ep)| {
+                if self.experts.len() <= id {
+                    self.experts.resize_with(id + 1, ExpertPolicy::new);
+                }
+                action_of(&self.experts[id].act(ep))
+            })
+            .collect();
+        let out = self.inner.networks().control.forward(&step.input);
+        let commands = greedy_commands(&out, self.stop_threshold);
+        self.steps.push((step.input, labels));
+        commands
+            .into_iter()
+            .map(|v| Command::Action(Action::Velocity(v)))
+            .collect()
+    }
+}
+
+/// Flies `specs` with the whole student `nets` (rendered with `vision`, `batch` flights at a
+/// time, stopping when P(stop) exceeds `stop_threshold`) and labels every state it visits
+/// with the carrot planner's action there; Stage 2's inputs are Stage 1's predictions.
+pub fn fly_student_and_relabel(
+    renderer: &mut Renderer,
+    nets: &Pvn2Networks,
+    vision: &VisionConfig,
+    specs: &[EpisodeSpec],
+    stop_threshold: f64,
+    batch: usize,
+    device: &Device,
+) -> Result<StudentRelabels, LearnError> {
+    let sim = |e: aviary_sim::SimError| LearnError::Sim(e.to_string());
+    let mut out = StudentRelabels {
+        steps: Vec::new(),
+        flights: 0,
+        reached: 0,
+    };
+    for chunk in specs.chunks(batch.max(1)) {
+        let episodes = chunk
+            .iter()
+            .map(Episode::new)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(sim)?;
+        let mut policy = RelabellingPolicy {
+            inner: Pvn2Policy::new(
+                nets.clone(),
+                vision.clone(),
+                stop_threshold,
+                device.clone(),
+                episodes.len(),
+                false,
+            ),
+            stop_threshold,
+            experts: Vec::new(),
+            steps: Vec::new(),
+        };
+        let flown = super::eval::fly(renderer, episodes, vision, &mut policy)?;
+        out.flights += flown.len();
+        out.reached += flown.iter().filter(|e| e.summary().success).count();
+        out.steps.append(&mut policy.steps);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,6 +268,54 @@ mod tests {
             if f.steps.len() > 2 {
                 assert_ne!(f.steps[0].pose, f.steps[2].pose);
             }
+        }
+        Ok(())
+    }
+
+    /// The whole untrained student flying two layouts: one label per flight still flying at
+    /// every step (the first state is the start, where the planner ramps up from rest), inputs
+    /// shaped as Stage 2 reads them, and the same seed gives the same rows.
+    #[test]
+    fn every_state_the_student_visits_is_labelled_by_the_planner() -> Result<(), LearnError> {
+        use crate::orchard::tensors::to_vec;
+        use crate::pvn::text::Vocabulary;
+        use crate::seeded_init::seeded;
+        let device = Device::flex();
+        let specs = oracle_specs(WorldKind::ArenaCage, 41, 2);
+        let cfg = Stage1Config::default();
+        let vocab = Vocabulary::build(["go to the tree and stop"], 1);
+        let nets = Pvn2Networks {
+            stage1: seeded(&device, 5, |d| cfg.init(vocab.len(), d)),
+            cfg,
+            control: seeded(&device, 6, ControlNet::new),
+            vocab,
+            grounder: None,
+        };
+        let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+        let vision = VisionConfig::default();
+        let mut fly =
+            || fly_student_and_relabel(&mut renderer, &nets, &vision, &specs, 0.5, 2, &device);
+        let a = fly()?;
+        assert_eq!(a.flights, 2);
+        assert!(a.reached <= 2);
+        let (first, labels) = a.steps.first().ok_or(LearnError::Sim("no steps".into()))?;
+        assert_eq!(labels.len(), 2);
+        assert_eq!(first.visitation.dims()[0], 2);
+        for l in labels {
+            assert!(l[0] >= 0.0 && l[0] <= 0.7 && l[2] == 0.0, "{l:?}");
+        }
+        for (x, labels) in &a.steps {
+            assert_eq!(x.visitation.dims()[0], labels.len());
+            assert_eq!(x.outside.dims(), [labels.len(), 2]);
+        }
+        let b = fly()?;
+        assert_eq!(a.steps.len(), b.steps.len());
+        for ((xa, la), (xb, lb)) in a.steps.iter().zip(&b.steps) {
+            assert_eq!(la, lb);
+            assert_eq!(
+                to_vec(xa.visitation.clone())?,
+                to_vec(xb.visitation.clone())?
+            );
         }
         Ok(())
     }
