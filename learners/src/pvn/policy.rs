@@ -18,7 +18,7 @@ use crate::orchard::tensors::{rgb_batch, to_vec};
 
 use super::control::{ControlInput, ControlNet, greedy_commands};
 use super::few_shot::{FewShotGrounder, MaskMap, SpottedInstruction, planes_tensor};
-use super::labels::{goal_label, trajectory_label};
+use super::labels::goal_label;
 use super::map::MapGrid;
 use super::projection::map_transform;
 use super::stage1::{EgoStep, FlightMap, Stage1, Stage1Config, StepGeometry, global_grid};
@@ -313,7 +313,9 @@ impl Pvn2Policy {
             texts.push(flight.text.clone());
             if self.source == MapSource::GroundTruth {
                 labels.push((
-                    trajectory_label(&step.ego, &flight.path, &ego.coverage),
+                    self.nets
+                        .cfg
+                        .trajectory_target(&step.ego, &flight.path, &ego.coverage),
                     goal_label(&step.ego, &flight.path, &ego.coverage),
                 ));
             }

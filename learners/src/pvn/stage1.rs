@@ -71,6 +71,13 @@ pub struct Stage1Config {
     #[serde(default = "drif_near_field_disc")]
     #[schema(minimum = 0, maximum = 64)]
     pub near_field_disc_cells: f64,
+    /// Which part of the ground-truth path the trajectory label holds: the `observed` cells
+    /// (drif: the rest is the "outside" outcome) or the `whole-path` (Stage 1 also learns
+    /// where the path goes through ground it has not seen yet, e.g. which way a second
+    /// segment turns). The goal label stays masked either way. Checkpoints written before the
+    /// field existed read as `observed`.
+    #[serde(default)]
+    pub trajectory_label: TrajectoryLabel,
     /// drif's language-gated grounding map (drif: on): 3 channels computed from the map's
     /// features by a 1x1 kernel that the sentence embedding produces, added to LingUNet's
     /// input (then `lingunet.input_channels` = `feature_channels` + 6; without it, + 3).
@@ -90,6 +97,17 @@ pub enum NearField {
     Start,
 }
 
+/// What the trajectory-visitation label covers ([`Stage1Config::trajectory_label`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrajectoryLabel {
+    /// The path where the map has been observed; the rest is "outside" (drif).
+    #[default]
+    Observed,
+    /// The whole path on the map, observed or not.
+    WholePath,
+}
+
 impl Default for Stage1Config {
     fn default() -> Self {
         Self {
@@ -101,6 +119,7 @@ impl Default for Stage1Config {
             embedding: 50,
             near_field: NearField::EveryFrame,
             near_field_disc_cells: drif_near_field_disc(),
+            trajectory_label: TrajectoryLabel::Observed,
             // drif's auxiliary objectives measured worse at this budget (BENCHMARKS.md, PVN2
             // ablation: 35.0% -> 28.5%): off by default, drif's values one field away.
             grounding_map: false,
@@ -154,6 +173,20 @@ impl Stage1Config {
             ));
         }
         Ok(())
+    }
+
+    /// The trajectory label of `path` (world metres) on the egocentric grid `ego`, whose
+    /// observed-so-far coverage is `coverage`, as [`Stage1Config::trajectory_label`] says.
+    pub fn trajectory_target(
+        &self,
+        ego: &MapGrid,
+        path: &[aviary_proto::Point2],
+        coverage: &[f32],
+    ) -> super::labels::VisitationLabel {
+        match self.trajectory_label {
+            TrajectoryLabel::Observed => trajectory_label(ego, path, coverage),
+            TrajectoryLabel::WholePath => trajectory_label(ego, path, &vec![1.0; coverage.len()]),
+        }
     }
 
     /// The channels LingUNet reads: the features, 3 maps (coverage, inside, start) and the
@@ -322,6 +355,8 @@ pub struct EpisodeGeometry {
     pub coverage: Vec<Vec<f32>>,
     /// The start marker on the global map (the start wedge).
     pub start: Vec<f32>,
+    /// What the trajectory labels cover.
+    pub trajectory_label: TrajectoryLabel,
 }
 
 impl EpisodeGeometry {
@@ -346,6 +381,7 @@ impl EpisodeGeometry {
             steps,
             coverage,
             start,
+            trajectory_label: cfg.trajectory_label,
         }
     }
 
@@ -356,7 +392,12 @@ impl EpisodeGeometry {
         let mut goal = Vec::with_capacity(self.steps.len());
         for (step, cov) in self.steps.iter().zip(&self.coverage) {
             let ego_cov = step.to_ego.sample_plane(cov);
-            traj.push(trajectory_label(&step.ego, &ep.path, &ego_cov));
+            traj.push(match self.trajectory_label {
+                TrajectoryLabel::Observed => trajectory_label(&step.ego, &ep.path, &ego_cov),
+                TrajectoryLabel::WholePath => {
+                    trajectory_label(&step.ego, &ep.path, &vec![1.0; ego_cov.len()])
+                }
+            });
             goal.push(goal_label(&step.ego, &ep.path, &ego_cov));
         }
         (
@@ -1027,5 +1068,30 @@ mod tests {
             .is_err_and(|e| e.field == "near_field_disc_cells")
         );
         Ok(())
+    }
+
+    /// Behind the drone nothing is observed: drif's label puts that part of the path
+    /// outside, the whole-path label keeps it on the map (and the goal label is masked
+    /// either way).
+    #[test]
+    fn the_whole_path_label_keeps_the_unseen_part_of_the_path() {
+        let global = MapGrid::global(DVec2::ZERO, 4.7, 32);
+        let ego = MapGrid::egocentric(&global, 64, DVec2::new(2.35, 2.35), 0.0);
+        // The path turns back behind the drone, which has seen only the cells ahead of it.
+        let path = [[2.35, 2.35], [2.95, 2.35], [1.2, 2.35]];
+        let coverage: Vec<f32> = (0..ego.len())
+            .map(|i| if i % 64 >= 32 { 1.0 } else { 0.0 })
+            .collect();
+        let drif = Stage1Config::default();
+        assert_eq!(drif.trajectory_label, TrajectoryLabel::Observed);
+        let observed = drif.trajectory_target(&ego, &path, &coverage);
+        assert!(observed.outside > 0.3, "{}", observed.outside);
+        let whole = Stage1Config {
+            trajectory_label: TrajectoryLabel::WholePath,
+            ..Stage1Config::default()
+        };
+        let all = whole.trajectory_target(&ego, &path, &coverage);
+        assert!(all.outside < 1e-5, "{}", all.outside);
+        assert!((all.total() - 1.0).abs() < 1e-4);
     }
 }

@@ -19,7 +19,7 @@ use burn::tensor::{Device, Tensor};
 use crate::LearnError;
 
 use super::control::{ControlInput, ControlNet, greedy_commands};
-use super::labels::{goal_label, trajectory_label};
+use super::labels::goal_label;
 use super::oracle_data::{OracleEpisode, OracleStep};
 use super::policy::{Pvn2Networks, Pvn2Policy, pose_of, stop};
 use super::stage1::{FlightMap, Stage1Config, StepGeometry, global_grid};
@@ -106,7 +106,7 @@ pub fn fly_and_relabel(
             let pose = pose_of(&f.episode);
             let step = StepGeometry::new(cfg, &f.map.global, pose, vision);
             let (c, ins, _) = f.map.observe_structure(&step);
-            traj.push(trajectory_label(&step.ego, &f.record.path, &c));
+            traj.push(cfg.trajectory_target(&step.ego, &f.record.path, &c));
             goal.push(goal_label(&step.ego, &f.record.path, &c));
             cov.extend(c);
             inside.extend(ins);
