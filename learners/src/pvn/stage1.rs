@@ -108,6 +108,22 @@ pub enum TrajectoryLabel {
     WholePath,
 }
 
+impl TrajectoryLabel {
+    /// The trajectory label of `path` (world metres) on `grid`, whose observed-so-far
+    /// coverage is `coverage`.
+    pub fn label(
+        self,
+        grid: &MapGrid,
+        path: &[aviary_proto::Point2],
+        coverage: &[f32],
+    ) -> super::labels::VisitationLabel {
+        match self {
+            TrajectoryLabel::Observed => trajectory_label(grid, path, coverage),
+            TrajectoryLabel::WholePath => trajectory_label(grid, path, &vec![1.0; coverage.len()]),
+        }
+    }
+}
+
 impl Default for Stage1Config {
     fn default() -> Self {
         Self {
@@ -183,10 +199,7 @@ impl Stage1Config {
         path: &[aviary_proto::Point2],
         coverage: &[f32],
     ) -> super::labels::VisitationLabel {
-        match self.trajectory_label {
-            TrajectoryLabel::Observed => trajectory_label(ego, path, coverage),
-            TrajectoryLabel::WholePath => trajectory_label(ego, path, &vec![1.0; coverage.len()]),
-        }
+        self.trajectory_label.label(ego, path, coverage)
     }
 
     /// The channels LingUNet reads: the features, 3 maps (coverage, inside, start) and the
@@ -392,12 +405,7 @@ impl EpisodeGeometry {
         let mut goal = Vec::with_capacity(self.steps.len());
         for (step, cov) in self.steps.iter().zip(&self.coverage) {
             let ego_cov = step.to_ego.sample_plane(cov);
-            traj.push(match self.trajectory_label {
-                TrajectoryLabel::Observed => trajectory_label(&step.ego, &ep.path, &ego_cov),
-                TrajectoryLabel::WholePath => {
-                    trajectory_label(&step.ego, &ep.path, &vec![1.0; ego_cov.len()])
-                }
-            });
+            traj.push(self.trajectory_label.label(&step.ego, &ep.path, &ego_cov));
             goal.push(goal_label(&step.ego, &ep.path, &ego_cov));
         }
         (
