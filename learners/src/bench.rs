@@ -15,9 +15,9 @@ use crate::lingunet::LingUNetConfig;
 use crate::losses::{bce_with_logits, binned_cross_entropy};
 use crate::pvn::oracle_data::{OracleEpisode, OracleStep};
 use crate::pvn::stage1::{Stage1Config, Stage1Example, Stage1Trainer};
-use crate::pvn::text::Vocabulary;
 use crate::pvn::visitation::soft_cross_entropy;
 use crate::resnet8::ResNet8Config;
+use crate::text::Vocabulary;
 use crate::unet::UNetConfig;
 use aviary_sim::episode::vision::VisionConfig;
 

@@ -26,30 +26,114 @@ use sha2::{Digest, Sha256};
 
 use crate::LearnError;
 use crate::bins::BinRanges;
-use crate::pvn::stage1::Stage1Config;
 use crate::resnet8::ResNet8Config;
 use crate::unet::UNetConfig;
 
 /// Format version written to every `config.json`; loading refuses other versions.
 pub const CHECKPOINT_VERSION: u32 = 1;
 
-/// Which network a checkpoint holds, with its configuration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "architecture", rename_all = "kebab-case")]
-pub enum Architecture {
-    /// The ResNet8 waypoint classifier.
-    Resnet8(ResNet8Config),
-    /// The U-Net segmenter.
-    Unet(UNetConfig),
-    /// PVN2's Stage 1 (feature net, instruction encoder, LingUNet); the vocabulary is in the
-    /// metadata (`vocabulary`: the words by id).
-    Pvn2Stage1(Stage1Config),
-    /// PVN2's Stage 2, the control network (fixed sizes).
-    Pvn2Control,
-    /// Few-shot grounding's crop embedding (fixed sizes).
-    CropEmbedding,
-    /// Few-shot grounding's phrase embedding over character n-grams (fixed sizes).
-    PhraseEmbedding,
+/// Which network a checkpoint holds: its name (`config.json`'s `model.architecture`) and its
+/// configuration (the other fields of `model`). Open to any network: a network's config type
+/// names itself through [`NetworkConfig`]; a network of fixed sizes has a name only
+/// ([`Architecture::fixed`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Architecture {
+    name: String,
+    config: serde_json::Map<String, serde_json::Value>,
+}
+
+/// A network configuration that a checkpoint can record.
+pub trait NetworkConfig: Serialize + serde::de::DeserializeOwned + PartialEq {
+    /// The `architecture` name checkpoints of this network carry (kebab-case).
+    const ARCHITECTURE: &'static str;
+}
+
+impl NetworkConfig for ResNet8Config {
+    const ARCHITECTURE: &'static str = "resnet8";
+}
+
+impl NetworkConfig for UNetConfig {
+    const ARCHITECTURE: &'static str = "unet";
+}
+
+impl Architecture {
+    /// The architecture of a network configured by `cfg`.
+    pub fn of<C: NetworkConfig>(cfg: &C) -> Result<Self, LearnError> {
+        let config = match serde_json::to_value(cfg) {
+            Ok(serde_json::Value::Object(m)) => m,
+            Ok(other) => {
+                return Err(LearnError::Invalid(aviary_proto::FieldError::new(
+                    "model",
+                    format!("a network config must be an object, not {other}"),
+                )));
+            }
+            Err(e) => {
+                return Err(LearnError::Invalid(aviary_proto::FieldError::new(
+                    "model",
+                    e.to_string(),
+                )));
+            }
+        };
+        Ok(Self {
+            name: C::ARCHITECTURE.to_string(),
+            config,
+        })
+    }
+
+    /// The architecture of a network of fixed sizes called `name`.
+    pub fn fixed(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            config: serde_json::Map::new(),
+        }
+    }
+
+    /// The architecture's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The configuration as `C`, or `None` when the checkpoint holds another network (or a
+    /// configuration `C` cannot read). Fields a newer `C` added take their defaults.
+    pub fn config<C: NetworkConfig>(&self) -> Option<C> {
+        if self.name != C::ARCHITECTURE {
+            return None;
+        }
+        serde_json::from_value(serde_json::Value::Object(self.config.clone())).ok()
+    }
+
+    /// Whether this is the network `cfg` configures.
+    pub fn is<C: NetworkConfig>(&self, cfg: &C) -> bool {
+        self.config::<C>().as_ref() == Some(cfg)
+    }
+}
+
+impl Serialize for Architecture {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(self.config.len() + 1))?;
+        map.serialize_entry("architecture", &self.name)?;
+        for (k, v) in &self.config {
+            map.serialize_entry(k, v)?;
+        }
+        map.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Architecture {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let mut config = serde_json::Map::<String, serde_json::Value>::deserialize(deserializer)?;
+        let name = match config.remove("architecture") {
+            Some(serde_json::Value::String(name)) => name,
+            Some(other) => {
+                return Err(serde::de::Error::custom(format!(
+                    "`architecture` must be a string, not {other}"
+                )));
+            }
+            None => return Err(serde::de::Error::missing_field("architecture")),
+        };
+        Ok(Self { name, config })
+    }
 }
 
 /// A file of a checkpoint and its checksum.

@@ -3,10 +3,12 @@
 //! live on a runtime-chosen [`burn::tensor::Device`] ([`device`]).
 
 pub mod allocator;
+pub mod arena_specs;
 pub mod bench;
 pub mod bins;
 pub mod checkpoint;
 pub mod device;
+pub mod ground_map;
 pub mod grounding;
 pub mod kernels;
 pub mod layers;
@@ -19,9 +21,14 @@ pub mod pipeline;
 pub mod pvn;
 pub mod resnet8;
 pub mod rl;
+pub mod runs;
 pub mod runtime;
+pub mod schemas;
 pub mod seeded_init;
+pub mod segmenter;
 pub mod sureal;
+pub mod tensors;
+pub mod text;
 pub mod unet;
 
 /// Errors of the learners.

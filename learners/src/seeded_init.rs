@@ -36,7 +36,7 @@ mod tests {
     use super::*;
 
     fn values(m: &crate::unet::UNet) -> Vec<(String, Vec<u8>)> {
-        let bytes = crate::orchard::tensors::weights_to_bytes(m).unwrap_or_default();
+        let bytes = crate::tensors::weights_to_bytes(m).unwrap_or_default();
         let st = safetensors::SafeTensors::deserialize(&bytes);
         let Ok(st) = st else {
             return Vec::new();

@@ -10,10 +10,10 @@ use aviary_learners::grounding::crop_embedding::CropEmbedding;
 use aviary_learners::grounding::phrase_embedding::PhraseEmbedding;
 use aviary_learners::losses::binned_cross_entropy;
 use aviary_learners::pvn::control::ControlNet;
-use aviary_learners::pvn::pipeline::load_control;
 use aviary_learners::pvn::stage1::{Stage1Config, Stage1Trainer, load_stage1};
-use aviary_learners::pvn::text::Vocabulary;
 use aviary_learners::resnet8::{ResNet8, ResNet8Config};
+use aviary_learners::runs::pvn2::load_control;
+use aviary_learners::text::Vocabulary;
 use aviary_learners::unet::UNetConfig;
 
 fn tmp(name: &str) -> std::path::PathBuf {
@@ -46,13 +46,13 @@ fn weights_round_trip_bit_for_bit() {
     let dir = tmp("roundtrip").join(checkpoint::step_name(0));
     checkpoint::save(
         &dir,
-        &CheckpointConfig::new(Architecture::Resnet8(cfg.clone()), 0),
+        &CheckpointConfig::new(Architecture::of(&cfg).unwrap(), 0),
         &a,
         None,
     )
     .unwrap();
     let loaded = checkpoint::load_config(&dir).unwrap();
-    assert_eq!(loaded.model, Architecture::Resnet8(cfg.clone()));
+    assert_eq!(loaded.model, Architecture::of(&cfg).unwrap());
     let b = checkpoint::load_weights(&dir, cfg.init(&device), false).unwrap();
     assert_eq!(
         bits(a.forward(input(&device))),
@@ -93,7 +93,7 @@ fn resuming_from_a_checkpoint_continues_exactly() {
     let bytes = optim.to_record().into_bytes().unwrap().to_vec();
     checkpoint::save(
         &dir,
-        &CheckpointConfig::new(Architecture::Resnet8(cfg.clone()), 3),
+        &CheckpointConfig::new(Architecture::of(&cfg).unwrap(), 3),
         &m,
         Some(bytes),
     )
@@ -136,7 +136,7 @@ fn corrupt_truncated_and_foreign_checkpoints_are_refused_clearly() {
     let dir = root.join(checkpoint::step_name(1));
     checkpoint::save(
         &dir,
-        &CheckpointConfig::new(Architecture::Resnet8(cfg.clone()), 1),
+        &CheckpointConfig::new(Architecture::of(&cfg).unwrap(), 1),
         &cfg.init(&device),
         None,
     )
@@ -203,49 +203,47 @@ fn checkpoints_load_in_python_safetensors() {
     );
     let device = Device::flex();
     for arch in [
-        Architecture::Resnet8(ResNet8Config::default()),
-        Architecture::Unet(UNetConfig::default()),
-        Architecture::Pvn2Stage1(Stage1Config::default()),
-        Architecture::Pvn2Control,
-        Architecture::CropEmbedding,
-        Architecture::PhraseEmbedding,
+        Architecture::of(&ResNet8Config::default()).unwrap(),
+        Architecture::of(&UNetConfig::default()).unwrap(),
+        Architecture::of(&Stage1Config::default()).unwrap(),
+        Architecture::fixed(ControlNet::ARCHITECTURE),
+        Architecture::fixed(CropEmbedding::ARCHITECTURE),
+        Architecture::fixed(PhraseEmbedding::ARCHITECTURE),
     ] {
-        let dir = tmp("python").join(
-            format!("{:?}", std::mem::discriminant(&arch))
-                .len()
-                .to_string(),
-        );
-        let names = match &arch {
-            Architecture::Resnet8(c) => {
-                let m = c.init(&device);
-                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+        let dir = tmp("python").join(arch.name());
+        let ck = CheckpointConfig::new(arch.clone(), 0);
+        let names = match arch.name() {
+            "resnet8" => {
+                let m = arch.config::<ResNet8Config>().unwrap().init(&device);
+                checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
-            Architecture::Unet(c) => {
-                let m = c.init(&device);
-                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+            "unet" => {
+                let m = arch.config::<UNetConfig>().unwrap().init(&device);
+                checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
-            Architecture::Pvn2Stage1(c) => {
-                let m = c.init(40, &device);
-                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+            "pvn2-stage1" => {
+                let m = arch.config::<Stage1Config>().unwrap().init(40, &device);
+                checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
-            Architecture::Pvn2Control => {
+            "pvn2-control" => {
                 let m = ControlNet::new(&device);
-                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
-            Architecture::CropEmbedding => {
+            "crop-embedding" => {
                 let m = CropEmbedding::new(&device);
-                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
-            Architecture::PhraseEmbedding => {
+            "phrase-embedding" => {
                 let m = PhraseEmbedding::new(&device);
-                checkpoint::save(&dir, &CheckpointConfig::new(arch.clone(), 0), &m, None).unwrap();
+                checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
+            other => panic!("no case for architecture {other}"),
         };
         let script = "import json, sys, safetensors.numpy as s\nt = s.load_file(sys.argv[1])\nprint(json.dumps({k: list(v.shape) for k, v in t.items()}))";
         let out = std::process::Command::new(&python)
@@ -327,7 +325,7 @@ fn pvn2_checkpoints_round_trip_bit_identically() {
     let b = tmp("pvn-b");
     checkpoint::save(
         &b,
-        &CheckpointConfig::new(Architecture::Pvn2Stage1(cfg), 0),
+        &CheckpointConfig::new(Architecture::of(&cfg).unwrap(), 0),
         &model,
         None,
     )
@@ -336,7 +334,7 @@ fn pvn2_checkpoints_round_trip_bit_identically() {
 
     let net = ControlNet::new(&device);
     let c = tmp("pvn-c");
-    let ck = CheckpointConfig::new(Architecture::Pvn2Control, 5);
+    let ck = CheckpointConfig::new(Architecture::fixed(ControlNet::ARCHITECTURE), 5);
     checkpoint::save(&c, &ck, &net, None).unwrap();
     let loaded = load_control(&c, &device).unwrap();
     let d = tmp("pvn-d");

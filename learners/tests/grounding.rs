@@ -15,7 +15,7 @@ use aviary_learners::grounding::training::{
 };
 use aviary_learners::pipeline::Silent;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
-use aviary_learners::pvn::pipeline::{
+use aviary_learners::runs::pvn2::{
     Pvn2EvalPolicy, eval_set, evaluate_policy, load_networks_with, train_pvn2,
 };
 use aviary_proto::world::LandmarkSet;

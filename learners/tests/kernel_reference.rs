@@ -40,8 +40,8 @@ fn random<const D: usize>(shape: [usize; D], seed: u64, device: &Device) -> Tens
 /// `got` equals `want` within [`RELATIVE`] of `want`'s largest magnitude.
 fn assert_close<const D: usize>(what: &str, shape: &OpShape, got: Tensor<D>, want: Tensor<D>) {
     assert_eq!(got.dims(), want.dims(), "{what} of {shape:?}: shapes");
-    let got = aviary_learners::orchard::tensors::to_vec(got).unwrap();
-    let want = aviary_learners::orchard::tensors::to_vec(want).unwrap();
+    let got = aviary_learners::tensors::to_vec(got).unwrap();
+    let want = aviary_learners::tensors::to_vec(want).unwrap();
     let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-20);
     let err = got
         .iter()

@@ -3,11 +3,11 @@
 //! ignoring the instruction cannot do (it can at best split the mass between both cells).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use aviary_learners::ground_map::grid::MapGrid;
 use aviary_learners::lingunet::{LingUNet, LingUNetConfig};
 use aviary_learners::pvn::labels::{VisitationLabel, goal_label};
-use aviary_learners::pvn::map::MapGrid;
-use aviary_learners::pvn::text::{TextEncoder, TextEncoderConfig, Vocabulary};
 use aviary_learners::pvn::visitation::{label_batch, soft_cross_entropy};
+use aviary_learners::text::{TextEncoder, TextEncoderConfig, Vocabulary};
 use aviary_sim::math::DVec2;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};

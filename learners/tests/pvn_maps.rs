@@ -3,8 +3,8 @@
 //! cell (within a pixel), from the drone's own body-mounted camera.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use aviary_learners::pvn::map::MapGrid;
-use aviary_learners::pvn::projection::ProjectionPlan;
+use aviary_learners::ground_map::grid::MapGrid;
+use aviary_learners::ground_map::projection::ProjectionPlan;
 use aviary_proto::WorldKind;
 use aviary_sim::math::{DQuat, DVec2, DVec3};
 use aviary_sim::render::{Camera, Intrinsics, Lighting, Mount, Renderer, Scene};

@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use aviary_learners::pipeline::Silent;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
-use aviary_learners::pvn::pipeline::train_pvn2;
+use aviary_learners::runs::pvn2::train_pvn2;
 use burn::tensor::Device;
 
 /// The CI-sized configuration: the server's toy preset (`examples/jobs/pvn2-toy.json`, small

@@ -10,7 +10,7 @@ use std::time::Instant;
 use aviary_learners::lingunet::LingUNetConfig;
 use aviary_learners::pvn::oracle_data::{oracle_specs, record_oracle};
 use aviary_learners::pvn::stage1::{Stage1Config, Stage1Example, Stage1Trainer, held_out_loss};
-use aviary_learners::pvn::text::Vocabulary;
+use aviary_learners::text::Vocabulary;
 use aviary_proto::WorldKind;
 use aviary_sim::episode::vision::VisionConfig;
 use aviary_sim::render::Renderer;

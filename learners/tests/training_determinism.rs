@@ -8,11 +8,11 @@
 use aviary_learners::bench::synthetic_flight;
 use aviary_learners::lingunet::LingUNetConfig;
 use aviary_learners::orchard::config::{EvalConfig, ScenarioMix};
-use aviary_learners::orchard::tensors::weights_to_bytes;
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Silent;
 use aviary_learners::pvn::stage1::{Stage1Config, Stage1Example, Stage1Trainer};
-use aviary_learners::pvn::text::Vocabulary;
+use aviary_learners::tensors::weights_to_bytes;
+use aviary_learners::text::Vocabulary;
 use aviary_sim::episode::vision::VisionConfig;
 use burn::tensor::Device;
 

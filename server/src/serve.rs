@@ -57,7 +57,7 @@ pub enum ServeError {
     },
     /// `--ray-address` is not an `http://host:port` URL.
     #[error(transparent)]
-    Ray(#[from] crate::jobs::ray_executor::RayError),
+    Ray(#[from] crate::jobs::ray_cluster::RayError),
     /// The database failed.
     #[error(transparent)]
     Store(#[from] crate::storage::StoreError),
@@ -106,8 +106,8 @@ pub async fn serve(opts: ServeOptions) -> Result<(), ServeError> {
             }
             format!("http://{a}")
         });
-        let cluster = crate::jobs::ray_executor::RayCluster {
-            dashboard: crate::jobs::ray_executor::dashboard_of(&r.address)?,
+        let cluster = crate::jobs::ray_cluster::RayCluster {
+            dashboard: crate::jobs::ray_cluster::dashboard_of(&r.address)?,
             token: r.token.clone(),
             callback_url: callback.trim_end_matches('/').to_string(),
             python: r.python.clone(),

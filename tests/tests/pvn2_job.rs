@@ -6,8 +6,8 @@
 //! it (`start_from`): SuReAL with its RL metrics, its reward channels and its checkpoints.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use aviary_learners::pvn::pipeline::load_control;
 use aviary_learners::pvn::stage1::load_stage1;
+use aviary_learners::runs::pvn2::load_control;
 use aviary_tests::python::workspace_root;
 use aviary_tests::server::{Server, follow_sse};
 

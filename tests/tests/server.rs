@@ -6,7 +6,8 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use aviary_learners::checkpoint::{self, Architecture};
+use aviary_learners::checkpoint;
+use aviary_learners::resnet8::ResNet8Config;
 use aviary_tests::openapi::Spec;
 use aviary_tests::server::{Server, follow_sse, request};
 use sha2::{Digest, Sha256};
@@ -144,7 +145,7 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
         std::fs::write(local.join(f), &r.body).unwrap();
     }
     let cfg = checkpoint::load_config(&local).unwrap();
-    let Architecture::Resnet8(rc) = cfg.model else {
+    let Some(rc) = cfg.model.config::<ResNet8Config>() else {
         panic!("not a ResNet8 checkpoint")
     };
     let device = burn::tensor::Device::flex();

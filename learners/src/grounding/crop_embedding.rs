@@ -28,7 +28,7 @@ use aviary_sim::rng::stream;
 use super::triplet::triplet_loss;
 use crate::LearnError;
 use crate::layers::{conv2d_relu, max_pool2d};
-use crate::orchard::tensors::to_vec;
+use crate::tensors::to_vec;
 
 /// Embedding length.
 pub const EMBEDDING: usize = 32;
@@ -73,6 +73,9 @@ pub fn crop_batch(crops: &[&image::RgbImage], device: &Device) -> Tensor<4> {
 }
 
 impl CropEmbedding {
+    /// The `architecture` name of its checkpoints (a network of fixed sizes).
+    pub const ARCHITECTURE: &str = "crop-embedding";
+
     /// Fresh weights on `device` (seed them with [`crate::seeded_init::seeded`]).
     pub fn new(device: &Device) -> Self {
         Self {

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use aviary_proto::world::{LandmarkSet, WorldKind};
 use aviary_proto::{Action, EpisodeRecord, VelocityCommand};
-use aviary_sim::episode::vision::{BatchImagePolicy, VisionConfig};
+use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes, VisionConfig};
 use aviary_sim::episode::{Command, Episode, ExpertPolicy, Policy, Task};
 use aviary_sim::math::DVec2;
 use aviary_sim::object_database::ObjectDatabase;
@@ -23,9 +23,9 @@ use super::grounder::{EmbeddedDatabase, FrameGrounding, ground_frames};
 use super::models::GroundingModels;
 use super::reference_spotting::{ngram_affinity, spot};
 use crate::LearnError;
-use crate::pvn::map::MapGrid;
-use crate::pvn::oracle_data::oracle_specs_in;
-use crate::pvn::projection::ProjectionPlan;
+use crate::arena_specs::oracle_specs_in;
+use crate::ground_map::grid::MapGrid;
+use crate::ground_map::projection::ProjectionPlan;
 
 /// Affinity a chunk of an instruction needs to the database's phrases to be a reference.
 pub const SPOT_THRESHOLD: f32 = 0.6;
@@ -207,7 +207,11 @@ pub fn grounded_flights(
         frames: vec![Vec::new(); episodes.len()],
         vision: vision.clone(),
     };
-    let flown = crate::pvn::eval::fly(renderer, episodes, &vision, &mut policy)?;
+    let mut batch = ImageEpisodes::from_episodes(episodes, vision.clone());
+    batch
+        .run_batched(renderer, &mut policy)
+        .map_err(|e| LearnError::Sim(e.to_string()))?;
+    let flown = batch.into_episodes();
     let affinity = ngram_affinity(&db_phrases);
     let mut out = Vec::with_capacity(flown.len());
     for (ep, frames) in flown.iter().zip(policy.frames) {

@@ -30,3 +30,13 @@ pub mod reference_spotting;
 pub mod region_proposals;
 pub mod training;
 pub mod triplet;
+
+// The front door: what the few-shot PVN2 (and any other task) uses of grounding.
+pub use flights::SPOT_THRESHOLD;
+pub use grounder::{EmbeddedDatabase, FrameGrounding, ground_frames};
+pub use models::GroundingModels;
+pub use placeholder_context::{
+    CONTEXT as PLACEHOLDER_CONTEXT, PlaceholderContext, encode as encode_placeholders,
+};
+pub use reference_spotting::{ngram_affinity, spot};
+pub use training::{GroundingTrainConfig, built_in_database, train_grounding};

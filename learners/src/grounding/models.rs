@@ -18,7 +18,7 @@ use burn::tensor::Device;
 
 use crate::LearnError;
 use crate::checkpoint::{self, Architecture, CheckpointConfig};
-use crate::orchard::sample::ImageSize;
+use crate::tensors::ImageSize;
 use crate::unet::{UNet, UNetConfig};
 
 use super::crop_embedding::CropEmbedding;
@@ -73,19 +73,19 @@ impl GroundingModels {
         };
         checkpoint::save(
             &dir.join(OBJECTNESS_DIR),
-            &with(Architecture::Unet(self.objectness_config.clone())),
+            &with(Architecture::of(&self.objectness_config)?),
             &self.objectness,
             None,
         )?;
         checkpoint::save(
             &dir.join(CROP_DIR),
-            &with(Architecture::CropEmbedding),
+            &with(Architecture::fixed(CropEmbedding::ARCHITECTURE)),
             &self.crops,
             None,
         )?;
         checkpoint::save(
             &dir.join(PHRASE_DIR),
-            &with(Architecture::PhraseEmbedding),
+            &with(Architecture::fixed(PhraseEmbedding::ARCHITECTURE)),
             &self.phrases,
             None,
         )
@@ -98,7 +98,7 @@ impl GroundingModels {
             problem: format!("not a {want} checkpoint"),
         };
         let seg = checkpoint::load_config(&dir.join(OBJECTNESS_DIR))?;
-        let Architecture::Unet(objectness_config) = seg.model else {
+        let Some(objectness_config) = seg.model.config::<UNetConfig>() else {
             return Err(wrong(OBJECTNESS_DIR, "U-Net"));
         };
         let objectness = checkpoint::load_weights(
@@ -106,12 +106,16 @@ impl GroundingModels {
             objectness_config.init(device),
             false,
         )?;
-        if checkpoint::load_config(&dir.join(CROP_DIR))?.model != Architecture::CropEmbedding {
+        if checkpoint::load_config(&dir.join(CROP_DIR))?.model
+            != Architecture::fixed(CropEmbedding::ARCHITECTURE)
+        {
             return Err(wrong(CROP_DIR, "crop embedding"));
         }
         let crops =
             checkpoint::load_weights(&dir.join(CROP_DIR), CropEmbedding::new(device), false)?;
-        if checkpoint::load_config(&dir.join(PHRASE_DIR))?.model != Architecture::PhraseEmbedding {
+        if checkpoint::load_config(&dir.join(PHRASE_DIR))?.model
+            != Architecture::fixed(PhraseEmbedding::ARCHITECTURE)
+        {
             return Err(wrong(PHRASE_DIR, "phrase embedding"));
         }
         let phrases =

@@ -18,7 +18,7 @@ use aviary_sim::rng::stream;
 use super::char_ngrams::{BUCKETS, ngram_features};
 use super::triplet::triplet_loss;
 use crate::LearnError;
-use crate::orchard::tensors::to_vec;
+use crate::tensors::to_vec;
 
 /// Hidden width.
 pub const HIDDEN: usize = 64;
@@ -39,6 +39,9 @@ pub fn feature_batch(phrases: &[&str], device: &Device) -> Tensor<2> {
 }
 
 impl PhraseEmbedding {
+    /// The `architecture` name of its checkpoints (a network of fixed sizes).
+    pub const ARCHITECTURE: &str = "phrase-embedding";
+
     /// Fresh weights on `device` (seed them with [`crate::seeded_init::seeded`]).
     pub fn new(device: &Device) -> Self {
         Self {

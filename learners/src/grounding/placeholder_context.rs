@@ -12,7 +12,7 @@ use burn::nn::{BiLstm, BiLstmConfig, Embedding, EmbeddingConfig};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use super::reference_spotting::PLACEHOLDER;
-use crate::pvn::text::{Vocabulary, tokenize};
+use crate::text::{Vocabulary, tokenize};
 
 /// Hidden size per direction (drif: 20).
 pub const HIDDEN: usize = 20;
@@ -92,7 +92,7 @@ mod tests {
     use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
     use burn::tensor::activation::sigmoid;
 
-    use crate::orchard::tensors::to_vec;
+    use crate::tensors::to_vec;
 
     #[test]
     fn the_map_is_the_mean_of_masks_times_contexts() {

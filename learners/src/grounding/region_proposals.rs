@@ -10,8 +10,8 @@
 use burn::tensor::Device;
 
 use crate::LearnError;
-use crate::orchard::sample::ImageSize;
-use crate::orchard::tensors::{rgb_batch, to_vec};
+use crate::tensors::ImageSize;
+use crate::tensors::{rgb_batch, to_vec};
 use crate::unet::UNet;
 
 /// Fewest pixels a component needs to be a proposal (smaller ones are noise, and a crop of

@@ -32,10 +32,9 @@ use super::models::GroundingModels;
 use super::phrase_embedding::{self, PhraseTraining};
 use super::region_proposals::box_iou;
 use crate::LearnError;
-use crate::orchard::config::SegmenterConfig;
-use crate::orchard::sample::{ImageSize, Sample};
-use crate::orchard::segmenter::train_segmenter;
 use crate::pipeline::{Progress, check_cancelled};
+use crate::segmenter::{MaskedFrame, SegmenterConfig, train_segmenter};
+use crate::tensors::ImageSize;
 use crate::unet::UNetConfig;
 
 /// Fewest visible pixels for an object in an evaluation frame to be asked about (smaller
@@ -53,7 +52,7 @@ pub struct GroundingTrainConfig {
     /// Seed of the data, the initial weights and the batches.
     pub seed: u64,
     /// Arena family of the AR frames (`arena-cage` or `arena-large`).
-    #[schema(schema_with = crate::pvn::config::arena_world_schema)]
+    #[schema(schema_with = crate::schemas::arena_world_schema)]
     pub world: WorldKind,
     /// AR frames of the training objects to train on.
     #[schema(minimum = 4)]
@@ -337,14 +336,11 @@ pub fn train_grounding(
     )?;
 
     progress.stage("objectness", cfg.segmenter.steps as u64);
-    let samples: Vec<Sample> = train
+    let samples: Vec<MaskedFrame> = train
         .iter()
-        .map(|s| Sample {
+        .map(|s| MaskedFrame {
             rgb: s.image.as_raw().clone(),
             mask: objectness_target(&s.mask, cfg.separate_touching),
-            waypoints: Default::default(),
-            seen: false,
-            seed: s.record.seed,
         })
         .collect();
     let (objectness, segmenter_loss) = train_segmenter(

@@ -24,7 +24,7 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::conv::ConvGeometry;
+use super::conv_geometry::ConvGeometry;
 
 /// Lanes of one vector (an AVX2 register of `f32`).
 const L: usize = 8;

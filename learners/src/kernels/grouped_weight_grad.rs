@@ -17,8 +17,9 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::conv::{ConvGeometry, im2col_channel, split_phases, with_phase_scratch};
+use super::conv_geometry::ConvGeometry;
 use super::gemm::{Mat, matmul};
+use super::im2col::{im2col_channel, split_phases, with_phase_scratch};
 
 /// Output pixels a group of images aims for (the inner dimension of its product).
 const GROUP_PIXELS: usize = 256;

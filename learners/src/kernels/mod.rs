@@ -12,10 +12,12 @@
 pub mod activation;
 pub mod batch_norm;
 pub mod conv;
+mod conv_geometry;
 mod direct_conv;
 pub mod gather;
 mod gemm;
 mod grouped_weight_grad;
+mod im2col;
 pub mod instance_norm;
 pub mod pool;
 

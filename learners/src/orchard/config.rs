@@ -8,9 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::bins::BinRanges;
 use crate::resnet8::ResNet8Config;
-use crate::unet::UNetConfig;
 
-use super::sample::ImageSize;
+use crate::segmenter::SegmenterConfig;
+use crate::tensors::ImageSize;
 
 /// Everything a training run needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -147,43 +147,6 @@ impl Default for TeacherDataConfig {
                 search_speed_mps: 0.9,
                 ..SearchingTeacherParams::default()
             },
-        }
-    }
-}
-
-/// Segmenter training.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields, default)]
-#[schema(default)]
-pub struct SegmenterConfig {
-    /// The U-Net (its input size must be the rendered frame size).
-    pub model: UNetConfig,
-    /// Optimizer steps.
-    pub steps: usize,
-    /// Samples per step.
-    #[schema(minimum = 1)]
-    pub batch: usize,
-    /// Adam learning rate.
-    #[schema(exclusive_minimum = 0)]
-    pub learning_rate: f64,
-    /// Weight of the Dice term added to the BCE loss.
-    #[schema(minimum = 0)]
-    pub dice_weight: f64,
-}
-
-impl Default for SegmenterConfig {
-    fn default() -> Self {
-        Self {
-            model: UNetConfig {
-                input_channels: 3,
-                channels: [8, 16, 32],
-                height: 96,
-                width: 128,
-            },
-            steps: 500,
-            batch: 16,
-            learning_rate: 2e-3,
-            dice_weight: 0.5,
         }
     }
 }

@@ -31,7 +31,7 @@ use super::dataset::encode_shard;
 use super::policy::{Decision, Networks, StudentPolicy, network_acts};
 use super::sample::{Sample, waypoint_distance, waypoints_of};
 use super::teacher_data::{fruit_id, fruit_visible, orchard_spec, sim_err};
-use super::tensors::weights_from_bytes;
+use crate::tensors::weights_from_bytes;
 
 /// Name of the segmenter's part in a publication.
 pub const SEGMENTER: &str = "segmenter";

@@ -26,7 +26,8 @@ use sha2::{Digest, Sha256};
 use crate::LearnError;
 use crate::bins::{AXES, WAYPOINTS};
 
-use super::sample::{ImageSize, Sample};
+use super::sample::Sample;
+use crate::tensors::ImageSize;
 
 /// Format version of `dataset.json`.
 pub const DATASET_VERSION: u32 = 1;

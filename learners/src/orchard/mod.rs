@@ -12,7 +12,6 @@ pub mod pipeline;
 pub mod policy;
 pub mod sample;
 pub mod seeds;
-pub mod segmenter;
 pub mod student;
 pub mod teacher_data;
 pub mod tensors;

@@ -35,15 +35,16 @@ use super::dagger::{LocalRollouts, RolloutHost, SamplesMessage, publication};
 use super::dataset::{Dataset, decode_shard};
 use super::eval::{EvalReport, PolicyFactory, evaluate};
 use super::policy::{Networks, StudentPolicy, network_acts};
-use super::sample::{ImageSize, Sample};
-use super::segmenter::{iou, predict_masks, train_segmenter};
+use super::sample::Sample;
 use super::student::{HeldOut, StudentTrainer, held_out};
 use super::teacher_data::{TeacherBatch, orchard_spec, record_teacher, sim_err};
-use super::tensors::weights_to_bytes;
 use crate::runtime::cancel::Cancel;
 use crate::runtime::samples::{LocalSamples, SampleBatch, SampleChannel};
 use crate::runtime::weights::{LocalWeights, WeightChannel};
 use crate::runtime::worker::WorkerReport;
+use crate::segmenter::{iou, predict_masks, train_segmenter};
+use crate::tensors::ImageSize;
+use crate::tensors::weights_to_bytes;
 
 /// What a finished run reports (`<out>/report.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -346,7 +347,7 @@ fn segmenter_stage(
             let model = model.valid();
             let v = iou(&model, val, size, device)?;
             let mut ck = CheckpointConfig::new(
-                Architecture::Unet(cfg.segmenter.model.clone()),
+                Architecture::of(&cfg.segmenter.model)?,
                 cfg.segmenter.steps as u64,
             );
             ck.metadata = serde_json::json!({"held_out_iou": v, "final_loss": loss, "held_out_frames": val.len()});

@@ -15,9 +15,11 @@ use crate::resnet8::ResNet8;
 use crate::unet::UNet;
 
 use super::config::{ClosedLoopConfig, EmptyMaskMode};
-use super::sample::{ImageSize, Waypoints, frame_sample, waypoints_of};
+use super::sample::{Waypoints, frame_sample, waypoints_of};
 use super::teacher_data::fruit_id;
-use super::tensors::{rgb_batch, student_batch, to_vec};
+use super::tensors::student_batch;
+use crate::tensors::ImageSize;
+use crate::tensors::{rgb_batch, to_vec};
 
 /// Time between the predicted waypoints, seconds.
 pub const WAYPOINT_PERIOD_S: f64 = 0.5;

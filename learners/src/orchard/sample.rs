@@ -4,9 +4,10 @@
 
 use aviary_proto::PoseIncrement;
 use aviary_sim::render::Frame;
-use serde::{Deserialize, Serialize};
 
 use crate::bins::{AXES, WAYPOINTS};
+use crate::segmenter::{MaskedImage, mirror_pixels};
+use crate::tensors::ImageSize;
 
 /// Waypoint labels: `[waypoint][axis]` in the thesis's order (x, y, z, yaw, pitch, roll),
 /// metres and radians in the drone's heading frame (x forward, y left, z up).
@@ -28,19 +29,12 @@ pub struct Sample {
     pub seed: u64,
 }
 
-/// Image size of samples, pixels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ImageSize {
-    /// Width, pixels.
-    pub width: usize,
-    /// Height, pixels.
-    pub height: usize,
-}
-
-impl ImageSize {
-    /// Pixels per image.
-    pub fn pixels(&self) -> usize {
-        self.width * self.height
+impl MaskedImage for Sample {
+    fn rgb(&self) -> &[u8] {
+        &self.rgb
+    }
+    fn mask(&self) -> &[u8] {
+        &self.mask
     }
 }
 
@@ -107,16 +101,7 @@ pub fn increments_of(w: &Waypoints) -> [PoseIncrement; WAYPOINTS] {
 /// The mirror image of a sample about the drone's local x-z plane: the image flipped left to
 /// right, and every waypoint's lateral offset, yaw and roll negated.
 pub fn mirrored(s: &Sample, size: ImageSize) -> Sample {
-    let (w, h) = (size.width, size.height);
-    let mut rgb = vec![0u8; s.rgb.len()];
-    let mut mask = vec![0u8; s.mask.len()];
-    for y in 0..h {
-        for x in 0..w {
-            let (src, dst) = (y * w + x, y * w + (w - 1 - x));
-            rgb[3 * dst..3 * dst + 3].copy_from_slice(&s.rgb[3 * src..3 * src + 3]);
-            mask[dst] = s.mask[src];
-        }
-    }
+    let (rgb, mask) = mirror_pixels(&s.rgb, &s.mask, size);
     let mut waypoints = s.waypoints;
     for wp in &mut waypoints {
         wp[1] = -wp[1];
@@ -129,13 +114,6 @@ pub fn mirrored(s: &Sample, size: ImageSize) -> Sample {
         waypoints,
         seen: s.seen,
         seed: s.seed,
-    }
-}
-
-/// Fills `out` (channel-major, `[3, h, w]`) with the RGB of `rgb` scaled to [0, 1].
-pub fn rgb_planes(rgb: &[u8], pixels: usize, out: &mut Vec<f32>) {
-    for c in 0..3 {
-        out.extend((0..pixels).map(|i| f32::from(rgb[3 * i + c]) / 255.0));
     }
 }
 

@@ -15,9 +15,11 @@ use crate::losses::binned_cross_entropy;
 use crate::resnet8::ResNet8;
 
 use super::config::StudentConfig;
-use super::sample::{ImageSize, Sample, Waypoints, mirrored};
+use super::sample::{Sample, Waypoints, mirrored};
+use crate::tensors::ImageSize;
 
-use super::tensors::{label_batch, student_batch, to_vec};
+use super::tensors::{label_batch, student_batch};
+use crate::tensors::to_vec;
 
 /// The student and its optimizer, between steps.
 pub struct StudentTrainer {
@@ -66,7 +68,7 @@ impl StudentTrainer {
         device: &Device,
     ) -> Result<Self, LearnError> {
         let ck = checkpoint::load_config(dir)?;
-        if ck.model != Architecture::Resnet8(cfg.model.clone()) {
+        if !ck.model.is(&cfg.model) {
             return Err(LearnError::Checkpoint {
                 path: dir.display().to_string(),
                 problem: "was trained with another student.model config".into(),
@@ -81,8 +83,7 @@ impl StudentTrainer {
 
     /// Saves a resumable checkpoint at `dir` with `metadata`.
     pub fn save(&self, dir: &Path, metadata: serde_json::Value) -> Result<(), LearnError> {
-        let mut ck =
-            CheckpointConfig::new(Architecture::Resnet8(self.cfg.model.clone()), self.step);
+        let mut ck = CheckpointConfig::new(Architecture::of(&self.cfg.model)?, self.step);
         ck.bins = Some(self.cfg.bins.clone());
         ck.metadata = metadata;
         let optim = checkpoint::optimizer_bytes(&self.optim, dir)?;

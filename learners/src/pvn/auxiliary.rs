@@ -16,85 +16,13 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use serde::{Deserialize, Serialize};
 
-use aviary_proto::FieldError;
-
+use super::episode_geometry::EpisodeGeometry;
 use super::oracle_data::OracleEpisode;
-use super::stage1::EpisodeGeometry;
-
-/// Channels of the language-gated grounding map (drif: 3).
-pub const GROUNDING_CHANNELS: usize = 3;
+pub use super::stage1_config::{AuxWeights, GROUNDING_CHANNELS};
 
 /// A landmark cell counts for the losses once this much of it has been observed.
 const OBSERVED: f32 = 0.5;
-
-/// Weights of Stage 1's auxiliary losses (drif: 1.0 each; the default: 0, off); each is
-/// added to the visitation loss per frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields, default)]
-#[schema(default)]
-pub struct AuxWeights {
-    /// Mentioned-or-not at each observed landmark's cell, from the grounding map's first
-    /// channel (binary cross-entropy; needs `grounding_map`).
-    #[schema(minimum = 0)]
-    pub grounding: f32,
-    /// The landmark's class at each observed landmark's cell, from the map's features
-    /// (cross-entropy over every landmark class).
-    #[schema(minimum = 0)]
-    pub class_map: f32,
-    /// Which landmark classes the instruction mentions, from the sentence embedding
-    /// (binary cross-entropy per class).
-    #[schema(minimum = 0)]
-    pub lang: f32,
-}
-
-impl Default for AuxWeights {
-    fn default() -> Self {
-        Self::none()
-    }
-}
-
-impl AuxWeights {
-    /// drif's 2019 configuration: every auxiliary loss at weight 1.0 (needs
-    /// `grounding_map`).
-    pub fn drif() -> Self {
-        Self {
-            grounding: 1.0,
-            class_map: 1.0,
-            lang: 1.0,
-        }
-    }
-
-    /// No auxiliary loss (PVN2 before issue 34: the visitation loss alone).
-    pub fn none() -> Self {
-        Self {
-            grounding: 0.0,
-            class_map: 0.0,
-            lang: 0.0,
-        }
-    }
-
-    /// Checks the weights, naming the first bad one.
-    pub fn validate(&self, grounding_map: bool) -> Result<(), FieldError> {
-        for (f, w) in [
-            ("grounding", self.grounding),
-            ("class_map", self.class_map),
-            ("lang", self.lang),
-        ] {
-            if !(w.is_finite() && w >= 0.0) {
-                return Err(FieldError::new(f, "must be a number >= 0"));
-            }
-        }
-        if self.grounding > 0.0 && !grounding_map {
-            return Err(FieldError::new(
-                "grounding",
-                "needs grounding_map (the loss trains the grounding map); set it to 0",
-            ));
-        }
-        Ok(())
-    }
-}
 
 /// The heads the auxiliary objectives add to Stage 1.
 #[derive(Module, Debug)]
@@ -262,7 +190,7 @@ pub fn aux_loss(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::orchard::tensors::to_vec;
+    use crate::tensors::to_vec;
 
     #[test]
     fn the_weights_validate_and_the_grounding_loss_needs_its_map() {

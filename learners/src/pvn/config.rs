@@ -9,9 +9,10 @@ use aviary_sim::episode::vision::VisionConfig;
 use serde::{Deserialize, Serialize};
 
 use super::few_shot::Pvn2Grounding;
-use super::stage1::Stage1Config;
-use crate::grounding::training::GroundingTrainConfig;
-use crate::sureal::concurrent::SurealConfig;
+use super::stage1_config::Stage1Config;
+use super::sureal_config::SurealConfig;
+use crate::grounding::GroundingTrainConfig;
+use crate::schemas::arena_world_schema;
 use aviary_proto::world::{LandmarkSet, StartHeading};
 
 /// Everything a PVN2 training run needs.
@@ -96,17 +97,6 @@ impl Default for Pvn2TrainConfig {
             few_shot: FewShotConfig::default(),
         }
     }
-}
-
-/// `world`'s schema: the arena families only.
-pub(crate) fn arena_world_schema() -> utoipa::openapi::schema::Object {
-    use utoipa::openapi::schema::{ObjectBuilder, Type};
-    ObjectBuilder::new()
-        .schema_type(Type::String)
-        .enum_values(Some(["arena-cage", "arena-large"]))
-        .default(Some(serde_json::json!("arena-cage")))
-        .description(Some("An arena family: `arena-cage` or `arena-large`."))
-        .build()
 }
 
 /// Oracle flights recorded for training.

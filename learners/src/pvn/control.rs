@@ -20,7 +20,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::layers::{conv2d_leaky_relu, instance_norm};
 use crate::lingunet::VisitationLogits;
 use crate::ops::leaky_relu;
-use crate::orchard::tensors::to_vec;
+use crate::tensors::to_vec;
 
 const SLOPE: f32 = 0.01;
 /// Side of the visitation crop and of the pooled structure map, cells.
@@ -176,6 +176,9 @@ pub struct ControlNet {
 }
 
 impl ControlNet {
+    /// The `architecture` name of its checkpoints (a network of fixed sizes).
+    pub const ARCHITECTURE: &str = "pvn2-control";
+
     /// Fresh weights on `device`.
     pub fn new(device: &Device) -> Self {
         Self {

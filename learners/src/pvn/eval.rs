@@ -21,11 +21,33 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
+use super::config::Pvn2TrainConfig;
 use super::oracle_data::oracle_specs_in;
 use aviary_proto::world::{LandmarkSet, StartHeading};
 
 fn sim_err(e: impl std::fmt::Display) -> LearnError {
     LearnError::Sim(e.to_string())
+}
+
+/// First seed of the evaluation episodes: the same for every run (so runs compare), far from
+/// the training seeds (`seed * 1e6 + i`) and the held-out ones (`seed * 1e6 + 5e5 + i`).
+pub const EVAL_SEED_BASE: u64 = 1 << 40;
+
+/// The evaluation episodes of a run: `n` generated held-out instructions of its evaluation
+/// task (`eval.start_heading`).
+pub fn eval_set(cfg: &Pvn2TrainConfig, n: usize) -> EvalSet {
+    eval_set_with(cfg, n, cfg.eval.start_heading)
+}
+
+/// [`eval_set`] with the drone starting as `heading` says.
+pub fn eval_set_with(cfg: &Pvn2TrainConfig, n: usize, heading: StartHeading) -> EvalSet {
+    EvalSet::Generated {
+        world: cfg.world,
+        landmarks: cfg.eval.landmarks,
+        start_heading: heading,
+        first_seed: EVAL_SEED_BASE,
+        episodes: n,
+    }
 }
 
 /// The episodes an evaluation flies.

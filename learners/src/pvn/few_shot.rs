@@ -18,17 +18,16 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
-use crate::grounding::flights::SPOT_THRESHOLD;
-use crate::grounding::grounder::{EmbeddedDatabase, FrameGrounding, ground_frames};
-use crate::grounding::models::GroundingModels;
-use crate::grounding::placeholder_context::{CONTEXT, PlaceholderContext, encode};
-use crate::grounding::reference_spotting::{ngram_affinity, spot};
-use crate::orchard::sample::ImageSize;
+use crate::grounding::{
+    EmbeddedDatabase, FrameGrounding, GroundingModels, PLACEHOLDER_CONTEXT, PlaceholderContext,
+    SPOT_THRESHOLD, encode_placeholders, ground_frames, ngram_affinity, spot,
+};
+use crate::tensors::ImageSize;
 
+use super::episode_geometry::StepGeometry;
 use super::feature_net::FeatureNet;
 use super::oracle_data::OracleEpisode;
-use super::stage1::StepGeometry;
-use super::text::Vocabulary;
+use crate::text::Vocabulary;
 
 /// What Stage 1 perceives.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -256,14 +255,14 @@ impl GroundingHead {
     pub fn new(vocabulary: usize, channels: usize, device: &Device) -> Self {
         Self {
             context: PlaceholderContext::new(vocabulary, device),
-            project: LinearConfig::new(CONTEXT + 1, channels).init(device),
+            project: LinearConfig::new(PLACEHOLDER_CONTEXT + 1, channels).init(device),
         }
     }
 
-    /// The context vectors `[K, CONTEXT]` of a placeholder text's word ids, or `None`
+    /// The context vectors `[K, PLACEHOLDER_CONTEXT]` of a placeholder text's word ids, or `None`
     /// without a placeholder.
     pub fn contexts(&self, vocab: &Vocabulary, text: &str, device: &Device) -> Option<Tensor<2>> {
-        let (ids, positions) = encode(vocab, text);
+        let (ids, positions) = encode_placeholders(vocab, text);
         self.context.forward(&ids, &positions, device)
     }
 
@@ -282,7 +281,7 @@ impl GroundingHead {
                 let c = Tensor::cat(vec![c; t], 0);
                 c.matmul(refs).div_scalar(kc as f32)
             }
-            _ => Tensor::zeros([t, CONTEXT, e * e], &device),
+            _ => Tensor::zeros([t, PLACEHOLDER_CONTEXT, e * e], &device),
         };
         let x = Tensor::cat(vec![ctx, all], 1).swap_dims(1, 2);
         let y = self.project.forward(x).swap_dims(1, 2);
@@ -306,7 +305,7 @@ pub fn planes_tensor(steps: &[Vec<f32>], planes: usize, e: usize, device: &Devic
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::orchard::tensors::to_vec;
+    use crate::tensors::to_vec;
 
     #[test]
     fn masks_accumulate_by_maximum_where_the_camera_looks() {
@@ -382,19 +381,22 @@ mod tests {
         let planes = planes_tensor(&[vec![1.0, 0.5, 1.0]], 3, e, &device);
         let c = Tensor::<2>::from_data(
             TensorData::new(
-                (0..2 * CONTEXT).map(|i| (i % 7) as f32 / 7.0).collect(),
-                [2, CONTEXT],
+                (0..2 * PLACEHOLDER_CONTEXT)
+                    .map(|i| (i % 7) as f32 / 7.0)
+                    .collect(),
+                [2, PLACEHOLDER_CONTEXT],
             ),
             &device,
         );
         let got = to_vec(head.maps(planes, Some(c.clone()))).unwrap();
         // By hand: ctx = (1.0 c0 + 0.5 c1) / 2, then the projection of [ctx, 1.0].
         let cv = to_vec(c).unwrap();
-        let mut x: Vec<f32> = (0..CONTEXT)
-            .map(|j| (cv[j] + 0.5 * cv[CONTEXT + j]) / 2.0)
+        let mut x: Vec<f32> = (0..PLACEHOLDER_CONTEXT)
+            .map(|j| (cv[j] + 0.5 * cv[PLACEHOLDER_CONTEXT + j]) / 2.0)
             .collect();
         x.push(1.0);
-        let input = Tensor::<2>::from_data(TensorData::new(x, [1, CONTEXT + 1]), &device);
+        let input =
+            Tensor::<2>::from_data(TensorData::new(x, [1, PLACEHOLDER_CONTEXT + 1]), &device);
         let want = to_vec(head.project.forward(input)).unwrap();
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() < 1e-5, "{got:?} vs {want:?}");

@@ -10,8 +10,7 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
-use crate::grounding::models::GroundingModels;
-use crate::grounding::training::{built_in_database, train_grounding};
+use crate::grounding::{GroundingModels, built_in_database, train_grounding};
 use crate::pipeline::{Progress, RunDir};
 
 use super::config::Pvn2TrainConfig;

@@ -7,7 +7,7 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 
-use super::map::MapGrid;
+use crate::ground_map::grid::MapGrid;
 
 /// The integrator's state: features `[c, n, n]` and accumulated coverage `[n, n]` in [0, 1].
 #[derive(Debug, Clone)]
@@ -109,7 +109,7 @@ mod tests {
     use aviary_sim::math::DVec2;
 
     fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        crate::orchard::tensors::to_vec(t).unwrap_or_default()
+        crate::tensors::to_vec(t).unwrap_or_default()
     }
 
     #[test]

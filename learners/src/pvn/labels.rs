@@ -7,7 +7,7 @@
 use aviary_proto::Point2;
 use aviary_sim::math::DVec2;
 
-use super::map::MapGrid;
+use crate::ground_map::grid::MapGrid;
 
 /// A distribution over a grid's cells plus the "outside the observed region" outcome.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,10 +10,7 @@
 
 use std::collections::HashMap;
 
-use aviary_proto::world::{ArenaConfig, LandmarkSet, StartHeading};
-use aviary_proto::{
-    Action, EpisodeSpec, Point2, PolicySpec, VelocityCommand, WorldKind, WorldSpec,
-};
+use aviary_proto::{Action, EpisodeSpec, Point2, VelocityCommand};
 use aviary_sim::episode::vision::{BatchImagePolicy, ImageEpisodes, VisionConfig};
 use aviary_sim::episode::{Command, Episode, Task};
 use aviary_sim::episode::{ExpertPolicy, Policy};
@@ -22,6 +19,7 @@ use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+pub use crate::arena_specs::{oracle_specs, oracle_specs_in};
 
 /// One recorded action step.
 #[derive(Debug, Clone, PartialEq)]
@@ -108,49 +106,6 @@ pub struct OracleEpisode {
     /// The recorded steps (not in the JSON: they are the shard's tensors).
     #[serde(skip)]
     pub steps: Vec<OracleStep>,
-}
-
-/// Arena episode specs for oracle flights: `n` seeds from `first_seed` in world `kind`'s
-/// preset.
-pub fn oracle_specs(kind: WorldKind, first_seed: u64, n: usize) -> Vec<EpisodeSpec> {
-    oracle_specs_in(
-        kind,
-        LandmarkSet::Catalogue,
-        StartHeading::default(),
-        first_seed,
-        n,
-    )
-}
-
-/// [`oracle_specs`] whose arenas draw their landmarks from `set` and whose drone starts
-/// facing as `heading` says.
-pub fn oracle_specs_in(
-    kind: WorldKind,
-    set: LandmarkSet,
-    heading: StartHeading,
-    first_seed: u64,
-    n: usize,
-) -> Vec<EpisodeSpec> {
-    let mut world = WorldSpec::preset(kind);
-    let mut arena = if kind == WorldKind::ArenaLarge {
-        ArenaConfig::large()
-    } else {
-        ArenaConfig::cage()
-    };
-    if set != arena.landmark_set || heading != arena.start_heading {
-        arena.landmark_set = set;
-        arena.start_heading = heading;
-        world.arena = Some(arena);
-    }
-    (0..n as u64)
-        .map(|i| {
-            EpisodeSpec::new(
-                world.clone(),
-                first_seed.wrapping_add(i),
-                PolicySpec::Expert,
-            )
-        })
-        .collect()
 }
 
 /// The carrot planner of every episode in a rendered batch, recording each step.

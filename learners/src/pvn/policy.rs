@@ -13,19 +13,19 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::orchard::sample::ImageSize;
-use crate::orchard::tensors::{rgb_batch, to_vec};
+use crate::tensors::ImageSize;
+use crate::tensors::{rgb_batch, to_vec};
 
 use super::control::{ControlInput, ControlNet, greedy_commands};
 use super::few_shot::{FewShotGrounder, MaskMap, SpottedInstruction, planes_tensor};
 use super::labels::goal_label;
-use super::map::MapGrid;
-use super::projection::map_transform;
 use super::stage1::{EgoStep, FlightMap, Stage1, Stage1Config, StepGeometry, global_grid};
-use super::text::Vocabulary;
 use super::visitation::label_batch;
-use crate::grounding::placeholder_context::encode;
+use crate::ground_map::grid::MapGrid;
+use crate::ground_map::projection::map_transform;
+use crate::grounding::encode_placeholders;
 use crate::lingunet::VisitationLogits;
+use crate::text::Vocabulary;
 
 /// A trained PVN2: both stages and the vocabulary they were trained with.
 #[derive(Debug, Clone)]
@@ -171,7 +171,7 @@ impl Pvn2Policy {
                     text: text.to_string(),
                     references: Vec::new(),
                 });
-            let (words, positions) = encode(&self.nets.vocab, &spotted.text);
+            let (words, positions) = encode_placeholders(&self.nets.vocab, &spotted.text);
             let masks = MaskMap::new(spotted.references.len() + 1, global.cells);
             GroundedFlight {
                 spotted,

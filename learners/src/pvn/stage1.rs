@@ -7,213 +7,31 @@
 //! [`super::auxiliary`].
 
 use aviary_sim::episode::vision::VisionConfig;
-use aviary_sim::math::{DVec2, DVec3, quat_from_ypr};
-use aviary_sim::render::Camera;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
-use serde::{Deserialize, Serialize};
-
-use aviary_proto::{FieldError, Point2};
 
 use crate::LearnError;
 use crate::checkpoint::{self, Architecture, CheckpointConfig};
-use crate::lingunet::{LingUNet, LingUNetConfig, VisitationLogits};
-use crate::orchard::sample::ImageSize;
-use crate::orchard::tensors::{rgb_batch, to_vec};
+use crate::lingunet::{LingUNet, VisitationLogits};
+use crate::tensors::ImageSize;
+use crate::tensors::{rgb_batch, to_vec};
 
-use super::auxiliary::{AuxHeads, AuxLabels, AuxWeights, GROUNDING_CHANNELS, aux_loss};
+use super::auxiliary::{AuxHeads, AuxLabels, AuxWeights, aux_loss};
+pub use super::episode_geometry::{EpisodeGeometry, StepGeometry, global_grid};
+use super::episode_geometry::{accumulate, wedge};
 use super::feature_net::FeatureNet;
 use super::few_shot::{GroundedEpisode, GroundingHead, MaskMap, Pvn2Grounding, planes_tensor};
-use super::integrator::{LeakyIntegrator, wedge_cells};
-use super::labels::{goal_label, trajectory_label};
-use super::map::MapGrid;
+use super::integrator::LeakyIntegrator;
 use super::oracle_data::OracleEpisode;
-use super::projection::{BilinearSampler, ProjectionPlan, map_transform};
-use super::text::{TextEncoder, TextEncoderConfig, Vocabulary};
-use super::visitation::{label_batch, soft_cross_entropy};
-use crate::grounding::placeholder_context::encode;
+pub use super::stage1_config::{NearField, Stage1Config, TrajectoryLabel};
+use super::visitation::soft_cross_entropy;
+use crate::ground_map::grid::MapGrid;
+use crate::grounding::encode_placeholders;
+use crate::text::{TextEncoder, TextEncoderConfig, Vocabulary};
 use aviary_sim::world::landmarks::class_count;
 
-/// Sizes of Stage 1.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields, default)]
-#[schema(default)]
-pub struct Stage1Config {
-    /// Feature channels per frame (drif: 32).
-    #[schema(minimum = 1, maximum = 1024)]
-    pub feature_channels: usize,
-    /// Cells across the global map (drif: 32 over the 4.7 m arena).
-    #[schema(minimum = 1, maximum = 512)]
-    pub global_cells: usize,
-    /// Cells across the egocentric map, at the global map's scale (drif: 64).
-    #[schema(minimum = 8, maximum = 512)]
-    pub ego_cells: usize,
-    /// The leaky integrator's rate (drif: 0.2).
-    #[schema(exclusive_minimum = 0, maximum = 1)]
-    pub lambda: f32,
-    /// The LingUNet; its input is the features, 3 maps (coverage, inside the world, start)
-    /// and, with `grounding_map`, the grounding map's 3 channels.
-    pub lingunet: LingUNetConfig,
-    /// Word embedding and sentence embedding sizes (drif: 50, 50).
-    #[schema(minimum = 1, maximum = 4096)]
-    pub embedding: usize,
-    /// Where the near-field wedge (what a level camera never images: the ground just ahead
-    /// and around the drone) counts as observed: at `every-frame`'s pose (drif's
-    /// `cover_init_pos` with the per-step camera poses) or only at the `start`.
-    pub near_field: NearField,
-    /// Radius of the near field's disc around the drone, in cells of the map (drif: 2, i.e.
-    /// 0.29 m in the arena). Inside it the path counts as observed whichever way it goes, so
-    /// the labels say which way a path turns off where the drone is (a second segment that
-    /// leaves the camera's view at once), not only that it leaves the observed region. The
-    /// start marker keeps drif's shape. Checkpoints written before the field existed read
-    /// as 2.
-    #[serde(default = "drif_near_field_disc")]
-    #[schema(minimum = 0, maximum = 64)]
-    pub near_field_disc_cells: f64,
-    /// Which part of the ground-truth path the trajectory label holds: the `observed` cells
-    /// (drif: the rest is the "outside" outcome) or the `whole-path` (Stage 1 also learns
-    /// where the path goes through ground it has not seen yet, e.g. which way a second
-    /// segment turns). The goal label stays masked either way. Checkpoints written before the
-    /// field existed read as `observed`.
-    #[serde(default)]
-    pub trajectory_label: TrajectoryLabel,
-    /// drif's language-gated grounding map (drif: on): 3 channels computed from the map's
-    /// features by a 1x1 kernel that the sentence embedding produces, added to LingUNet's
-    /// input (then `lingunet.input_channels` = `feature_channels` + 6; without it, + 3).
-    pub grounding_map: bool,
-    /// Weights of the auxiliary losses ([`AuxWeights`]; drif: 1.0 each, here 0 by default).
-    pub aux: AuxWeights,
-}
-
-/// Which poses add the near-field wedge to the observed-so-far coverage.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum NearField {
-    /// Every frame's pose (drif).
-    #[default]
-    EveryFrame,
-    /// The start pose only (aviary before issue 34).
-    Start,
-}
-
-/// What the trajectory-visitation label covers ([`Stage1Config::trajectory_label`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum TrajectoryLabel {
-    /// The path where the map has been observed; the rest is "outside" (drif).
-    #[default]
-    Observed,
-    /// The whole path on the map, observed or not.
-    WholePath,
-}
-
-impl TrajectoryLabel {
-    /// The trajectory label of `path` (world metres) on `grid`, whose observed-so-far
-    /// coverage is `coverage`.
-    pub fn label(
-        self,
-        grid: &MapGrid,
-        path: &[aviary_proto::Point2],
-        coverage: &[f32],
-    ) -> super::labels::VisitationLabel {
-        match self {
-            TrajectoryLabel::Observed => trajectory_label(grid, path, coverage),
-            TrajectoryLabel::WholePath => trajectory_label(grid, path, &vec![1.0; coverage.len()]),
-        }
-    }
-}
-
-impl Default for Stage1Config {
-    fn default() -> Self {
-        Self {
-            feature_channels: 32,
-            global_cells: 32,
-            ego_cells: 64,
-            lambda: 0.2,
-            lingunet: LingUNetConfig::default(),
-            embedding: 50,
-            near_field: NearField::EveryFrame,
-            near_field_disc_cells: drif_near_field_disc(),
-            trajectory_label: TrajectoryLabel::Observed,
-            // drif's auxiliary objectives measured worse at this budget (BENCHMARKS.md, PVN2
-            // ablation: 35.0% -> 28.5%): off by default, drif's values one field away.
-            grounding_map: false,
-            aux: AuxWeights::none(),
-        }
-    }
-}
-
 impl Stage1Config {
-    /// Checks that the parts fit together, naming the first bad field.
-    pub fn validate(&self) -> Result<(), FieldError> {
-        self.lingunet
-            .validate()
-            .map_err(|e| FieldError::new(format!("lingunet.{}", e.field), e.problem))?;
-        if self.lingunet.input_channels != self.lingunet_input_channels() {
-            return Err(FieldError::new(
-                "lingunet.input_channels",
-                if self.grounding_map {
-                    "must be feature_channels + 6 (3 maps and the 3 grounding-map channels)"
-                } else {
-                    "must be feature_channels + 3"
-                },
-            ));
-        }
-        self.aux
-            .validate(self.grounding_map)
-            .map_err(|e| FieldError::new(format!("aux.{}", e.field), e.problem))?;
-        if self.lingunet.size != self.ego_cells {
-            return Err(FieldError::new("lingunet.size", "must equal ego_cells"));
-        }
-        if self.lingunet.text != self.embedding {
-            return Err(FieldError::new("lingunet.text", "must equal embedding"));
-        }
-        for (f, v, max) in [
-            ("feature_channels", self.feature_channels, 1024),
-            ("global_cells", self.global_cells, 512),
-            ("ego_cells", self.ego_cells, 512),
-            ("embedding", self.embedding, 4096),
-        ] {
-            if v == 0 || v > max {
-                return Err(FieldError::new(f, format!("must be between 1 and {max}")));
-            }
-        }
-        if !(self.lambda > 0.0 && self.lambda <= 1.0) {
-            return Err(FieldError::new("lambda", "must be in (0, 1]"));
-        }
-        if !(0.0..=64.0).contains(&self.near_field_disc_cells) {
-            return Err(FieldError::new(
-                "near_field_disc_cells",
-                "must be between 0 and 64 cells",
-            ));
-        }
-        Ok(())
-    }
-
-    /// The trajectory label of `path` (world metres) on the egocentric grid `ego`, whose
-    /// observed-so-far coverage is `coverage`, as [`Stage1Config::trajectory_label`] says.
-    pub fn trajectory_target(
-        &self,
-        ego: &MapGrid,
-        path: &[aviary_proto::Point2],
-        coverage: &[f32],
-    ) -> super::labels::VisitationLabel {
-        self.trajectory_label.label(ego, path, coverage)
-    }
-
-    /// The channels LingUNet reads: the features, 3 maps (coverage, inside, start) and the
-    /// grounding map's channels when it is on.
-    pub fn lingunet_input_channels(&self) -> usize {
-        self.feature_channels
-            + 3
-            + if self.grounding_map {
-                GROUNDING_CHANNELS
-            } else {
-                0
-            }
-    }
-
     /// The networks, freshly initialised, for a vocabulary of `vocabulary` ids.
     pub fn init(&self, vocabulary: usize, device: &Device) -> Stage1 {
         self.init_with(Pvn2Grounding::None, vocabulary, device)
@@ -285,169 +103,6 @@ pub struct Stage1Outputs {
     pub grounding: Option<Tensor<4>>,
     /// The sentence embedding `[1, embedding]`.
     pub text: Tensor<2>,
-}
-
-/// The global grid over a world's area (square, `cells` across the longer side).
-pub fn global_grid(cfg: &Stage1Config, bounds_min: Point2, bounds_max: Point2) -> MapGrid {
-    let side = (bounds_max[0] - bounds_min[0]).max(bounds_max[1] - bounds_min[1]);
-    MapGrid::global(
-        DVec2::new(bounds_min[0], bounds_min[1]),
-        side,
-        cfg.global_cells,
-    )
-}
-
-/// Where one frame looks and how the map lines up with the drone at that moment.
-#[derive(Debug, Clone)]
-pub struct StepGeometry {
-    /// The egocentric grid (centred on the drone, facing its yaw).
-    pub ego: MapGrid,
-    /// The frame's projection onto the global grid.
-    pub plan: ProjectionPlan,
-    /// The global-to-egocentric resampling.
-    pub to_ego: BilinearSampler,
-    /// What this frame adds to the observed-so-far coverage of the global map: the image's
-    /// coverage, and the near-field wedge at this pose when `near_field` is `every-frame`.
-    pub observed: Vec<f32>,
-}
-
-impl StepGeometry {
-    /// The geometry of a frame taken at `pose` (x, y, z metres, yaw, pitch, roll radians;
-    /// world ENU) under `vision`'s camera.
-    pub fn new(
-        cfg: &Stage1Config,
-        global: &MapGrid,
-        pose: [f32; 6],
-        vision: &VisionConfig,
-    ) -> Self {
-        let p = pose.map(f64::from);
-        let camera = Camera::on_body(
-            vision.intrinsics,
-            &vision.mount,
-            DVec3::new(p[0], p[1], p[2]),
-            quat_from_ypr(p[3], p[4], p[5]),
-        );
-        let feature_size = (
-            vision.intrinsics.width as usize / FeatureNet::DOWNSCALE,
-            vision.intrinsics.height as usize / FeatureNet::DOWNSCALE,
-        );
-        let plan = ProjectionPlan::new(global, &camera, feature_size, FeatureNet::DOWNSCALE as f64);
-        let ego = MapGrid::egocentric(global, cfg.ego_cells, DVec2::new(p[0], p[1]), p[3]);
-        let to_ego = map_transform(global, &ego);
-        let mut observed = plan.coverage();
-        if cfg.near_field == NearField::EveryFrame {
-            accumulate(
-                &mut observed,
-                &wedge_with_disc(global, pose, cfg.near_field_disc_cells),
-            );
-        }
-        Self {
-            ego,
-            plan,
-            to_ego,
-            observed,
-        }
-    }
-}
-
-/// Accumulates one frame's coverage into the observed-so-far map.
-fn accumulate(acc: &mut [f32], frame: &[f32]) {
-    for (a, c) in acc.iter_mut().zip(frame) {
-        *a = (*a + c).clamp(0.0, 1.0);
-    }
-}
-
-/// Where every step of an episode looks and how its maps line up (all CPU geometry).
-#[derive(Debug, Clone)]
-pub struct EpisodeGeometry {
-    /// The global grid over the world.
-    pub global: MapGrid,
-    /// Per step.
-    pub steps: Vec<StepGeometry>,
-    /// Accumulated coverage of the global map after each step (start wedge included).
-    pub coverage: Vec<Vec<f32>>,
-    /// The start marker on the global map (the start wedge).
-    pub start: Vec<f32>,
-    /// What the trajectory labels cover.
-    pub trajectory_label: TrajectoryLabel,
-}
-
-impl EpisodeGeometry {
-    /// The geometry of `ep`'s recorded steps under `vision`'s camera.
-    pub fn new(cfg: &Stage1Config, ep: &OracleEpisode, vision: &VisionConfig) -> Self {
-        let global = global_grid(cfg, ep.bounds_min, ep.bounds_max);
-        let start = wedge(
-            &global,
-            ep.steps.first().map(|s| s.pose).unwrap_or_default(),
-        );
-        let mut acc = start.clone();
-        let mut steps = Vec::with_capacity(ep.steps.len());
-        let mut coverage = Vec::with_capacity(ep.steps.len());
-        for s in &ep.steps {
-            let step = StepGeometry::new(cfg, &global, s.pose, vision);
-            accumulate(&mut acc, &step.observed);
-            coverage.push(acc.clone());
-            steps.push(step);
-        }
-        Self {
-            global,
-            steps,
-            coverage,
-            start,
-            trajectory_label: cfg.trajectory_label,
-        }
-    }
-
-    /// The trajectory and goal labels `[steps, ego_cells^2 + 1]` of each step, in its
-    /// egocentric frame, masked by the coverage observed so far.
-    pub fn labels(&self, ep: &OracleEpisode, device: &Device) -> (Tensor<2>, Tensor<2>) {
-        let mut traj = Vec::with_capacity(self.steps.len());
-        let mut goal = Vec::with_capacity(self.steps.len());
-        for (step, cov) in self.steps.iter().zip(&self.coverage) {
-            let ego_cov = step.to_ego.sample_plane(cov);
-            traj.push(self.trajectory_label.label(&step.ego, &ep.path, &ego_cov));
-            goal.push(goal_label(&step.ego, &ep.path, &ego_cov));
-        }
-        (
-            label_batch(&traj.iter().collect::<Vec<_>>(), device),
-            label_batch(&goal.iter().collect::<Vec<_>>(), device),
-        )
-    }
-
-    /// Each step's egocentric coverage (observed so far) and inside-the-world maps,
-    /// `[steps, cells, cells]` each.
-    pub fn ego_structure(&self, device: &Device) -> (Tensor<3>, Tensor<3>) {
-        let mut cov = Vec::new();
-        let mut inside = Vec::new();
-        let mut e = 1;
-        for (step, c) in self.steps.iter().zip(&self.coverage) {
-            e = step.ego.cells;
-            cov.extend(step.to_ego.sample_plane(c));
-            inside.extend(step.to_ego.coverage());
-        }
-        let t = self.steps.len();
-        (
-            Tensor::from_data(TensorData::new(cov, [t, e, e]), device),
-            Tensor::from_data(TensorData::new(inside, [t, e, e]), device),
-        )
-    }
-}
-
-/// The near-field wedge of a drone at `pose` (drif: 43 degrees half-angle, 8 cells deep, a
-/// 2-cell disc around the drone).
-fn wedge(grid: &MapGrid, pose: [f32; 6]) -> Vec<f32> {
-    wedge_with_disc(grid, pose, drif_near_field_disc())
-}
-
-/// drif's wedge with a disc of `disc` cells around the drone.
-fn wedge_with_disc(grid: &MapGrid, pose: [f32; 6], disc: f64) -> Vec<f32> {
-    let xy = DVec2::new(f64::from(pose[0]), f64::from(pose[1]));
-    wedge_cells(grid, xy, f64::from(pose[3]), 43f64.to_radians(), 8.0, disc)
-}
-
-/// drif's near-field disc, in cells (`Stage1Config::near_field_disc_cells`).
-fn drif_near_field_disc() -> f64 {
-    2.0
 }
 
 fn plane(values: Vec<f32>, n: usize, device: &Device) -> Tensor<3> {
@@ -780,7 +435,7 @@ impl Stage1Example {
             structure.extend(step.to_ego.coverage());
             structure.extend(step.to_ego.sample_plane(&geometry.start));
         }
-        let (words, positions) = encode(vocab, &g.text);
+        let (words, positions) = encode_placeholders(vocab, &g.text);
         Self {
             observations: Stage1Observations::Grounded {
                 planes: planes_tensor(&ego, planes, e, device),
@@ -897,7 +552,7 @@ impl Stage1Trainer {
         vocab: &Vocabulary,
         metadata: serde_json::Value,
     ) -> Result<(), LearnError> {
-        let mut ck = CheckpointConfig::new(Architecture::Pvn2Stage1(self.cfg.clone()), self.step);
+        let mut ck = CheckpointConfig::new(Architecture::of(&self.cfg)?, self.step);
         let mut meta = serde_json::json!({
             "vocabulary": vocab.words,
             "grounding": self.model.perception().as_str(),
@@ -931,7 +586,7 @@ impl Stage1Trainer {
         device: &Device,
     ) -> Result<Self, LearnError> {
         let ck = checkpoint::load_config(dir)?;
-        if ck.model != Architecture::Pvn2Stage1(cfg.clone()) {
+        if !ck.model.is(cfg) {
             return Err(LearnError::Checkpoint {
                 path: dir.display().to_string(),
                 problem: "was trained with another stage1 config".into(),
@@ -966,7 +621,7 @@ pub fn load_stage1(
     device: &Device,
 ) -> Result<(Stage1Config, Stage1, Vocabulary, u64), LearnError> {
     let ck = checkpoint::load_config(dir)?;
-    let Architecture::Pvn2Stage1(cfg) = ck.model else {
+    let Some(cfg) = ck.model.config::<Stage1Config>() else {
         return Err(LearnError::Checkpoint {
             path: dir.display().to_string(),
             problem: "is not a PVN2 Stage 1 checkpoint".into(),
@@ -1008,6 +663,7 @@ pub fn held_out_loss(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use aviary_sim::math::DVec2;
 
     #[test]
     fn every_frame_counts_the_ground_under_the_drone_as_observed() {

@@ -277,9 +277,9 @@ mod tests {
     /// shaped as Stage 2 reads them, and the same seed gives the same rows.
     #[test]
     fn every_state_the_student_visits_is_labelled_by_the_planner() -> Result<(), LearnError> {
-        use crate::orchard::tensors::to_vec;
-        use crate::pvn::text::Vocabulary;
         use crate::seeded_init::seeded;
+        use crate::tensors::to_vec;
+        use crate::text::Vocabulary;
         let device = Device::flex();
         let specs = oracle_specs(WorldKind::ArenaCage, 41, 2);
         let cfg = Stage1Config::default();

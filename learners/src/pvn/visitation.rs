@@ -8,7 +8,7 @@ use aviary_sim::math::DVec2;
 use aviary_sim::metrics::earth_movers_distance;
 
 use super::labels::VisitationLabel;
-use super::map::MapGrid;
+use crate::ground_map::grid::MapGrid;
 
 /// Labels as a `[b, cells + 1]` target (the outside probability last).
 pub fn label_batch(labels: &[&VisitationLabel], device: &Device) -> Tensor<2> {

@@ -55,7 +55,7 @@ mod tests {
     use burn::tensor::{Device, TensorData};
 
     use super::*;
-    use crate::orchard::tensors::to_vec;
+    use crate::tensors::to_vec;
 
     fn t(v: &[f32], device: &Device) -> Tensor<1> {
         Tensor::from_data(TensorData::new(v.to_vec(), [v.len()]), device)

@@ -266,7 +266,7 @@ fn column(v: Vec<f32>, device: &Device) -> Tensor<1> {
 }
 
 fn host(t: Tensor<1>) -> Result<Vec<f32>, LearnError> {
-    crate::orchard::tensors::to_vec(t)
+    crate::tensors::to_vec(t)
 }
 
 impl Ppo {

@@ -18,132 +18,23 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
-use crate::orchard::tensors::{weights_from_bytes, weights_to_bytes};
 use crate::pipeline::Progress;
 use crate::pvn::control::ControlNet;
 use crate::pvn::oracle_data::{OracleEpisode, encode_shard};
 use crate::pvn::policy::Pvn2Networks;
 use crate::pvn::stage1::{Stage1Example, Stage1Trainer};
-use crate::pvn::text::Vocabulary;
 use crate::runtime::cancel::Cancel;
 use crate::runtime::samples::{LocalSamples, SampleBatch, SampleChannel};
 use crate::runtime::weights::{LocalWeights, WeightChannel, Weights};
+use crate::tensors::{weights_from_bytes, weights_to_bytes};
+use crate::text::Vocabulary;
 
-use super::rl_learner::{RlIterationReport, RlLearner, RlLearnerConfig};
+use super::rl_learner::{RlIterationReport, RlLearner};
 use super::state::{RlCheckpoints, SupervisedProgress, SurealState, unpack};
+pub use crate::pvn::sureal_config::SurealConfig;
 
 /// Name of Stage 1's part in a publication.
 pub const STAGE1: &str = "stage1";
-
-/// Settings of a SuReAL run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields, default)]
-#[schema(default)]
-pub struct SurealConfig {
-    /// The RL learner.
-    pub rl: RlLearnerConfig,
-    /// PPO iterations the RL learner runs; the run ends when they are done.
-    #[schema(minimum = 1)]
-    pub rl_iterations: usize,
-    /// The supervised learner's Adam learning rate.
-    #[schema(exclusive_minimum = 0)]
-    pub supervised_learning_rate: f64,
-    /// Supervised steps between publications of Stage 1 (drif caps a supervised epoch inside
-    /// SuReAL at 300 batches).
-    #[schema(minimum = 1)]
-    pub supervised_steps_per_epoch: usize,
-    /// Threads of the RL learner's pool (rollouts and PPO); 0: share the process's pool.
-    #[schema(maximum = 256)]
-    pub rl_threads: usize,
-    /// Threads of the supervised learner's pool; 0: share the process's pool.
-    #[schema(maximum = 256)]
-    pub supervised_threads: usize,
-    /// Visited-state batches queued before the RL learner waits for the supervised one.
-    #[schema(minimum = 1)]
-    pub queue: usize,
-    /// Every this many RL iterations the greedy policy flies `eval_episodes` held-out
-    /// instructions (the learning curve's success); 0: never.
-    pub eval_every: usize,
-    /// Held-out instructions of each periodic evaluation (the first of the run's evaluation
-    /// set).
-    pub eval_episodes: usize,
-    /// Seed of the supervised learner's sampling and of PPO.
-    pub seed: u64,
-    /// RL iterations between checkpoints of the RL learner (with a state directory; the
-    /// supervised learner checkpoints at every publication).
-    #[schema(minimum = 1)]
-    pub checkpoint_every: usize,
-}
-
-impl Default for SurealConfig {
-    fn default() -> Self {
-        Self {
-            rl: RlLearnerConfig::default(),
-            rl_iterations: 400,
-            supervised_learning_rate: 1e-3,
-            supervised_steps_per_epoch: 300,
-            rl_threads: 1,
-            supervised_threads: 1,
-            queue: 4,
-            eval_every: 25,
-            eval_episodes: 20,
-            seed: 1,
-            checkpoint_every: 10,
-        }
-    }
-}
-
-impl SurealConfig {
-    /// Checks the settings; errors name the field below `sureal`.
-    pub fn validate(&self) -> Result<(), aviary_proto::FieldError> {
-        use aviary_proto::FieldError;
-        self.rl
-            .ppo
-            .validate()
-            .map_err(|e| FieldError::new(format!("rl.{}", e.field), e.problem))?;
-        let at_least_one = [
-            ("rl.rollouts", self.rl.rollouts),
-            ("rl.iterations_per_epoch", self.rl.iterations_per_epoch),
-            ("rl_iterations", self.rl_iterations),
-            (
-                "supervised_steps_per_epoch",
-                self.supervised_steps_per_epoch,
-            ),
-            ("queue", self.queue),
-            ("checkpoint_every", self.checkpoint_every),
-        ];
-        for (field, v) in at_least_one {
-            if v == 0 {
-                return Err(FieldError::new(field, "must be at least 1"));
-            }
-        }
-        if !(self.supervised_learning_rate.is_finite() && self.supervised_learning_rate > 0.0) {
-            return Err(FieldError::new(
-                "supervised_learning_rate",
-                "must be positive",
-            ));
-        }
-        if self.rl.world == aviary_proto::WorldKind::Orchard {
-            return Err(FieldError::new(
-                "rl.world",
-                "SuReAL flies instructions: an arena",
-            ));
-        }
-        if !(0.0..=5.0).contains(&self.rl.initial_action_std) {
-            return Err(FieldError::new(
-                "rl.initial_action_std",
-                "must be between 0 and 5 (normalised action units)",
-            ));
-        }
-        if self.rl_threads > 256 || self.supervised_threads > 256 {
-            return Err(FieldError::new(
-                "rl_threads",
-                "at most 256 threads per side",
-            ));
-        }
-        Ok(())
-    }
-}
 
 /// What a SuReAL run did.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -251,7 +142,7 @@ fn greedy_eval(
         world,
         landmarks: aviary_proto::world::LandmarkSet::Catalogue,
         start_heading: aviary_proto::world::StartHeading::default(),
-        first_seed: crate::pvn::pipeline::EVAL_SEED_BASE,
+        first_seed: crate::pvn::eval::EVAL_SEED_BASE,
         episodes,
     };
     let mut make =
@@ -708,6 +599,7 @@ mod tests {
     use crate::pvn::oracle_data::decode_shard;
     use crate::pvn::oracle_data::{oracle_specs, record_oracle};
     use crate::pvn::stage1::Stage1Config;
+    use crate::pvn::sureal_config::RlLearnerConfig;
     use crate::seeded_init::seeded;
 
     /// Two oracle flights of the generated `arena-cage` instructions from `first_seed` and

@@ -10,63 +10,8 @@ use aviary_sim::math::DVec2;
 use aviary_sim::metrics::transport::grid_emd;
 use serde::{Deserialize, Serialize};
 
-use crate::pvn::map::MapGrid;
-
-/// Weights and limits of the rewards (drif's values by default).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields, default)]
-#[schema(default)]
-pub struct RewardConfig {
-    /// Weight of the visitation potential's change.
-    pub visitation_weight: f64,
-    /// Weight of the increase of the running maximum of P(goal observed).
-    pub exploration_weight: f64,
-    /// Weight of the EMD between the predicted goal distribution and the stop point, on stop.
-    pub stop_emd_weight: f64,
-    /// Weight of P(goal unobserved), on stop.
-    pub stop_unobserved_weight: f64,
-    /// Reward of every step (a penalty: negative).
-    pub step_reward: f64,
-    /// Lowest forward-speed action without penalty (normalised units).
-    pub v_min: f64,
-    /// Highest forward-speed action without penalty (normalised units).
-    pub v_max: f64,
-    /// Largest yaw-rate action magnitude without penalty (normalised units).
-    pub w_max: f64,
-    /// Penalty per unit of overshoot beyond those limits.
-    pub action_penalty_per_unit: f64,
-    /// Cap of the action-range penalty.
-    pub action_penalty_cap: f64,
-    /// Distance from the ground-truth path beyond which the episode ends, metres.
-    pub off_path_m: f64,
-    /// Reward of ending the episode off the path.
-    pub off_path_reward: f64,
-    /// Score an episode the simulator ended (time limit, crash) as a stop where it ended.
-    /// Without it never stopping dodges the stop reward, which is never positive, and PPO
-    /// learns exactly that (measured: P(stop) fell from 0.6 to 0.05 over 150 iterations of
-    /// drif's sizes, BENCHMARKS.md's SuReAL section). An aviary addition to A2's rewards.
-    pub stop_at_episode_end: bool,
-}
-
-impl Default for RewardConfig {
-    fn default() -> Self {
-        Self {
-            visitation_weight: 0.3,
-            exploration_weight: 1.0,
-            stop_emd_weight: 0.5,
-            stop_unobserved_weight: 3.0,
-            step_reward: -0.04,
-            v_min: -0.5,
-            v_max: 1.7,
-            w_max: 2.0,
-            action_penalty_per_unit: 1.0,
-            action_penalty_cap: 2.0,
-            off_path_m: 2.0,
-            off_path_reward: -1.0,
-            stop_at_episode_end: true,
-        }
-    }
-}
+use crate::ground_map::grid::MapGrid;
+pub use crate::pvn::sureal_config::RewardConfig;
 
 /// One step's reward, by component (their sum is `total`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]

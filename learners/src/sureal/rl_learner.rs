@@ -16,53 +16,11 @@ use crate::pvn::control::ControlNet;
 use crate::pvn::eval::fly;
 use crate::pvn::oracle_data::oracle_specs;
 use crate::pvn::policy::Pvn2Networks;
-use crate::rl::ppo::{Ppo, PpoBatch, PpoConfig, PpoState, PpoStats};
+use crate::rl::ppo::{Ppo, PpoBatch, PpoState, PpoStats};
 use crate::rl::returns::discounted_returns;
 
-use super::rewards::RewardConfig;
 use super::rollout::{RlEpisode, RlRolloutPolicy, RlStep, evaluate_steps};
-
-/// Settings of the RL learner.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields, default)]
-#[schema(default)]
-pub struct RlLearnerConfig {
-    /// Rollouts (episodes) per PPO iteration (drif: 20).
-    #[schema(minimum = 1)]
-    pub rollouts: usize,
-    /// PPO iterations per RL epoch (drif: 50); the entropy weight follows the epoch.
-    #[schema(minimum = 1)]
-    pub iterations_per_epoch: usize,
-    /// The arena family the rollouts fly in.
-    #[schema(schema_with = crate::pvn::config::arena_world_schema)]
-    pub world: WorldKind,
-    /// First episode seed of the rollouts (iteration `i` flies seeds `first_seed + i *
-    /// rollouts ..`); keep it clear of the evaluation's seeds.
-    pub first_seed: u64,
-    /// PPO's settings.
-    pub ppo: PpoConfig,
-    /// The intrinsic rewards.
-    pub rewards: RewardConfig,
-    /// Standard deviation of both Normal action heads (normalised units) when SuReAL starts
-    /// from a behaviour-cloned Stage 2, whose stds behaviour cloning never fitted; 0 keeps
-    /// the network's own.
-    #[schema(minimum = 0, maximum = 5)]
-    pub initial_action_std: f64,
-}
-
-impl Default for RlLearnerConfig {
-    fn default() -> Self {
-        Self {
-            rollouts: 20,
-            iterations_per_epoch: 50,
-            world: WorldKind::ArenaCage,
-            first_seed: 3_000_000,
-            ppo: PpoConfig::default(),
-            rewards: RewardConfig::default(),
-            initial_action_std: 0.2,
-        }
-    }
-}
+pub use crate::pvn::sureal_config::RlLearnerConfig;
 
 /// What one PPO iteration flew and learned.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -143,7 +101,10 @@ impl RlLearner {
     /// state and update count, the iterations done.
     pub fn save(&self, dir: &std::path::Path) -> Result<(), LearnError> {
         let state = self.ppo.state()?;
-        let mut ck = CheckpointConfig::new(Architecture::Pvn2Control, self.iteration);
+        let mut ck = CheckpointConfig::new(
+            Architecture::fixed(ControlNet::ARCHITECTURE),
+            self.iteration,
+        );
         ck.metadata = serde_json::json!({ "ppo_updates": state.updates });
         checkpoint::save(dir, &ck, &self.net, Some(state.optimizer))
     }
@@ -160,7 +121,7 @@ impl RlLearner {
             problem: problem.into(),
         };
         let ck = checkpoint::load_config(dir)?;
-        if ck.model != Architecture::Pvn2Control {
+        if ck.model != Architecture::fixed(ControlNet::ARCHITECTURE) {
             return Err(bad("is not a Stage 2 checkpoint"));
         }
         let updates = ck
@@ -298,8 +259,9 @@ impl RlLearner {
 mod tests {
     use super::*;
     use crate::pvn::stage1::Stage1Config;
-    use crate::pvn::text::Vocabulary;
+    use crate::rl::ppo::PpoConfig;
     use crate::seeded_init::seeded;
+    use crate::text::Vocabulary;
 
     fn untrained() -> Pvn2Networks {
         let device = Device::flex();
@@ -362,8 +324,8 @@ mod tests {
             );
             assert!(r.ppo.grad_norm > 0.0);
         }
-        let before = crate::orchard::tensors::to_vec(nets.control.value(&probe()))?;
-        let after = crate::orchard::tensors::to_vec(learner.control().value(&probe()))?;
+        let before = crate::tensors::to_vec(nets.control.value(&probe()))?;
+        let after = crate::tensors::to_vec(learner.control().value(&probe()))?;
         assert_ne!(before, after, "PPO left Stage 2 unchanged");
         let (b, _) = two_iterations(&nets)?;
         assert_eq!(a, b);
@@ -383,7 +345,7 @@ mod tests {
         let mut back = RlLearner::load(learner.cfg.clone(), &dir, &device, 5)?;
         assert_eq!(back.iterations(), 2);
         assert_eq!(back.ppo_state()?.updates, learner.ppo_state()?.updates);
-        let v = |l: &RlLearner| crate::orchard::tensors::to_vec(l.control().value(&probe()));
+        let v = |l: &RlLearner| crate::tensors::to_vec(l.control().value(&probe()));
         assert!(v(&back)? == v(&learner)?, "the weights changed");
         // The third iteration, from the original and from the loaded copy: Adam's moments
         // came back too, or the updates would differ.

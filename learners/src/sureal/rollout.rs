@@ -18,7 +18,6 @@ use aviary_sim::rng::SimRng;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::LearnError;
-use crate::orchard::tensors::to_vec;
 use crate::pvn::control::{ActionDistribution, CROP, ControlInput, ControlNet, SPEED_SCALE};
 use crate::pvn::oracle_data::{LandmarkLabel, OracleEpisode, OracleStep};
 use crate::pvn::policy::{Pvn2Networks, Pvn2Policy, VisitationFrame, stop};
@@ -27,6 +26,7 @@ use crate::rl::distributions::{
     sample_normal,
 };
 use crate::rl::ppo::Evaluation;
+use crate::tensors::to_vec;
 use aviary_sim::episode::Task;
 
 use super::rewards::{RewardBreakdown, RewardConfig, RewardTracker, StepInput};
@@ -426,7 +426,7 @@ pub fn record_rl_episodes(
 ) -> Result<Vec<(aviary_proto::EpisodeRecord, RlEpisode)>, LearnError> {
     let mut renderer =
         aviary_sim::render::Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
-    let cases = crate::pvn::pipeline::eval_set(cfg, n).cases(0..n)?;
+    let cases = crate::pvn::eval::eval_set(cfg, n).cases(0..n)?;
     let episodes: Vec<Episode> = cases.into_iter().map(|c| c.episode).collect();
     let mut policy = RlRolloutPolicy::new(
         nets.clone(),
@@ -451,8 +451,8 @@ mod tests {
     use crate::pvn::eval::fly;
     use crate::pvn::oracle_data::oracle_specs;
     use crate::pvn::stage1::Stage1Config;
-    use crate::pvn::text::Vocabulary;
     use crate::seeded_init::seeded;
+    use crate::text::Vocabulary;
 
     /// Rollouts of two arena episodes with untrained networks: flown to the end, or (with
     /// `one_decision`) stopped by the test after the first decision, as a simulator time

@@ -22,9 +22,9 @@ use crate::checkpoint;
 use crate::pipeline::StepCheckpoints;
 use crate::pvn::oracle_data::{OracleEpisode, decode_shard};
 use crate::pvn::stage1::{Stage1Config, Stage1Trainer};
-use crate::pvn::text::Vocabulary;
 use crate::runtime::journal::SampleJournal;
 use crate::runtime::samples::SampleBatch;
+use crate::text::Vocabulary;
 
 use super::rl_learner::{RlIterationReport, RlLearner, RlLearnerConfig};
 

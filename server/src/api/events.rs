@@ -16,7 +16,7 @@ use tokio::sync::broadcast::{Receiver, error::RecvError};
 use super::AppState;
 use super::error::Error;
 use crate::jobs::Hub;
-use crate::jobs::scheduler::LiveEvent;
+use crate::jobs::hub::LiveEvent;
 use crate::storage::StoredEvent;
 
 fn terminal(data: &serde_json::Value) -> bool {

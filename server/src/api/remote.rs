@@ -20,7 +20,9 @@ use super::AppState;
 use super::error::{Error, from_json_error};
 use super::extract::{ApiPath, ApiQuery, bad_parameter};
 use super::jobs::{EpisodePath, JobPath};
-use crate::jobs::kinds;
+use crate::jobs::episode_logging::log_episode;
+use crate::jobs::job_configs::{field_error, orchard_config};
+use crate::jobs::job_error::JobError;
 use crate::storage::now;
 
 /// Largest checkpoint file a driver may upload, bytes.
@@ -142,7 +144,7 @@ pub async fn task(
     ApiPath(JobPath { id }): ApiPath<JobPath>,
 ) -> Result<Json<RemoteTask>, Error> {
     let job = running_remote(&app, &id)?;
-    let cfg = kinds::orchard_config(&job.spec).map_err(Error::field)?;
+    let cfg = orchard_config(&job.spec).map_err(Error::field)?;
     let ray = job.spec.ray.clone().unwrap_or_default();
     Ok(Json(RemoteTask {
         kind: job.kind,
@@ -179,8 +181,8 @@ pub async fn events(
     running_remote(&app, &id)?;
     let value: serde_json::Value =
         serde_json::from_slice(&body).map_err(|e| from_json_error(&e))?;
-    let batch: RemoteEvents = serde_path_to_error::deserialize(&value)
-        .map_err(|e| Error::field(kinds::field_error("", e)))?;
+    let batch: RemoteEvents =
+        serde_path_to_error::deserialize(&value).map_err(|e| Error::field(field_error("", e)))?;
     if let Some(i) = batch
         .events
         .iter()
@@ -281,16 +283,16 @@ pub async fn episode(
     }
     let value: serde_json::Value =
         serde_json::from_slice(&body).map_err(|e| from_json_error(&e))?;
-    let rec: EpisodeRecord = serde_path_to_error::deserialize(&value)
-        .map_err(|e| Error::field(kinds::field_error("", e)))?;
-    let cfg = kinds::orchard_config(&job.spec).map_err(Error::field)?;
+    let rec: EpisodeRecord =
+        serde_path_to_error::deserialize(&value).map_err(|e| Error::field(field_error("", e)))?;
+    let cfg = orchard_config(&job.spec).map_err(Error::field)?;
     let dir = app.hub.job_dir(&id).join("episodes");
     let summary = rec.summary.clone();
-    tokio::task::spawn_blocking(move || -> Result<(), kinds::JobError> {
-        std::fs::create_dir_all(&dir).map_err(|e| kinds::JobError::Failed(e.to_string()))?;
-        let mut renderer = aviary_sim::render::Renderer::new()
-            .map_err(|e| kinds::JobError::Failed(e.to_string()))?;
-        kinds::log_episode(
+    tokio::task::spawn_blocking(move || -> Result<(), JobError> {
+        std::fs::create_dir_all(&dir).map_err(|e| JobError::Failed(e.to_string()))?;
+        let mut renderer =
+            aviary_sim::render::Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?;
+        log_episode(
             &mut renderer,
             &rec,
             &cfg.vision,

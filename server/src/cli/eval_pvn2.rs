@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use aviary_learners::pvn::eval::EvalSet;
 use aviary_learners::pvn::few_shot::Pvn2Grounding;
-use aviary_learners::pvn::pipeline::{
+use aviary_learners::runs::pvn2::{
     Pvn2EvalPolicy, eval_set, evaluate_policy, load_baseline, load_networks_with, read_config,
 };
 use aviary_proto::world::{LandmarkSet, StartHeading};

@@ -12,7 +12,7 @@ use aviary_learners::orchard::seeds::train_orchard_seeds;
 use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
-use aviary_learners::pvn::pipeline::train_pvn2_from;
+use aviary_learners::runs::pvn2::train_pvn2_from;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::de::DeserializeOwned;

@@ -51,7 +51,7 @@ impl MapLayer {
         };
         Grid {
             timestamp,
-            frame_id: super::mcap_writer::WORLD_FRAME.into(),
+            frame_id: super::WORLD_FRAME.into(),
             pose: Some(Pose {
                 // A centimetre above the ground so the floor does not hide it.
                 position: Some(Vector3 {

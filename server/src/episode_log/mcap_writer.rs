@@ -18,10 +18,8 @@ use foxglove::schemas::{
 };
 use mcap::records::MessageHeader;
 
-use super::{EpisodeLogError, LoggedFrame, MapLayer};
+use super::{EpisodeLogError, LoggedFrame, MapLayer, WORLD_FRAME};
 
-/// The `world` frame (ENU).
-pub const WORLD_FRAME: &str = "world";
 /// The body frame (FLU).
 pub const BODY_FRAME: &str = "base_link";
 /// The camera's optical frame (x right, y down, z forward).

@@ -40,6 +40,9 @@ pub use map_layers::MapLayer;
 pub use mcap_reader::{McapContents, read_mcap};
 pub use mcap_writer::{write_mcap, write_mcap_with_extras, write_mcap_with_layers};
 
+/// The name of the world frame (ENU) every logged pose and map layer is in.
+pub const WORLD_FRAME: &str = "world";
+
 /// Errors of episode logging.
 #[derive(Debug, thiserror::Error)]
 pub enum EpisodeLogError {

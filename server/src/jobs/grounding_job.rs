@@ -27,9 +27,11 @@ use aviary_learners::grounding::training::{
 use aviary_learners::pipeline::Progress;
 use aviary_sim::render::Renderer;
 
-use super::kinds::{JobError, finish_training_job, grounding_config};
+use super::episode_logging::finish_training_job;
+use super::hub::JobContext;
+use super::job_configs::grounding_config;
+use super::job_error::JobError;
 use super::progress::JobProgress;
-use super::scheduler::JobContext;
 use crate::episode_log::{ImageSeries, JsonSeries, LogExtras, MapLayer};
 
 /// Subdirectory of a grounding job with its networks.

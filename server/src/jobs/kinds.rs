@@ -5,125 +5,24 @@
 use std::sync::atomic::Ordering;
 
 use aviary_learners::LearnError;
-use aviary_learners::grounding::job_config::GroundingJobConfig;
-use aviary_learners::orchard::{OrchardTrainConfig, train_orchard};
+use aviary_learners::orchard::train_orchard;
 use aviary_learners::pipeline::Progress;
-use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_proto::events::JobEvent;
-use aviary_proto::jobs::{JobKind, JobSpec, RolloutSpec};
-use aviary_proto::{EpisodeSpec, FieldError, PolicySpec, WorldSpec};
+use aviary_proto::jobs::{JobKind, JobSpec};
+use aviary_proto::{EpisodeSpec, FieldError, PolicySpec};
 
 use aviary_sim::episode::vision::VisionConfig;
 use aviary_sim::render::Renderer;
 
+use super::episode_logging::{finish_training_job, log_episode, write_record};
+use super::hub::JobContext;
+use super::job_configs::{
+    field_error, grounding_config, orchard_config, pvn2_config, rollout_config,
+};
+use super::job_error::JobError;
 use super::progress::JobProgress;
-use super::scheduler::JobContext;
-use crate::episode_log::{LogExtras, render_frames, write_mcap_with_extras};
+use crate::episode_log::LogExtras;
 use crate::storage::now;
-
-/// Why a job did not succeed.
-#[derive(Debug, thiserror::Error)]
-pub enum JobError {
-    /// Stopped on request (or by shutdown) after checkpointing.
-    #[error("cancelled")]
-    Cancelled,
-    /// The spec is invalid (caught at submission; kept for specs stored by older builds).
-    #[error(transparent)]
-    Invalid(#[from] FieldError),
-    /// It failed.
-    #[error("{0}")]
-    Failed(String),
-}
-
-impl From<LearnError> for JobError {
-    fn from(e: LearnError) -> Self {
-        match e {
-            LearnError::Cancelled => JobError::Cancelled,
-            LearnError::Invalid(f) => JobError::Invalid(f),
-            other => JobError::Failed(other.to_string()),
-        }
-    }
-}
-
-/// The orchard configuration of a spec (the job's seed replaces the config's).
-pub fn orchard_config(spec: &JobSpec) -> Result<OrchardTrainConfig, FieldError> {
-    let value = serde_json::Value::Object(spec.config.clone());
-    let mut cfg: OrchardTrainConfig =
-        serde_path_to_error::deserialize(&value).map_err(|e| field_error("config", e))?;
-    cfg.seed = spec.seed;
-    if spec.kind == JobKind::OrchardImitation {
-        cfg.dagger.learner_steps = 0;
-    }
-    if spec.executor == aviary_proto::jobs::Executor::Ray {
-        // Rollout actors fly whenever they are free: DAgger on Ray is asynchronous, so the
-        // default (synchronous) gives way and only an explicit request is refused.
-        let asked = spec
-            .config
-            .get("dagger")
-            .and_then(|d| d.get("synchronous"))
-            .is_some_and(|v| v == true);
-        if asked {
-            return Err(FieldError::new(
-                "config.dagger.synchronous",
-                "the Ray executor's rollout actors fly asynchronously; run synchronous DAgger with the local executor",
-            ));
-        }
-        cfg.dagger.synchronous = false;
-    }
-    cfg.validate()
-        .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
-    Ok(cfg)
-}
-
-/// The PVN2 configuration of a spec (the job's seed replaces the config's).
-pub fn pvn2_config(spec: &JobSpec) -> Result<Pvn2TrainConfig, FieldError> {
-    let value = serde_json::Value::Object(spec.config.clone());
-    let mut cfg: Pvn2TrainConfig =
-        serde_path_to_error::deserialize(&value).map_err(|e| field_error("config", e))?;
-    cfg.seed = spec.seed;
-    if spec.kind == JobKind::Pvn2Sureal {
-        // The kind says the method; a config that says otherwise is a contradiction.
-        if spec.config.get("method").is_some_and(|m| m != "sureal") {
-            return Err(FieldError::new(
-                "config.method",
-                "a pvn2-sureal job trains by SuReAL: leave method out or say \"sureal\"",
-            ));
-        }
-        cfg.method = aviary_learners::pvn::config::Pvn2Method::Sureal;
-        if cfg.grounding == aviary_learners::pvn::few_shot::Pvn2Grounding::FewShot {
-            return Err(FieldError::new(
-                "config.grounding",
-                "a pvn2-sureal job cannot train the few-shot PVN2 yet (SuReAL's rollouts fly plain PVN2); use a pvn2-supervised job",
-            ));
-        }
-    }
-    if cfg.data.instructions.is_some() {
-        return Err(FieldError::new(
-            "config.data.instructions",
-            "jobs fly generated instructions (a server reads no client paths); use `aviary train pvn2` for an instruction file",
-        ));
-    }
-    if cfg.few_shot.models.is_some() {
-        return Err(FieldError::new(
-            "config.few_shot.models",
-            "jobs train their grounding networks (a server reads no client paths); leave it out, or use `aviary train pvn2` with a model directory",
-        ));
-    }
-    cfg.validate()
-        .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
-    Ok(cfg)
-}
-
-/// The grounding configuration of a spec (the job's seed replaces the training's).
-pub fn grounding_config(spec: &JobSpec) -> Result<GroundingJobConfig, FieldError> {
-    let value = serde_json::Value::Object(spec.config.clone());
-    let mut cfg: GroundingJobConfig =
-        serde_path_to_error::deserialize(&value).map_err(|e| field_error("config", e))?;
-    cfg.train.seed = spec.seed;
-    cfg.validate()
-        .map_err(|e| FieldError::new(format!("config.{}", e.field), e.problem))?;
-    Ok(cfg)
-}
 
 /// Checks that `spec`'s `start_from` names a job it can continue from: `start` is that job
 /// as stored (`None`: no such job), a PVN2 job that succeeded, trained with a compatible
@@ -169,46 +68,6 @@ pub fn check_start(
         LearnError::Invalid(f) => f,
         other => bad(other.to_string()),
     })
-}
-
-/// The rollout settings of a spec.
-pub fn rollout_config(spec: &JobSpec) -> (RolloutSpec, WorldSpec) {
-    let r = spec.rollout.clone().unwrap_or_default();
-    let mut world = WorldSpec::preset(r.world);
-    if let Some(s) = r.scenario {
-        world.scenario = s;
-    }
-    (r, world)
-}
-
-/// A serde error at a path as the field it names: the path (under `prefix`), and for unknown
-/// or missing fields the field itself.
-pub fn field_error(prefix: &str, e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
-    let path = e.path().to_string();
-    let inner = e.into_inner();
-    let msg = inner.to_string();
-    // An unknown field's path ends at the field; a missing one's at the object lacking it.
-    let named = msg
-        .split("missing field `")
-        .nth(1)
-        .and_then(|rest| rest.split('`').next())
-        .map(str::to_string);
-    let mut parts: Vec<&str> = Vec::new();
-    if !prefix.is_empty() {
-        parts.push(prefix);
-    }
-    if path != "." && !path.is_empty() {
-        parts.push(&path);
-    }
-    if let Some(n) = &named {
-        parts.push(n);
-    }
-    // serde_json appends " at line L column C", which means nothing for a parsed value.
-    let problem = msg
-        .rsplit_once(" at line ")
-        .map_or(msg.as_str(), |(m, _)| m)
-        .to_string();
-    FieldError::new(parts.join("."), problem)
 }
 
 /// Parses and checks a submitted spec (what `POST /v1/jobs` answers 422 for): the spec's own
@@ -288,73 +147,6 @@ fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
         .map(|r| (r, LogExtras::default()))
         .collect();
     finish_training_job(ctx, &logged, &cfg.vision, &report)
-}
-
-/// The end of a training job: logs its final episodes (`(record, extra channels)`, numbered in
-/// order) as MCAP with an `episode` event each, then emits the report as the `result` event.
-pub(super) fn finish_training_job<R: serde::Serialize>(
-    ctx: &JobContext,
-    episodes: &[(aviary_proto::EpisodeRecord, LogExtras)],
-    vision: &VisionConfig,
-    report: &R,
-) -> Result<(), JobError> {
-    let dir = ctx.dir.join("episodes");
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| JobError::Failed(format!("{}: {e}", dir.display())))?;
-    let mut renderer = Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?;
-    for (i, (rec, extras)) in episodes.iter().enumerate() {
-        log_episode_with_extras(
-            &mut renderer,
-            rec,
-            vision,
-            extras,
-            &dir.join(format!("{i:06}.mcap")),
-        )?;
-        ctx.emit(&JobEvent::Episode {
-            index: i as u64,
-            summary: Box::new(rec.summary.clone()),
-            time: now(),
-        });
-    }
-    let report_json = serde_json::to_value(report).map_err(|e| JobError::Failed(e.to_string()))?;
-    ctx.emit(&JobEvent::Result {
-        report: report_json,
-        time: now(),
-    });
-    Ok(())
-}
-
-/// Most frames one episode log holds (longer episodes are thinned evenly).
-const MAX_LOGGED_FRAMES: usize = 600;
-
-/// Writes `rec` as an MCAP episode log at `path`, its frames re-rendered with `vision`.
-pub(crate) fn log_episode(
-    renderer: &mut Renderer,
-    rec: &aviary_proto::EpisodeRecord,
-    vision: &VisionConfig,
-    path: &std::path::Path,
-) -> Result<(), JobError> {
-    log_episode_with_extras(renderer, rec, vision, &LogExtras::default(), path)
-}
-
-/// [`log_episode`] with extra channels (PVN2's predicted distributions, SuReAL's rewards).
-fn log_episode_with_extras(
-    renderer: &mut Renderer,
-    rec: &aviary_proto::EpisodeRecord,
-    vision: &VisionConfig,
-    extras: &LogExtras,
-    path: &std::path::Path,
-) -> Result<(), JobError> {
-    let failed = |e: crate::episode_log::EpisodeLogError| JobError::Failed(e.to_string());
-    let frames = render_frames(rec, vision, renderer, 1, MAX_LOGGED_FRAMES).map_err(failed)?;
-    write_mcap_with_extras(rec, &frames, vision, extras, path).map_err(failed)?;
-    Ok(())
-}
-
-/// Writes an episode record as JSON, atomically.
-fn write_record(path: &std::path::Path, rec: &aviary_proto::EpisodeRecord) -> Result<(), JobError> {
-    let text = serde_json::to_string(rec).map_err(|e| JobError::Failed(e.to_string()))?;
-    crate::storage::write_atomic(path, text.as_bytes()).map_err(|e| JobError::Failed(e.to_string()))
 }
 
 fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {

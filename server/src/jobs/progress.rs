@@ -5,7 +5,7 @@ use std::sync::atomic::Ordering;
 
 use aviary_learners::pipeline::{JobEvents, Progress};
 
-use super::scheduler::JobContext;
+use super::hub::JobContext;
 
 /// [`Progress`] of a job.
 pub struct JobProgress<'a> {

@@ -11,13 +11,15 @@ use std::sync::atomic::Ordering;
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2Method;
 use aviary_learners::pvn::eval::EvalReport;
-use aviary_learners::pvn::pipeline::{load_networks, record_student_episodes, train_pvn2_from};
 use aviary_learners::pvn::policy::VisitationTrace;
+use aviary_learners::runs::pvn2::{load_networks, record_student_episodes, train_pvn2_from};
 use aviary_learners::sureal::rollout::{RlEpisode, record_rl_episodes};
 
-use super::kinds::{JobError, finish_training_job, pvn2_config};
+use super::episode_logging::finish_training_job;
+use super::hub::JobContext;
+use super::job_configs::pvn2_config;
+use super::job_error::JobError;
 use super::progress::JobProgress;
-use super::scheduler::JobContext;
 use crate::episode_log::{JsonSeries, LogExtras, MapLayer};
 
 /// Evaluation episodes logged with their maps at the end of a job.

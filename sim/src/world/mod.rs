@@ -7,6 +7,7 @@
 
 pub mod arena;
 mod geometry;
+mod landmark_def;
 pub mod landmarks;
 pub mod novel_objects;
 pub mod occlusion;

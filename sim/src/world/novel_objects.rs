@@ -12,7 +12,7 @@ use std::sync::LazyLock;
 
 use rand::RngExt;
 
-use super::landmarks::{LandmarkDef, PartDef, ball, bx, cone, cyl};
+use super::landmark_def::{LandmarkDef, PartDef, ball, bx, cone, cyl};
 use crate::rng::stream;
 
 /// Seed of the set every run uses ([`novel_objects`]).

@@ -12,7 +12,7 @@ use aviary_sim::math::DVec2;
 use aviary_sim::render::Camera;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
-use super::map::MapGrid;
+use super::grid::MapGrid;
 use crate::ops;
 
 /// A fixed bilinear resampling from a `[c, h, w]` source onto a list of points: four taps and
@@ -191,7 +191,7 @@ mod tests {
     use aviary_sim::render::Intrinsics;
 
     fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        crate::orchard::tensors::to_vec(t).unwrap_or_default()
+        crate::tensors::to_vec(t).unwrap_or_default()
     }
 
     #[test]

@@ -156,7 +156,7 @@ mod tests {
     use super::*;
 
     fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-        crate::orchard::tensors::to_vec(t).unwrap_or_default()
+        crate::tensors::to_vec(t).unwrap_or_default()
     }
 
     #[test]

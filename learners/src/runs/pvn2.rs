@@ -31,33 +31,30 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 use crate::checkpoint::{self, Architecture, CheckpointConfig};
-use crate::orchard::tensors::to_vec;
 use crate::pipeline::{Progress, RunDir, StepCheckpoints, check_cancelled, write_atomic};
+use crate::tensors::to_vec;
 
-use super::baseline::AverageBaseline;
-use super::config::{Pvn2Method, Pvn2TrainConfig, Stage2Inputs};
-use super::control::{ControlInput, ControlNet, bc_loss, bc_targets};
-use super::eval::{EvalReport, EvalSet, OraclePolicy, evaluate};
-use super::few_shot::{FewShotGrounder, GroundedEpisode, Pvn2Grounding};
-use super::few_shot_run::{
+use crate::pvn::baseline::AverageBaseline;
+use crate::pvn::config::{Pvn2Method, Pvn2TrainConfig, Stage2Inputs};
+use crate::pvn::control::{ControlInput, ControlNet, bc_loss, bc_targets};
+pub use crate::pvn::eval::{EVAL_SEED_BASE, eval_set, eval_set_with};
+use crate::pvn::eval::{EvalReport, EvalSet, OraclePolicy, evaluate};
+use crate::pvn::few_shot::{FewShotGrounder, GroundedEpisode, Pvn2Grounding};
+use crate::pvn::few_shot_run::{
     FewShotSummary, GroundedFlights, ground_flights, grounding_models, models_dir, run_grounder,
 };
-use super::oracle_data::{
+use crate::pvn::oracle_data::{
     OracleEpisode, decode_shard, encode_shard, oracle_specs_in, record_oracle,
     record_oracle_episodes,
 };
-use super::policy::{MapSource, Pvn2Networks, Pvn2Policy, VisitationTrace};
-use super::stage1::{
+use crate::pvn::policy::{MapSource, Pvn2Networks, Pvn2Policy, VisitationTrace};
+use crate::pvn::stage1::{
     EpisodeGeometry, Stage1, Stage1Config, Stage1Example, Stage1Trainer, held_out_loss, load_stage1,
 };
-use super::stage2_dagger::{fly_and_relabel, fly_student_and_relabel};
-use super::text::Vocabulary;
-use super::visitation::visitation_emd_m;
+use crate::pvn::stage2_dagger::{fly_and_relabel, fly_student_and_relabel};
+use crate::pvn::visitation::visitation_emd_m;
 use crate::sureal::concurrent::{SurealReport, run_sureal};
-
-/// First seed of the evaluation episodes: the same for every run (so runs compare), far from
-/// the training seeds (`seed * 1e6 + i`) and the held-out ones (`seed * 1e6 + 5e5 + i`).
-pub const EVAL_SEED_BASE: u64 = 1 << 40;
+use crate::text::Vocabulary;
 
 /// Quantile points per distribution in Stage 1's EMD.
 const EMD_POINTS: usize = 32;
@@ -202,23 +199,6 @@ fn data_err(path: &Path, e: impl std::fmt::Display) -> LearnError {
     LearnError::Data {
         path: path.display().to_string(),
         problem: e.to_string(),
-    }
-}
-
-/// The evaluation episodes of a run: `n` generated held-out instructions of its evaluation
-/// task (`eval.start_heading`).
-pub fn eval_set(cfg: &Pvn2TrainConfig, n: usize) -> EvalSet {
-    eval_set_with(cfg, n, cfg.eval.start_heading)
-}
-
-/// [`eval_set`] with the drone starting as `heading` says.
-pub fn eval_set_with(cfg: &Pvn2TrainConfig, n: usize, heading: StartHeading) -> EvalSet {
-    EvalSet::Generated {
-        world: cfg.world,
-        landmarks: cfg.eval.landmarks,
-        start_heading: heading,
-        first_seed: EVAL_SEED_BASE,
-        episodes: n,
     }
 }
 
@@ -522,7 +502,7 @@ impl ControlRows {
     }
 
     fn batch(&self, idx: &[usize], device: &Device) -> (ControlInput, Tensor<2>) {
-        use super::control::CROP;
+        use crate::pvn::control::CROP;
         let m = 2 * CROP * CROP;
         let pick = |v: &[f32], w: usize| -> Vec<f32> {
             idx.iter()
@@ -645,7 +625,7 @@ fn example(
 /// Loads the control network of checkpoint `dir`.
 pub fn load_control(dir: &Path, device: &Device) -> Result<ControlNet, LearnError> {
     let ck = checkpoint::load_config(dir)?;
-    if ck.model != Architecture::Pvn2Control {
+    if ck.model != Architecture::fixed(ControlNet::ARCHITECTURE) {
         return Err(LearnError::Checkpoint {
             path: dir.display().to_string(),
             problem: "is not a PVN2 control-network checkpoint".into(),
@@ -819,7 +799,7 @@ pub fn record_student_episodes(
         episodes.len(),
         true,
     );
-    let flown = super::eval::fly(&mut renderer, episodes, &cfg.vision, &mut policy)?;
+    let flown = crate::pvn::eval::fly(&mut renderer, episodes, &cfg.vision, &mut policy)?;
     Ok(flown
         .iter()
         .zip(policy.traces())
@@ -1155,7 +1135,8 @@ fn train_stage2(
                 held_out_loss_before: before,
                 held_out_loss: held_rows.loss(&net, device)?,
             };
-            let mut ck = CheckpointConfig::new(Architecture::Pvn2Control, q.steps);
+            let mut ck =
+                CheckpointConfig::new(Architecture::fixed(ControlNet::ARCHITECTURE), q.steps);
             ck.metadata = serde_json::json!({ "quality": q });
             checkpoint::save(dir, &ck, &net, None)?;
             progress.log(&format!(
@@ -1217,7 +1198,10 @@ fn train_sureal(
             out.stage1
                 .save(&dir.join("stage1"), vocab, serde_json::json!({}))?;
             let control = out.rl.control();
-            let ck = CheckpointConfig::new(Architecture::Pvn2Control, out.rl.iterations());
+            let ck = CheckpointConfig::new(
+                Architecture::fixed(ControlNet::ARCHITECTURE),
+                out.rl.iterations(),
+            );
             checkpoint::save(&dir.join("control"), &ck, &control, None)?;
             let report = serde_json::to_vec_pretty(&out.report).map_err(|e| data_err(dir, e))?;
             write_atomic(&dir.join("report.json"), &report)?;
@@ -1296,7 +1280,7 @@ pub fn train_pvn2(
 }
 
 /// [`train_pvn2`], first taking over the oracle flights and Stage 1 checkpoint of the
-/// finished run in `start` (see [`super::start_from`]): Stage 1 continues from that step
+/// finished run in `start` (see [`crate::pvn::start_from`]): Stage 1 continues from that step
 /// (to `cfg.stage1_training.steps`), then Stage 2 and the method's stages run as usual.
 pub fn train_pvn2_from(
     cfg: &Pvn2TrainConfig,
@@ -1309,7 +1293,7 @@ pub fn train_pvn2_from(
     let t0 = Instant::now();
     let run = RunDir::open(out, cfg)?;
     if let Some(start) = start {
-        let rec = super::start_from::seed_run(&run, cfg, start)?;
+        let rec = crate::pvn::start_from::seed_run(&run, cfg, start)?;
         progress.log(&format!(
             "started from {} (its oracle flights and Stage 1 at step {})",
             rec.from, rec.stage1_step
@@ -1321,7 +1305,7 @@ pub fn train_pvn2_from(
         Pvn2Grounding::None => None,
         Pvn2Grounding::FewShot => {
             let models = grounding_models(&run, out, cfg, &mut renderer, device, progress)?;
-            let database = crate::grounding::training::built_in_database(&mut renderer)?;
+            let database = crate::grounding::built_in_database(&mut renderer)?;
             let grounder = FewShotGrounder::new(models, &database, device)?;
             flights.grounded = Some(ground_flights(
                 &grounder,
