@@ -584,16 +584,9 @@ impl<B: AviaryBackend> Backward<B, 3> for InstanceNormBackward {
         grads: &mut Gradients,
         _checkpointer: &mut Checkpointer,
     ) {
-        let [node_x, node_gamma, node_beta] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node);
-        let (normalised, inv_std, gamma) = ops.state;
-        let (dx, dgamma, dbeta) =
-            B::aviary_instance_norm_backward(grad, normalised, inv_std, gamma);
-        register_each::<B, 3>(
-            grads,
-            [node_x, node_gamma, node_beta].map(|n| n.map(|n| n.id)),
-            [dx, dgamma, dbeta],
-        );
+        backward_of_three::<B, _>(ops, grads, |(normalised, inv_std, gamma), grad, _| {
+            B::aviary_instance_norm_backward(grad, normalised, inv_std, gamma)
+        });
     }
 }
 
@@ -616,15 +609,12 @@ impl<B: AviaryBackend> Backward<B, 3> for BatchNormTrainBackward {
         grads: &mut Gradients,
         _checkpointer: &mut Checkpointer,
     ) {
-        let [node_x, node_gamma, node_beta] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node);
-        let (output, normalised, inv_std, gamma, slope) = ops.state;
-        let (dx, dgamma, dbeta) =
-            B::aviary_batch_norm_train_backward(grad, output, normalised, inv_std, gamma, slope);
-        register_each::<B, 3>(
+        backward_of_three::<B, _>(
+            ops,
             grads,
-            [node_x, node_gamma, node_beta].map(|n| n.map(|n| n.id)),
-            [dx, dgamma, dbeta],
+            |(output, normalised, inv_std, gamma, slope), grad, _| {
+                B::aviary_batch_norm_train_backward(grad, output, normalised, inv_std, gamma, slope)
+            },
         );
     }
 }
@@ -675,15 +665,24 @@ impl<B: AviaryBackend> Backward<B, 1> for LeakyReluBackward {
     }
 }
 
-/// Registers each gradient for the parent that is tracked (`None`: not tracked).
-fn register_each<B: Backend, const N: usize>(
+/// The gradients of an op's three inputs.
+type ThreeGradients<B> = (FloatTensor<B>, FloatTensor<B>, FloatTensor<B>);
+
+/// The backward step of an op of three inputs: `gradients(state, output gradient, which of
+/// the first two inputs need theirs)` computes the three inputs' gradients, each registered
+/// for its parent if that parent is tracked.
+fn backward_of_three<B: Backend, S>(
+    ops: Ops<S, 3>,
     grads: &mut Gradients,
-    parents: [Option<NodeId>; N],
-    values: [FloatTensor<B>; N],
+    gradients: impl FnOnce(S, FloatTensor<B>, [bool; 2]) -> ThreeGradients<B>,
 ) {
-    for (parent, value) in parents.into_iter().zip(values) {
-        if let Some(id) = parent {
-            grads.register::<B>(id, value);
+    let parents = ops.parents;
+    let grad = grads.consume::<B>(&ops.node);
+    let need = [parents[0].is_some(), parents[1].is_some()];
+    let (d0, d1, d2) = gradients(ops.state, grad, need);
+    for (parent, value) in parents.into_iter().zip([d0, d1, d2]) {
+        if let Some(n) = parent {
+            grads.register::<B>(n.id, value);
         }
     }
 }
@@ -700,18 +699,11 @@ impl<B: AviaryBackend> Backward<B, 3> for Conv2dBackward {
         grads: &mut Gradients,
         checkpointer: &mut Checkpointer,
     ) {
-        let [node_x, node_w, node_b] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node);
-        let (xs, ws, params) = ops.state;
-        let x: FloatTensor<B> = checkpointer.retrieve_node_output(xs);
-        let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
-        let (dx, dw, db) =
-            B::aviary_conv2d_backward(x, w, grad, params, [node_x.is_some(), node_w.is_some()]);
-        register_each::<B, 3>(
-            grads,
-            [node_x, node_w, node_b].map(|n| n.map(|n| n.id)),
-            [dx, dw, db],
-        );
+        backward_of_three::<B, _>(ops, grads, |(xs, ws, params), grad, need| {
+            let x = checkpointer.retrieve_node_output(xs);
+            let w = checkpointer.retrieve_node_output(ws);
+            B::aviary_conv2d_backward(x, w, grad, params, need)
+        });
     }
 }
 
@@ -728,18 +720,11 @@ impl<B: AviaryBackend> Backward<B, 3> for Conv2dActBackward {
         grads: &mut Gradients,
         checkpointer: &mut Checkpointer,
     ) {
-        let [node_x, node_w, node_b] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node);
-        let (xs, ws, y, params, slope) = ops.state;
-        let x: FloatTensor<B> = checkpointer.retrieve_node_output(xs);
-        let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
-        let need = [node_x.is_some(), node_w.is_some()];
-        let (dx, dw, db) = B::aviary_conv2d_act_backward(x, w, y, grad, params, slope, need);
-        register_each::<B, 3>(
-            grads,
-            [node_x, node_w, node_b].map(|n| n.map(|n| n.id)),
-            [dx, dw, db],
-        );
+        backward_of_three::<B, _>(ops, grads, |(xs, ws, y, params, slope), grad, need| {
+            let x = checkpointer.retrieve_node_output(xs);
+            let w = checkpointer.retrieve_node_output(ws);
+            B::aviary_conv2d_act_backward(x, w, y, grad, params, slope, need)
+        });
     }
 }
 
@@ -755,23 +740,11 @@ impl<B: AviaryBackend> Backward<B, 3> for ConvTranspose2dBackward {
         grads: &mut Gradients,
         checkpointer: &mut Checkpointer,
     ) {
-        let [node_x, node_w, node_b] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node);
-        let (xs, ws, params) = ops.state;
-        let x: FloatTensor<B> = checkpointer.retrieve_node_output(xs);
-        let w: FloatTensor<B> = checkpointer.retrieve_node_output(ws);
-        let (dx, dw, db) = B::aviary_conv_transpose2d_backward(
-            x,
-            w,
-            grad,
-            params,
-            [node_x.is_some(), node_w.is_some()],
-        );
-        register_each::<B, 3>(
-            grads,
-            [node_x, node_w, node_b].map(|n| n.map(|n| n.id)),
-            [dx, dw, db],
-        );
+        backward_of_three::<B, _>(ops, grads, |(xs, ws, params), grad, need| {
+            let x = checkpointer.retrieve_node_output(xs);
+            let w = checkpointer.retrieve_node_output(ws);
+            B::aviary_conv_transpose2d_backward(x, w, grad, params, need)
+        });
     }
 }
 
@@ -799,6 +772,41 @@ impl<B: AviaryBackend> Backward<B, 1> for MaxPool2dBackward {
     }
 }
 
+/// The forward half of an aviary op on autodiff: prepares the backward step `$backward` over
+/// the nodes of `$input`s; when tracked, checkpoints each `$ck = $tensor` first, computes
+/// `$out = $compute` on the inner backend and finishes with the backward step's `$state`;
+/// when not tracked, computes and finishes. (`C` is the checkpoint strategy in scope.)
+macro_rules! autodiff_forward {
+    ($backward:expr, [$($input:ident),+], [$($ck:ident = $tensor:ident),*],
+     $out:ident = $compute:expr => $state:expr) => {
+        match $backward
+            .prepare::<C>([$($input.node()),+])
+            .compute_bound()
+            .stateful()
+        {
+            #[allow(unused_mut)]
+            OpsKind::Tracked(mut prep) => {
+                $(let $ck = prep.checkpoint(&$tensor);)*
+                let $out = $compute;
+                prep.finish($state, $out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish($compute),
+        }
+    };
+}
+
+/// The `*_backward` methods of an autodiff backend, which its backward nodes never call on
+/// it (they call the inner backend's): second-order gradients are not supported.
+macro_rules! no_second_order {
+    ($(fn $name:ident($($ty:ty),* $(,)?) -> $ret:ty;)*) => {
+        $(
+            fn $name($(_: $ty),*) -> $ret {
+                unimplemented!(concat!("second-order gradients: ", stringify!($name)))
+            }
+        )*
+    };
+}
+
 impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
     fn aviary_conv2d(
         x: FloatTensor<Self>,
@@ -806,41 +814,17 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         bias: FloatTensor<Self>,
         params: ConvParams,
     ) -> FloatTensor<Self> {
-        match Conv2dBackward
-            .prepare::<C>([x.node(), weight.node(), bias.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(mut prep) => {
-                let xs = prep.checkpoint(&x);
-                let ws = prep.checkpoint(&weight);
-                let out = B::aviary_conv2d(
-                    x.into_primitive(),
-                    weight.into_primitive(),
-                    bias.into_primitive(),
-                    params,
-                );
-                prep.finish((xs, ws, params), out)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::aviary_conv2d(
+        autodiff_forward!(
+            Conv2dBackward,
+            [x, weight, bias],
+            [xs = x, ws = weight],
+            out = B::aviary_conv2d(
                 x.into_primitive(),
                 weight.into_primitive(),
                 bias.into_primitive(),
                 params,
-            )),
-        }
-    }
-
-    fn aviary_conv2d_backward(
-        _x: FloatTensor<Self>,
-        _weight: FloatTensor<Self>,
-        _grad: FloatTensor<Self>,
-        _params: ConvParams,
-        _need: [bool; 2],
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        // Reached only through the backward node, which calls the inner backend; second-order
-        // gradients are not supported.
-        unimplemented!("second-order gradients of aviary_conv2d")
+            ) => (xs, ws, params)
+        )
     }
 
     fn aviary_conv2d_act(
@@ -850,43 +834,18 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         params: ConvParams,
         slope: f32,
     ) -> FloatTensor<Self> {
-        match Conv2dActBackward
-            .prepare::<C>([x.node(), weight.node(), bias.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(mut prep) => {
-                let xs = prep.checkpoint(&x);
-                let ws = prep.checkpoint(&weight);
-                let y = B::aviary_conv2d_act(
-                    x.into_primitive(),
-                    weight.into_primitive(),
-                    bias.into_primitive(),
-                    params,
-                    slope,
-                );
-                prep.finish((xs, ws, y.clone(), params, slope), y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::aviary_conv2d_act(
+        autodiff_forward!(
+            Conv2dActBackward,
+            [x, weight, bias],
+            [xs = x, ws = weight],
+            y = B::aviary_conv2d_act(
                 x.into_primitive(),
                 weight.into_primitive(),
                 bias.into_primitive(),
                 params,
                 slope,
-            )),
-        }
-    }
-
-    fn aviary_conv2d_act_backward(
-        _x: FloatTensor<Self>,
-        _weight: FloatTensor<Self>,
-        _y: FloatTensor<Self>,
-        _grad: FloatTensor<Self>,
-        _params: ConvParams,
-        _slope: f32,
-        _need: [bool; 2],
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        unimplemented!("second-order gradients of aviary_conv2d_act")
+            ) => (xs, ws, y.clone(), params, slope)
+        )
     }
 
     fn aviary_conv_transpose2d(
@@ -896,41 +855,18 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         params: ConvParams,
         out_hw: [usize; 2],
     ) -> FloatTensor<Self> {
-        match ConvTranspose2dBackward
-            .prepare::<C>([x.node(), weight.node(), bias.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(mut prep) => {
-                let xs = prep.checkpoint(&x);
-                let ws = prep.checkpoint(&weight);
-                let out = B::aviary_conv_transpose2d(
-                    x.into_primitive(),
-                    weight.into_primitive(),
-                    bias.into_primitive(),
-                    params,
-                    out_hw,
-                );
-                prep.finish((xs, ws, params), out)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::aviary_conv_transpose2d(
+        autodiff_forward!(
+            ConvTranspose2dBackward,
+            [x, weight, bias],
+            [xs = x, ws = weight],
+            out = B::aviary_conv_transpose2d(
                 x.into_primitive(),
                 weight.into_primitive(),
                 bias.into_primitive(),
                 params,
                 out_hw,
-            )),
-        }
-    }
-
-    fn aviary_conv_transpose2d_backward(
-        _x: FloatTensor<Self>,
-        _weight: FloatTensor<Self>,
-        _grad: FloatTensor<Self>,
-        _params: ConvParams,
-        _need: [bool; 2],
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        unimplemented!("second-order gradients of aviary_conv_transpose2d")
+            ) => (xs, ws, params)
+        )
     }
 
     fn aviary_max_pool2d(
@@ -955,15 +891,6 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
                 (prep.finish(out), indices)
             }
         }
-    }
-
-    fn aviary_max_pool2d_backward(
-        _grad: FloatTensor<Self>,
-        _indices: IntTensor<Self>,
-        _shape: [usize; 4],
-        _params: PoolParams,
-    ) -> FloatTensor<Self> {
-        unimplemented!("second-order gradients of aviary_max_pool2d")
     }
 
     fn aviary_instance_norm(
@@ -1002,15 +929,6 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
                 )
             }
         }
-    }
-
-    fn aviary_instance_norm_backward(
-        _grad: FloatTensor<Self>,
-        _normalised: FloatTensor<Self>,
-        _inv_std: FloatTensor<Self>,
-        _gamma: FloatTensor<Self>,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        unimplemented!("second-order gradients of aviary_instance_norm")
     }
 
     fn aviary_batch_norm_train(
@@ -1060,17 +978,6 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         )
     }
 
-    fn aviary_batch_norm_train_backward(
-        _grad: FloatTensor<Self>,
-        _output: FloatTensor<Self>,
-        _normalised: FloatTensor<Self>,
-        _inv_std: FloatTensor<Self>,
-        _gamma: FloatTensor<Self>,
-        _slope: Option<f32>,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        unimplemented!("second-order gradients of aviary_batch_norm_train")
-    }
-
     fn aviary_gather_weighted(
         source: FloatTensor<Self>,
         taps: IntTensor<Self>,
@@ -1079,59 +986,36 @@ impl<B: AviaryBackend, C: CheckpointStrategy> AviaryBackend for Autodiff<B, C> {
         let m = source.primitive().shape()[1];
         // The weights are constants of the sampling, not trained.
         let weights = weights.into_primitive();
-        match GatherWeightedBackward
-            .prepare::<C>([source.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let out = B::aviary_gather_weighted(
-                    source.into_primitive(),
-                    taps.clone(),
-                    weights.clone(),
-                );
-                prep.finish((taps, weights, m), out)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::aviary_gather_weighted(
-                source.into_primitive(),
-                taps,
-                weights,
-            )),
-        }
-    }
-
-    fn aviary_gather_weighted_backward(
-        _grad: FloatTensor<Self>,
-        _taps: IntTensor<Self>,
-        _weights: FloatTensor<Self>,
-        _m: usize,
-    ) -> FloatTensor<Self> {
-        unimplemented!("second-order gradients of aviary_gather_weighted")
+        autodiff_forward!(
+            GatherWeightedBackward,
+            [source],
+            [],
+            out = B::aviary_gather_weighted(source.into_primitive(), taps.clone(), weights.clone())
+                => (taps, weights, m)
+        )
     }
 
     fn aviary_leaky_relu(x: FloatTensor<Self>, slope: f32) -> FloatTensor<Self> {
         // Compute-bound in burn's sense: the state keeps the output rather than recomputing it.
-        match LeakyReluBackward
-            .prepare::<C>([x.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let y = B::aviary_leaky_relu(x.into_primitive(), slope);
-                prep.finish((y.clone(), slope), y)
-            }
-            OpsKind::UnTracked(prep) => {
-                prep.finish(B::aviary_leaky_relu(x.into_primitive(), slope))
-            }
-        }
+        autodiff_forward!(
+            LeakyReluBackward,
+            [x],
+            [],
+            y = B::aviary_leaky_relu(x.into_primitive(), slope) => (y.clone(), slope)
+        )
     }
 
-    fn aviary_leaky_relu_backward(
-        _y: FloatTensor<Self>,
-        _grad: FloatTensor<Self>,
-        _slope: f32,
-    ) -> FloatTensor<Self> {
-        unimplemented!("second-order gradients of aviary_leaky_relu")
+    // Reached only through the backward nodes, which call the inner backend: second-order
+    // gradients are not supported.
+    no_second_order! {
+        fn aviary_conv2d_backward(FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, ConvParams, [bool; 2]) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+        fn aviary_conv2d_act_backward(FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, ConvParams, f32, [bool; 2]) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+        fn aviary_conv_transpose2d_backward(FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, ConvParams, [bool; 2]) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+        fn aviary_max_pool2d_backward(FloatTensor<Self>, IntTensor<Self>, [usize; 4], PoolParams) -> FloatTensor<Self>;
+        fn aviary_instance_norm_backward(FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+        fn aviary_batch_norm_train_backward(FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, Option<f32>) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+        fn aviary_gather_weighted_backward(FloatTensor<Self>, IntTensor<Self>, FloatTensor<Self>, usize) -> FloatTensor<Self>;
+        fn aviary_leaky_relu_backward(FloatTensor<Self>, FloatTensor<Self>, f32) -> FloatTensor<Self>;
     }
 }
 

@@ -13,7 +13,7 @@ use aviary_learners::grounding::region_proposals::box_iou;
 use aviary_learners::grounding::training::{
     GroundingReport, GroundingTrainConfig, built_in_database, train_grounding,
 };
-use aviary_learners::pipeline::Silent;
+use aviary_learners::pipeline::{Progress, Silent};
 use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_learners::runs::pvn2::{
     Pvn2EvalPolicy, eval_set, evaluate_policy, load_networks_with, train_pvn2,
@@ -57,6 +57,101 @@ fn trained() -> &'static (PathBuf, GroundingReport) {
             .unwrap_or_else(|e| panic!("training the grounding networks: {e}"));
         (out, report)
     })
+}
+
+/// Records the stages a run enters, and asks it to stop once it enters `cancel_at`.
+struct Stages {
+    seen: Vec<String>,
+    cancel_at: Option<&'static str>,
+    cancelled: bool,
+}
+
+impl Progress for Stages {
+    fn stage(&mut self, name: &str, _: u64) {
+        self.seen.push(name.to_string());
+        self.cancelled |= self.cancel_at == Some(name);
+    }
+    fn update(&mut self, _: u64, _: &str) {}
+    fn log(&mut self, _: &str) {}
+    fn cancelled(&self) -> bool {
+        self.cancelled
+    }
+}
+
+/// A checkpoint's tensors by name (the file's metadata map is written in no fixed order, so
+/// the files' checksums can differ where the weights do not).
+fn weights(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(dir.join("model.safetensors")).unwrap_or_default();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap_or_else(|e| panic!("{e}"));
+    let mut out: Vec<(String, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(name, t)| (name, t.data().to_vec()))
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn a_stopped_run_resumes_where_it_stopped_and_reports_the_same() -> Result<(), LearnError> {
+    let mut cfg = GroundingTrainConfig {
+        train_frames: 24,
+        eval_frames: 6,
+        crops_per_object: 2,
+        crop_steps: 30,
+        phrase_steps: 30,
+        ..GroundingTrainConfig::default()
+    };
+    cfg.segmenter.steps = 20;
+    cfg.segmenter.batch = 4;
+    let mut renderer = Renderer::new().map_err(|e| LearnError::Sim(e.to_string()))?;
+    let device = Device::flex();
+    let whole_dir = tmp("whole");
+    let whole = train_grounding(&cfg, &whole_dir, &mut renderer, &device, &mut Silent)?;
+
+    // Stopped while the crop embedding trains: the stages before it are kept.
+    let dir = tmp("stopped");
+    let mut stop = Stages {
+        seen: Vec::new(),
+        cancel_at: Some("crops"),
+        cancelled: false,
+    };
+    let stopped = train_grounding(&cfg, &dir, &mut renderer, &device, &mut stop);
+    assert!(matches!(stopped, Err(LearnError::Cancelled)), "{stopped:?}");
+    assert!(dir.join("objectness/config.json").exists());
+    assert!(!dir.join("phrase_embedding").exists());
+
+    let mut again = Stages {
+        seen: Vec::new(),
+        cancel_at: None,
+        cancelled: false,
+    };
+    let resumed = train_grounding(&cfg, &dir, &mut renderer, &device, &mut again)?;
+    assert_eq!(again.seen, ["phrase_embedding", "evaluation"]);
+    assert_eq!(
+        GroundingReport {
+            seconds: whole.seconds,
+            ..resumed
+        },
+        whole
+    );
+    for sub in ["objectness", "crop_embedding", "phrase_embedding"] {
+        assert_eq!(
+            weights(&dir.join(sub)),
+            weights(&whole_dir.join(sub)),
+            "{sub}"
+        );
+    }
+    // Another config on the same directory is refused, naming it.
+    let other = GroundingTrainConfig {
+        seed: cfg.seed + 1,
+        ..cfg.clone()
+    };
+    let refused = train_grounding(&other, &dir, &mut renderer, &device, &mut Silent);
+    assert!(refused.is_err());
+    let _ = std::fs::remove_dir_all(&whole_dir);
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
 }
 
 #[test]

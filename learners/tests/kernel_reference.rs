@@ -92,7 +92,6 @@ fn assert_conv_close(
 /// Computes one recorded operation with aviary's op and with burn's, and compares the values
 /// and the gradients of `sum(y * r)` for a random `r`.
 fn check(shape: &OpShape) {
-    let device = Device::flex().autodiff();
     match shape {
         OpShape::Conv2d { x, w, params } => {
             let [stride, padding, dilation] = *params;
@@ -140,171 +139,206 @@ fn check(shape: &OpShape) {
             });
             assert_conv_close(shape, ours, theirs);
         }
-        OpShape::MaxPool2d { x, params } => {
-            let [kernel, stride, padding] = *params;
-            let run = |ours: bool| {
-                let xt = random(*x, 9, &device).require_grad();
-                let y = if ours {
-                    ops::max_pool2d(xt.clone(), *params)
-                } else {
-                    max_pool2d(
-                        xt.clone(),
-                        MaxPoolOptions::new(kernel)
-                            .with_stride(stride)
-                            .with_padding(padding),
-                    )
-                };
-                let r = random(y.dims(), 10, &device);
-                let g = (y.clone() * r).sum().backward();
-                (y, xt.grad(&g).unwrap())
+        OpShape::MaxPool2d { .. } => check_max_pool(shape),
+        OpShape::BatchNormTrain { .. } => check_batch_norm(shape),
+        OpShape::GatherWeighted { .. } => check_gather_weighted(shape),
+        OpShape::InstanceNorm { .. } => check_instance_norm(shape),
+        OpShape::LeakyRelu { .. } => check_leaky_relu(shape),
+    }
+}
+
+/// [`check`] of one `MaxPool2d` shape.
+fn check_max_pool(shape: &OpShape) {
+    let OpShape::MaxPool2d { x, params } = shape else {
+        unreachable!("check_max_pool checks MaxPool2d shapes")
+    };
+    let device = Device::flex().autodiff();
+    let [kernel, stride, padding] = *params;
+    let run = |ours: bool| {
+        let xt = random(*x, 9, &device).require_grad();
+        let y = if ours {
+            ops::max_pool2d(xt.clone(), *params)
+        } else {
+            max_pool2d(
+                xt.clone(),
+                MaxPoolOptions::new(kernel)
+                    .with_stride(stride)
+                    .with_padding(padding),
+            )
+        };
+        let r = random(y.dims(), 10, &device);
+        let g = (y.clone() * r).sum().backward();
+        (y, xt.grad(&g).unwrap())
+    };
+    let (a, b) = (run(true), run(false));
+    assert_close("output", shape, a.0, b.0);
+    assert_close("input gradient", shape, a.1, b.1);
+}
+
+/// [`check`] of one `BatchNormTrain` shape.
+fn check_batch_norm(shape: &OpShape) {
+    let OpShape::BatchNormTrain { x, slope } = shape else {
+        unreachable!("check_batch_norm checks BatchNormTrain shapes")
+    };
+    let device = Device::flex().autodiff();
+    let c = x[1];
+    let run = |ours: bool| {
+        let xt = random(*x, 30, &device).require_grad();
+        let gamma = random([c], 31, &device).require_grad();
+        let beta = random([c], 32, &device).require_grad();
+        let (y, mean, var) = if ours {
+            ops::batch_norm_train(xt.clone(), gamma.clone(), beta.clone(), 1e-5, *slope)
+        } else {
+            let r = burn::tensor::module::batch_norm_train(
+                xt.clone(),
+                gamma.clone(),
+                beta.clone(),
+                1e-5,
+            );
+            let y = match slope {
+                Some(s) if *s == 0.0 => burn::tensor::activation::relu(r.output),
+                Some(s) => burn::tensor::activation::leaky_relu(r.output, f64::from(*s)),
+                None => r.output,
             };
-            let (a, b) = (run(true), run(false));
+            (y, r.mean, r.variance)
+        };
+        let r = random(y.dims(), 33, &device);
+        let g = (y.clone() * r).sum().backward();
+        (
+            y,
+            mean,
+            var,
+            xt.grad(&g).unwrap(),
+            gamma.grad(&g).unwrap(),
+            beta.grad(&g).unwrap(),
+        )
+    };
+    let (a, b) = (run(true), run(false));
+    assert_close("output", shape, a.0, b.0);
+    assert_close("batch mean", shape, a.1, b.1);
+    assert_close("batch variance", shape, a.2, b.2);
+    assert_close("input gradient", shape, a.3, b.3);
+    assert_close("gamma gradient", shape, a.4, b.4);
+    assert_close("beta gradient", shape, a.5, b.5);
+}
+
+/// [`check`] of one `GatherWeighted` shape.
+fn check_gather_weighted(shape: &OpShape) {
+    let OpShape::GatherWeighted { source, taps } = shape else {
+        unreachable!("check_gather_weighted checks GatherWeighted shapes")
+    };
+    let device = Device::flex().autodiff();
+    let ([c, m], [k, n]) = (*source, *taps);
+    // Taps anywhere in the row (repeats included), weights as bilinear ones: in [0, 1].
+    let idx: Vec<i64> = (0..k * n).map(|i| ((i * 7919 + 13) % m) as i64).collect();
+    let idx = Tensor::<2, Int>::from_data(TensorData::new(idx, [k, n]), &device);
+    let w = random([k, n], 17, &device).abs();
+    let run = |ours: bool| {
+        let st = random([c, m], 18, &device).require_grad();
+        let y = if ours {
+            ops::gather_weighted(st.clone(), idx.clone(), w.clone())
+        } else {
+            (0..k)
+                .map(|r| {
+                    let rows = idx.clone().slice([r..r + 1, 0..n]).reshape([n]);
+                    st.clone()
+                        .select(1, rows)
+                        .mul(w.clone().slice([r..r + 1, 0..n]))
+                })
+                .reduce(|a, b| a + b)
+                .unwrap()
+        };
+        let r = random(y.dims(), 19, &device);
+        let g = (y.clone() * r).sum().backward();
+        (y, st.grad(&g).unwrap())
+    };
+    let (a, b) = (run(true), run(false));
+    assert_close("output", shape, a.0, b.0);
+    assert_close("source gradient", shape, a.1, b.1);
+}
+
+/// [`check`] of one `InstanceNorm` shape.
+fn check_instance_norm(shape: &OpShape) {
+    let OpShape::InstanceNorm { x } = shape else {
+        unreachable!("check_instance_norm checks InstanceNorm shapes")
+    };
+    let device = Device::flex().autodiff();
+    let c = x[1];
+    let run = |ours: bool| {
+        let xt = random(*x, 13, &device).require_grad();
+        let gamma = random([c], 14, &device).require_grad();
+        let beta = random([c], 15, &device).require_grad();
+        let y = if ours {
+            ops::instance_norm(xt.clone(), gamma.clone(), beta.clone(), 1e-5)
+        } else {
+            // burn's module (unit scale, no shift), then the per-channel affine.
+            InstanceNormConfig::new(c)
+                .init(&device)
+                .forward(xt.clone())
+                .mul(gamma.clone().reshape([1, c, 1, 1]))
+                .add(beta.clone().reshape([1, c, 1, 1]))
+        };
+        let r = random(y.dims(), 16, &device);
+        let g = (y.clone() * r).sum().backward();
+        (
+            y,
+            xt.grad(&g).unwrap(),
+            gamma.grad(&g).unwrap(),
+            beta.grad(&g).unwrap(),
+        )
+    };
+    let (a, b) = (run(true), run(false));
+    assert_close("output", shape, a.0, b.0);
+    assert_close("input gradient", shape, a.1, b.1);
+    assert_close("gamma gradient", shape, a.2, b.2);
+    assert_close("beta gradient", shape, a.3, b.3);
+}
+
+/// [`check`] of one `LeakyRelu` shape.
+fn check_leaky_relu(shape: &OpShape) {
+    let OpShape::LeakyRelu { shape: dims, slope } = shape else {
+        unreachable!("check_leaky_relu checks LeakyRelu shapes")
+    };
+    let device = Device::flex().autodiff();
+    // The activations the networks use are on 2-D and 4-D tensors.
+    fn run<const D: usize>(
+        dims: [usize; D],
+        slope: f32,
+        ours: bool,
+        device: &Device,
+    ) -> (Tensor<D>, Tensor<D>) {
+        let xt = random(dims, 11, device).require_grad();
+        let y = if ours {
+            ops::leaky_relu(xt.clone(), slope)
+        } else if slope == 0.0 {
+            burn::tensor::activation::relu(xt.clone())
+        } else {
+            burn::tensor::activation::leaky_relu(xt.clone(), f64::from(slope))
+        };
+        let r = random(dims, 12, device);
+        let g = (y.clone() * r).sum().backward();
+        (y, xt.grad(&g).unwrap())
+    }
+    match dims.len() {
+        2 => {
+            let d = [dims[0], dims[1]];
+            let (a, b) = (
+                run(d, *slope, true, &device),
+                run(d, *slope, false, &device),
+            );
             assert_close("output", shape, a.0, b.0);
             assert_close("input gradient", shape, a.1, b.1);
         }
-        OpShape::BatchNormTrain { x, slope } => {
-            let c = x[1];
-            let run = |ours: bool| {
-                let xt = random(*x, 30, &device).require_grad();
-                let gamma = random([c], 31, &device).require_grad();
-                let beta = random([c], 32, &device).require_grad();
-                let (y, mean, var) = if ours {
-                    ops::batch_norm_train(xt.clone(), gamma.clone(), beta.clone(), 1e-5, *slope)
-                } else {
-                    let r = burn::tensor::module::batch_norm_train(
-                        xt.clone(),
-                        gamma.clone(),
-                        beta.clone(),
-                        1e-5,
-                    );
-                    let y = match slope {
-                        Some(s) if *s == 0.0 => burn::tensor::activation::relu(r.output),
-                        Some(s) => burn::tensor::activation::leaky_relu(r.output, f64::from(*s)),
-                        None => r.output,
-                    };
-                    (y, r.mean, r.variance)
-                };
-                let r = random(y.dims(), 33, &device);
-                let g = (y.clone() * r).sum().backward();
-                (
-                    y,
-                    mean,
-                    var,
-                    xt.grad(&g).unwrap(),
-                    gamma.grad(&g).unwrap(),
-                    beta.grad(&g).unwrap(),
-                )
-            };
-            let (a, b) = (run(true), run(false));
-            assert_close("output", shape, a.0, b.0);
-            assert_close("batch mean", shape, a.1, b.1);
-            assert_close("batch variance", shape, a.2, b.2);
-            assert_close("input gradient", shape, a.3, b.3);
-            assert_close("gamma gradient", shape, a.4, b.4);
-            assert_close("beta gradient", shape, a.5, b.5);
-        }
-        OpShape::GatherWeighted { source, taps } => {
-            let ([c, m], [k, n]) = (*source, *taps);
-            // Taps anywhere in the row (repeats included), weights as bilinear ones: in [0, 1].
-            let idx: Vec<i64> = (0..k * n).map(|i| ((i * 7919 + 13) % m) as i64).collect();
-            let idx = Tensor::<2, Int>::from_data(TensorData::new(idx, [k, n]), &device);
-            let w = random([k, n], 17, &device).abs();
-            let run = |ours: bool| {
-                let st = random([c, m], 18, &device).require_grad();
-                let y = if ours {
-                    ops::gather_weighted(st.clone(), idx.clone(), w.clone())
-                } else {
-                    (0..k)
-                        .map(|r| {
-                            let rows = idx.clone().slice([r..r + 1, 0..n]).reshape([n]);
-                            st.clone()
-                                .select(1, rows)
-                                .mul(w.clone().slice([r..r + 1, 0..n]))
-                        })
-                        .reduce(|a, b| a + b)
-                        .unwrap()
-                };
-                let r = random(y.dims(), 19, &device);
-                let g = (y.clone() * r).sum().backward();
-                (y, st.grad(&g).unwrap())
-            };
-            let (a, b) = (run(true), run(false));
-            assert_close("output", shape, a.0, b.0);
-            assert_close("source gradient", shape, a.1, b.1);
-        }
-        OpShape::InstanceNorm { x } => {
-            let c = x[1];
-            let run = |ours: bool| {
-                let xt = random(*x, 13, &device).require_grad();
-                let gamma = random([c], 14, &device).require_grad();
-                let beta = random([c], 15, &device).require_grad();
-                let y = if ours {
-                    ops::instance_norm(xt.clone(), gamma.clone(), beta.clone(), 1e-5)
-                } else {
-                    // burn's module (unit scale, no shift), then the per-channel affine.
-                    InstanceNormConfig::new(c)
-                        .init(&device)
-                        .forward(xt.clone())
-                        .mul(gamma.clone().reshape([1, c, 1, 1]))
-                        .add(beta.clone().reshape([1, c, 1, 1]))
-                };
-                let r = random(y.dims(), 16, &device);
-                let g = (y.clone() * r).sum().backward();
-                (
-                    y,
-                    xt.grad(&g).unwrap(),
-                    gamma.grad(&g).unwrap(),
-                    beta.grad(&g).unwrap(),
-                )
-            };
-            let (a, b) = (run(true), run(false));
+        4 => {
+            let d = [dims[0], dims[1], dims[2], dims[3]];
+            let (a, b) = (
+                run(d, *slope, true, &device),
+                run(d, *slope, false, &device),
+            );
             assert_close("output", shape, a.0, b.0);
             assert_close("input gradient", shape, a.1, b.1);
-            assert_close("gamma gradient", shape, a.2, b.2);
-            assert_close("beta gradient", shape, a.3, b.3);
         }
-        OpShape::LeakyRelu { shape: dims, slope } => {
-            // The activations the networks use are on 2-D and 4-D tensors.
-            fn run<const D: usize>(
-                dims: [usize; D],
-                slope: f32,
-                ours: bool,
-                device: &Device,
-            ) -> (Tensor<D>, Tensor<D>) {
-                let xt = random(dims, 11, device).require_grad();
-                let y = if ours {
-                    ops::leaky_relu(xt.clone(), slope)
-                } else if slope == 0.0 {
-                    burn::tensor::activation::relu(xt.clone())
-                } else {
-                    burn::tensor::activation::leaky_relu(xt.clone(), f64::from(slope))
-                };
-                let r = random(dims, 12, device);
-                let g = (y.clone() * r).sum().backward();
-                (y, xt.grad(&g).unwrap())
-            }
-            match dims.len() {
-                2 => {
-                    let d = [dims[0], dims[1]];
-                    let (a, b) = (
-                        run(d, *slope, true, &device),
-                        run(d, *slope, false, &device),
-                    );
-                    assert_close("output", shape, a.0, b.0);
-                    assert_close("input gradient", shape, a.1, b.1);
-                }
-                4 => {
-                    let d = [dims[0], dims[1], dims[2], dims[3]];
-                    let (a, b) = (
-                        run(d, *slope, true, &device),
-                        run(d, *slope, false, &device),
-                    );
-                    assert_close("output", shape, a.0, b.0);
-                    assert_close("input gradient", shape, a.1, b.1);
-                }
-                n => panic!("no reference check for rank-{n} activations"),
-            }
-        }
+        n => panic!("no reference check for rank-{n} activations"),
     }
 }
 

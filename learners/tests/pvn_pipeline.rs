@@ -2,10 +2,11 @@
 //! flights, Stage 1, Stage 2 by behaviour cloning and a DAgger round, then closed-loop flights
 //! on 200 held-out generated instructions. Stage 1 must learn (held-out visitation loss under
 //! 0.6x the uniform distribution's) and the trained policy must succeed on at least 8 points
-//! more of the episodes than drif's instruction-blind average baseline (measured on the Intel
-//! Xeon development VM, 2026-12-21: 28.0% against 12.0%, 56 against 24 of 200; with 1,500
-//! flights and steps 35.5%, but over the CI guide). A rerun on the same directory resumes:
-//! it trains nothing and reports the same evaluation.
+//! more of the episodes than drif's instruction-blind average baseline. 1,500 flights and
+//! Stage 1 steps: at 1,000 the margin depended on the machine's rendering (28.0% against
+//! 12.0% on 2026-12-21's VM, 19.5% on 2026-12-23's with Vulkan's lavapipe, a fail by one
+//! episode); at 1,500 the same VM gave 33.0% against 12.0%. A rerun on the same directory
+//! resumes: it trains nothing and reports the same evaluation.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::time::Instant;
@@ -24,8 +25,8 @@ fn ci_config() -> Pvn2TrainConfig {
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let mut cfg: Pvn2TrainConfig = serde_json::from_value(spec["config"].clone()).unwrap();
     cfg.seed = spec["seed"].as_u64().unwrap();
-    cfg.data.episodes = 1000;
-    cfg.stage1_training.steps = 1000;
+    cfg.data.episodes = 1500;
+    cfg.stage1_training.steps = 1500;
     cfg.eval.episodes = 200;
     cfg.eval.batch = 25;
     // The random-heading task would double the evaluation; the margin is measured on the

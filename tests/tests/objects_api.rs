@@ -83,6 +83,82 @@ fn objects_are_listed_added_over_http_and_the_cli_and_bad_uploads_store_nothing(
     let mut server = Server::start(&data, TOKEN, &[]);
     let api = Spec::fetch(&server);
 
+    the_builtin_objects_list_and_render_their_crops(&server, &api);
+
+    // A held-out object's crops and phrases, from the CLI.
+    let (files, phrases) = render("navy-stump", &dir.join("crops"));
+    assert_eq!(files.len(), 5);
+    let pngs: Vec<(&str, Vec<u8>)> = files
+        .iter()
+        .map(|p| ("image", std::fs::read(p).unwrap()))
+        .collect();
+    let phrase_fields: Vec<(&str, &str)> = phrases.iter().map(|p| ("phrase", p.as_str())).collect();
+
+    let mut fields_ok: Vec<(&str, &str)> = vec![("name", "navy-stump")];
+    fields_ok.extend(&phrase_fields);
+    bad_uploads_answer_4xx_and_store_nothing(
+        &server,
+        &api,
+        &data,
+        &pngs,
+        &phrase_fields,
+        &fields_ok,
+    );
+
+    // A good upload.
+    let (body, ctype) = form(&fields_ok, &pngs);
+    let r = post(&server, &body, &ctype);
+    api.check("POST", "/v1/objects", &r);
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let added = r.json();
+    assert_eq!(added["name"], "navy-stump");
+    assert_eq!(added["builtin"], false);
+    assert_eq!(added["images"].as_array().unwrap().len(), 5);
+    assert_eq!(added["phrases"].as_array().unwrap().len(), phrases.len());
+    let again = post(&server, &body, &ctype);
+    assert_eq!(again.status, 409);
+    assert_eq!(again.json()["field"], "name");
+    // Its first crop is the uploaded one (already 32 x 32: stored as it came).
+    let got = server.request("GET", "/v1/objects/navy-stump/images/0", None);
+    assert_eq!(got.status, 200);
+    assert_eq!(
+        image::load_from_memory(&got.body).unwrap().to_rgb8(),
+        image::load_from_memory(&pngs[0].1).unwrap().to_rgb8()
+    );
+
+    let added_phrases = the_cli_adds_an_object_and_lists_both(&server, &dir);
+
+    // Both survive a restart.
+    server.kill();
+    let server = Server::start(&data, TOKEN, &[]);
+    let r = server.request("GET", "/v1/objects/gold-cairn", None);
+    api.check("GET", "/v1/objects/{name}", &r);
+    assert_eq!(r.status, 200);
+    assert_eq!(r.json()["phrases"].as_array().unwrap().len(), added_phrases);
+    assert_eq!(stored_dirs(&data), ["gold-cairn", "navy-stump"]);
+
+    // Deleting: built-in ones are refused, user ones go with their files.
+    let r = server.request("DELETE", "/v1/objects/planter", None);
+    api.check("DELETE", "/v1/objects/{name}", &r);
+    assert_eq!(r.status, 409);
+    let r = server.request("DELETE", "/v1/objects/navy-stump", None);
+    api.check("DELETE", "/v1/objects/{name}", &r);
+    assert_eq!(r.status, 204);
+    let r = server.request("GET", "/v1/objects/navy-stump", None);
+    api.check("GET", "/v1/objects/{name}", &r);
+    assert_eq!(r.status, 404);
+    assert_eq!(
+        server
+            .request("DELETE", "/v1/objects/navy-stump", None)
+            .status,
+        404
+    );
+    assert_eq!(stored_dirs(&data), ["gold-cairn"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The built-in objects, without the held-out ones; their crops render on request.
+fn the_builtin_objects_list_and_render_their_crops(server: &Server, api: &Spec) {
     // The built-in objects, without the held-out ones; their crops render on request.
     let r = server.request("GET", "/v1/objects", None);
     api.check("GET", "/v1/objects", &r);
@@ -112,21 +188,20 @@ fn objects_are_listed_added_over_http_and_the_cli_and_bad_uploads_store_nothing(
     assert_eq!(missing.status, 404);
     let not_number = server.request("GET", "/v1/objects/planter/images/x", None);
     assert_eq!(not_number.status, 400);
+}
 
-    // A held-out object's crops and phrases, from the CLI.
-    let (files, phrases) = render("navy-stump", &dir.join("crops"));
-    assert_eq!(files.len(), 5);
-    let pngs: Vec<(&str, Vec<u8>)> = files
-        .iter()
-        .map(|p| ("image", std::fs::read(p).unwrap()))
-        .collect();
-    let phrase_fields: Vec<(&str, &str)> = phrases.iter().map(|p| ("phrase", p.as_str())).collect();
-
+/// Bad uploads: each 4xx names its field, and nothing is stored.
+fn bad_uploads_answer_4xx_and_store_nothing(
+    server: &Server,
+    api: &Spec,
+    data: &Path,
+    pngs: &[(&str, Vec<u8>)],
+    phrase_fields: &[(&str, &str)],
+    fields_ok: &[(&str, &str)],
+) {
     // Bad uploads: each 4xx names its field, and nothing is stored.
     let before = server.request("GET", "/v1/objects", None).json();
     let garbage = [("image", b"not an image at all".to_vec())];
-    let mut fields_ok: Vec<(&str, &str)> = vec![("name", "navy-stump")];
-    fields_ok.extend(&phrase_fields);
     let bad_image: Vec<(&str, Vec<u8>)> = pngs[..2]
         .iter()
         .cloned()
@@ -134,37 +209,37 @@ fn objects_are_listed_added_over_http_and_the_cli_and_bad_uploads_store_nothing(
         .chain(pngs[2..].iter().cloned())
         .collect();
     let cases: Vec<BadUpload> = vec![
-        (phrase_fields.clone(), pngs.clone(), 422, "name"),
+        (phrase_fields.to_vec(), pngs.to_vec(), 422, "name"),
         (
-            [vec![("name", "Navy Stump")], phrase_fields.clone()].concat(),
-            pngs.clone(),
+            [vec![("name", "Navy Stump")], phrase_fields.to_vec()].concat(),
+            pngs.to_vec(),
             422,
             "name",
         ),
         (
             [vec![("name", "navy-stump")], phrase_fields[..4].to_vec()].concat(),
-            pngs.clone(),
+            pngs.to_vec(),
             422,
             "phrase",
         ),
-        (fields_ok.clone(), pngs[..4].to_vec(), 422, "image"),
-        (fields_ok.clone(), bad_image, 422, "image[2]"),
+        (fields_ok.to_vec(), pngs[..4].to_vec(), 422, "image"),
+        (fields_ok.to_vec(), bad_image, 422, "image[2]"),
         (
-            [fields_ok.clone(), vec![("colour", "navy")]].concat(),
-            pngs.clone(),
+            [fields_ok.to_vec(), vec![("colour", "navy")]].concat(),
+            pngs.to_vec(),
             422,
             "colour",
         ),
         (
-            [vec![("name", "planter")], phrase_fields.clone()].concat(),
-            pngs.clone(),
+            [vec![("name", "planter")], phrase_fields.to_vec()].concat(),
+            pngs.to_vec(),
             409,
             "name",
         ),
     ];
     for (fields, files, status, field) in &cases {
         let (body, ctype) = form(fields, files);
-        let r = post(&server, &body, &ctype);
+        let r = post(server, &body, &ctype);
         api.check("POST", "/v1/objects", &r);
         assert_eq!(
             r.status,
@@ -179,35 +254,18 @@ fn objects_are_listed_added_over_http_and_the_cli_and_bad_uploads_store_nothing(
             String::from_utf8_lossy(&r.body)
         );
         assert_eq!(server.request("GET", "/v1/objects", None).json(), before);
-        assert!(stored_dirs(&data).is_empty(), "{:?}", stored_dirs(&data));
+        assert!(stored_dirs(data).is_empty(), "{:?}", stored_dirs(data));
     }
-    let (body, _) = form(&fields_ok, &pngs);
-    let r = post(&server, &body, "application/json");
+    let (body, _) = form(fields_ok, pngs);
+    let r = post(server, &body, "application/json");
     api.check("POST", "/v1/objects", &r);
     assert_eq!(r.status, 415);
-    assert!(stored_dirs(&data).is_empty());
+    assert!(stored_dirs(data).is_empty());
+}
 
-    // A good upload.
-    let (body, ctype) = form(&fields_ok, &pngs);
-    let r = post(&server, &body, &ctype);
-    api.check("POST", "/v1/objects", &r);
-    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
-    let added = r.json();
-    assert_eq!(added["name"], "navy-stump");
-    assert_eq!(added["builtin"], false);
-    assert_eq!(added["images"].as_array().unwrap().len(), 5);
-    assert_eq!(added["phrases"].as_array().unwrap().len(), phrases.len());
-    let again = post(&server, &body, &ctype);
-    assert_eq!(again.status, 409);
-    assert_eq!(again.json()["field"], "name");
-    // Its first crop is the uploaded one (already 32 x 32: stored as it came).
-    let got = server.request("GET", "/v1/objects/navy-stump/images/0", None);
-    assert_eq!(got.status, 200);
-    assert_eq!(
-        image::load_from_memory(&got.body).unwrap().to_rgb8(),
-        image::load_from_memory(&pngs[0].1).unwrap().to_rgb8()
-    );
-
+/// The CLI adds another held-out object, refuses a bad one, and lists both added ones.
+/// Returns the phrases the added object was given.
+fn the_cli_adds_an_object_and_lists_both(server: &Server, dir: &Path) -> usize {
     // The CLI adds another held-out object and lists both.
     let (files2, phrases2) = render("gold-cairn", &dir.join("crops2"));
     let mut cmd = Command::new(aviary_bin());
@@ -242,35 +300,5 @@ fn objects_are_listed_added_over_http_and_the_cli_and_bad_uploads_store_nothing(
         "{table}"
     );
     assert!(!table.contains("bad-one"));
-
-    // Both survive a restart.
-    server.kill();
-    let server = Server::start(&data, TOKEN, &[]);
-    let r = server.request("GET", "/v1/objects/gold-cairn", None);
-    api.check("GET", "/v1/objects/{name}", &r);
-    assert_eq!(r.status, 200);
-    assert_eq!(
-        r.json()["phrases"].as_array().unwrap().len(),
-        phrases2.len()
-    );
-    assert_eq!(stored_dirs(&data), ["gold-cairn", "navy-stump"]);
-
-    // Deleting: built-in ones are refused, user ones go with their files.
-    let r = server.request("DELETE", "/v1/objects/planter", None);
-    api.check("DELETE", "/v1/objects/{name}", &r);
-    assert_eq!(r.status, 409);
-    let r = server.request("DELETE", "/v1/objects/navy-stump", None);
-    api.check("DELETE", "/v1/objects/{name}", &r);
-    assert_eq!(r.status, 204);
-    let r = server.request("GET", "/v1/objects/navy-stump", None);
-    api.check("GET", "/v1/objects/{name}", &r);
-    assert_eq!(r.status, 404);
-    assert_eq!(
-        server
-            .request("DELETE", "/v1/objects/navy-stump", None)
-            .status,
-        404
-    );
-    assert_eq!(stored_dirs(&data), ["gold-cairn"]);
-    let _ = std::fs::remove_dir_all(&dir);
+    phrases2.len()
 }

@@ -3,7 +3,7 @@
 //! 4xx and nothing stored; a server killed with SIGKILL mid-job resumes it on restart.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use aviary_learners::checkpoint;
@@ -112,6 +112,15 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
     let logs = server.request("GET", "/v1/jobs/e2e-job-1/logs", None);
     assert!(String::from_utf8_lossy(&logs.body).contains("state succeeded"));
 
+    let checkpoint = its_checkpoint_downloads_matches_and_loads(&server, &dir);
+    its_episode_log_reads_back_as_mcap(&server);
+    every_route_answers_as_documented_and_the_job_deletes(&server, &spec, &checkpoint);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The finished job's checkpoint downloads whole and by byte ranges, matches its listed checksum,
+/// and loads.
+fn its_checkpoint_downloads_matches_and_loads(server: &Server, dir: &Path) -> String {
     // A checkpoint downloads, matches its listed checksum and loads.
     let cks = server
         .request("GET", "/v1/jobs/e2e-job-1/checkpoints", None)
@@ -161,7 +170,11 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
     );
     assert_eq!(part.status, 206);
     assert_eq!(part.body.len(), 10);
+    name.to_string()
+}
 
+/// The finished job's episode log downloads and reads back as MCAP with the expected channels.
+fn its_episode_log_reads_back_as_mcap(server: &Server) {
     // An episode log downloads and reads back as MCAP with the expected channels.
     let eps = server
         .request("GET", "/v1/jobs/e2e-job-1/episodes", None)
@@ -174,8 +187,14 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
     assert_eq!(ep.body.len() as u64, listed[0]["bytes"].as_u64().unwrap());
     let log = aviary_server::episode_log::mcap_reader::read_bytes(&ep.body).unwrap();
     aviary_tests::episode_log::check_episode_log(&log, "orchard");
+}
+
+/// The OpenAPI document lists every route and every route's answers match it (`name` is a
+/// checkpoint of the job); `/metrics` counts the
+/// job; deleting it removes it.
+fn every_route_answers_as_documented_and_the_job_deletes(server: &Server, spec: &str, name: &str) {
     // The OpenAPI document lists every route, and every route's answers match it.
-    let api = Spec::fetch(&server);
+    let api = Spec::fetch(server);
     let ops: Vec<(String, String)> = api.operations();
     let expected = [
         ("DELETE", "/v1/jobs/{id}"),
@@ -220,12 +239,7 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
     api.check("GET", "/ui/{file}", &open("/ui/nope.js"));
     let id = "/v1/jobs/e2e-job-1";
     for (m, template, path, body) in [
-        (
-            "POST",
-            "/v1/jobs",
-            "/v1/jobs".to_string(),
-            Some(spec.as_str()),
-        ),
+        ("POST", "/v1/jobs", "/v1/jobs".to_string(), Some(spec)),
         ("GET", "/v1/jobs", "/v1/jobs?limit=5".to_string(), None),
         ("GET", "/v1/jobs", "/v1/jobs?state=bogus".to_string(), None),
         ("GET", "/v1/jobs/{id}", id.to_string(), None),
@@ -304,7 +318,6 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
         server.request("GET", "/v1/jobs/e2e-job-1", None).status,
         404
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -367,12 +367,18 @@ impl SourceTree {
         Some(cur)
     }
 
-    /// The module file that defines the item `path` names, following `pub use` re-exports.
-    fn defining_module(&self, path: &[String], depth: usize) -> Option<ModPath> {
+    /// How many leading segments of `path` name a module file.
+    fn module_prefix_len(&self, path: &[String]) -> usize {
         let mut k = path.len();
         while k > 0 && !self.files.contains_key(&path[..k]) {
             k -= 1;
         }
+        k
+    }
+
+    /// The module file that defines the item `path` names, following `pub use` re-exports.
+    fn defining_module(&self, path: &[String], depth: usize) -> Option<ModPath> {
+        let k = self.module_prefix_len(path);
         let module = path[..k].to_vec();
         let Some(item) = path.get(k) else {
             return Some(module);
@@ -390,27 +396,36 @@ impl SourceTree {
         Some(module)
     }
 
-    /// Arrows between module files, with the absolute paths behind each.
-    fn arrows(&self) -> BTreeMap<(ModPath, ModPath), BTreeSet<String>> {
-        let mut arrows: BTreeMap<(ModPath, ModPath), BTreeSet<String>> = BTreeMap::new();
+    /// Every path of this crate that a module names: (the module, the path as named, the
+    /// path made absolute, the module that defines its item).
+    fn resolved(&self) -> Vec<(&ModPath, &Named, Vec<String>, ModPath)> {
+        let mut out = Vec::new();
         for (here, named) in &self.named {
             for n in named {
                 let Some(abs) = self.absolute(here, &n.segments) else {
                     continue;
                 };
-                let Some(target) = self.defining_module(&abs, 0) else {
-                    continue;
-                };
-                // A module's re-export of its own descendants is its front door.
-                let into_own = target.len() > here.len() && target.starts_with(here);
-                if target == *here || (n.reexport && into_own) || target.is_empty() {
-                    continue;
+                if let Some(target) = self.defining_module(&abs, 0) {
+                    out.push((here, n, abs, target));
                 }
-                arrows
-                    .entry((here.clone(), target))
-                    .or_default()
-                    .insert(abs.join("::"));
             }
+        }
+        out
+    }
+
+    /// Arrows between module files, with the absolute paths behind each.
+    fn arrows(&self) -> BTreeMap<(ModPath, ModPath), BTreeSet<String>> {
+        let mut arrows: BTreeMap<(ModPath, ModPath), BTreeSet<String>> = BTreeMap::new();
+        for (here, n, abs, target) in self.resolved() {
+            // A module's re-export of its own descendants is its front door.
+            let into_own = target.len() > here.len() && target.starts_with(here);
+            if target == *here || (n.reexport && into_own) || target.is_empty() {
+                continue;
+            }
+            arrows
+                .entry((here.clone(), target))
+                .or_default()
+                .insert(abs.join("::"));
         }
         arrows
     }
@@ -545,37 +560,24 @@ fn learners_layers_point_down_and_tasks_meet_only_at_front_doors() {
         _ => 0,
     };
     let mut wrong = Vec::new();
-    for (here, named) in &tree.named {
-        for n in named {
-            let Some(abs) = tree.absolute(here, &n.segments) else {
-                continue;
-            };
-            let Some(target) = tree.defining_module(&abs, 0) else {
-                continue;
-            };
-            let (from, to) = (layer(here), layer(&target));
-            let from_file = tree.files[here].display().to_string();
-            if to > from {
-                wrong.push(format!(
-                    "{from_file}: a lower layer names {}",
-                    abs.join("::")
-                ));
-            } else if from == 1 && to == 1 && here[0] != target[0] {
-                // Another task: only what its front door (its mod.rs) names.
-                let written_module = {
-                    let mut k = abs.len();
-                    while k > 0 && !tree.files.contains_key(&abs[..k]) {
-                        k -= 1;
-                    }
-                    k
-                };
-                if written_module > 1 {
-                    wrong.push(format!(
-                        "{from_file}: reaches inside another task: {}",
-                        abs.join("::")
-                    ));
-                }
-            }
+    for (here, _, abs, target) in tree.resolved() {
+        let (from, to) = (layer(here), layer(&target));
+        let from_file = tree.files[here].display().to_string();
+        if to > from {
+            wrong.push(format!(
+                "{from_file}: a lower layer names {}",
+                abs.join("::")
+            ));
+        } else if from == 1
+            && to == 1
+            && here[0] != target[0]
+            // Another task: only what its front door (its mod.rs) names.
+            && tree.module_prefix_len(&abs) > 1
+        {
+            wrong.push(format!(
+                "{from_file}: reaches inside another task: {}",
+                abs.join("::")
+            ));
         }
     }
     wrong.sort();
@@ -616,4 +618,86 @@ fn the_check_sees_a_circle_and_a_reexport() {
     assert!(!arrows.contains_key(&(m("c"), m("c/d"))));
     // Strings and comments name nothing.
     assert!(named_paths(&code_only("// crate::x::y\nlet s = \"crate::z\";")).is_empty());
+}
+
+/// The longest a function may be, production or test, in lines from `fn` to its closing
+/// brace (rustfmt's layout).
+const MAX_FUNCTION_LINES: usize = 150;
+
+/// Every function longer than [`MAX_FUNCTION_LINES`] in `text`: (name, first line, lines).
+/// A function starts at a line whose first word after its qualifiers is `fn` and ends at the
+/// first later line that is a `}` at the same indentation.
+fn long_functions(text: &str) -> Vec<(String, usize, usize)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        let trimmed = line.trim_start();
+        let indent = line.len() - trimmed.len();
+        let mut words = trimmed.split_whitespace().peekable();
+        while words.peek().is_some_and(|w| {
+            w.starts_with("pub") || ["async", "const", "unsafe", "extern"].contains(w)
+        }) {
+            words.next();
+        }
+        if words.next() != Some("fn") {
+            continue;
+        }
+        let Some(name) = words.next() else {
+            continue;
+        };
+        let name: String = name.chars().take_while(|c| ident_char(Some(*c))).collect();
+        // A declaration without a body (in a trait) ends at its `;`.
+        let Some(open) = (i..lines.len()).find(|&k| {
+            let l = lines[k].trim_end();
+            l.ends_with('{') || l.ends_with(';')
+        }) else {
+            continue;
+        };
+        if lines[open].trim_end().ends_with(';') {
+            continue;
+        }
+        let close = (open + 1..lines.len()).find(|&k| {
+            let l = lines[k];
+            l.len() - l.trim_start().len() == indent && l.trim_start().starts_with('}')
+        });
+        let n = close.map_or(lines.len() - i, |c| c - i + 1);
+        if n > MAX_FUNCTION_LINES {
+            out.push((name, i + 1, n));
+        }
+    }
+    out
+}
+
+#[test]
+fn no_function_is_longer_than_150_lines() {
+    let mut found = Vec::new();
+    for dir in ["proto", "sim", "learners", "server", "tests", "python/src"] {
+        let mut files = Vec::new();
+        rust_files(&repo().join(dir), &mut files);
+        for f in files {
+            let text = std::fs::read_to_string(&f).unwrap();
+            for (name, line, n) in long_functions(&text) {
+                found.push(format!("{}:{line}: fn {name}: {n} lines", f.display()));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "functions over {MAX_FUNCTION_LINES} lines (split them):\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
+fn the_length_check_measures_a_function_to_its_closing_brace() {
+    let body: String = (0..MAX_FUNCTION_LINES)
+        .map(|i| format!("    let x{i} = {i};\n"))
+        .collect();
+    let long = format!("pub(crate) fn long() {{\n{body}}}\n\nfn short() {{\n}}\n");
+    assert_eq!(
+        long_functions(&long),
+        vec![("long".to_string(), 1, MAX_FUNCTION_LINES + 2)]
+    );
+    let trait_decl = "trait T {\n    fn f(&self);\n}\n";
+    assert!(long_functions(trait_decl).is_empty());
 }

@@ -46,6 +46,19 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
     let b = Browser::start(&dir.join("downloads"));
     let base = format!("http://{}", server.addr);
 
+    sign_in(&b, &base);
+    the_submit_page_documents_and_checks_a_spec(&b, &base);
+    an_orchard_job_succeeds_with_results(&b);
+    a_checkpoint_downloads(&b);
+    an_episode_scrubs(&b);
+    a_pvn2_episode_shows_its_maps(&b, &base);
+    the_jobs_list_and_object_database_show(&b, &base);
+    drop(b);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Signs in through the startup URL; the empty jobs list says so.
+fn sign_in(b: &Browser, base: &str) {
     // Sign in through the startup URL; the token leaves the address bar.
     b.goto(&format!("{base}/#token={TOKEN}"));
     b.wait_for(
@@ -65,7 +78,10 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         !url.as_str().unwrap().contains(TOKEN),
         "token left in {url}"
     );
+}
 
+/// The submit page: presets, field docs, and a bad spec's error beside its field.
+fn the_submit_page_documents_and_checks_a_spec(b: &Browser, base: &str) {
     // The submit page: presets load; a bad spec shows the server's error beside its field.
     b.goto(&format!("{base}/#/submit"));
     b.wait_for(
@@ -109,7 +125,7 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "{docs}"
     );
     submit(
-        &b,
+        b,
         &json!({"kind": "rollout", "rollout": {"world": "orchard", "episodes": 0}}),
     );
     let field = b.wait_for(
@@ -122,11 +138,14 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "document.getElementById('config-docs').open = true;",
         json!([]),
     );
-    shot(&b, "web-submit");
+    shot(b, "web-submit");
+}
 
+/// A small orchard job submitted from the form reaches `succeeded` with its results.
+fn an_orchard_job_succeeds_with_results(b: &Browser) {
     // A small real job submitted from the form.
     submit(
-        &b,
+        b,
         &json!({
             "kind": "orchard-imitation",
             "job_id": "web-ui-job",
@@ -192,8 +211,11 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         Duration::from_secs(20),
         "return document.querySelectorAll('#episodes .episode-link').length",
     );
-    shot(&b, "web-job");
+    shot(b, "web-job");
+}
 
+/// The job's checkpoint weights download from their button.
+fn a_checkpoint_downloads(b: &Browser) {
     // Download a checkpoint's weights from its button.
     b.click("#checkpoints button.download[data-file='model.safetensors']");
     let downloads = b.downloads.clone();
@@ -218,7 +240,10 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         header.as_object().unwrap().len() > 5,
         "not a model: {header}"
     );
+}
 
+/// An episode of the job opens and scrubs.
+fn an_episode_scrubs(b: &Browser) {
     // Open an episode and scrub it.
     b.click("#episodes .episode-link");
     let frames = b.wait_for(
@@ -243,8 +268,11 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "const i = document.getElementById('frame-img'); return i.complete && i.naturalWidth",
     );
     assert_eq!(drawn, 128, "the frame image did not decode");
-    shot(&b, "web-episode");
+    shot(b, "web-episode");
+}
 
+/// A PVN2 toy job's episode shows its predicted maps, scrubbed with the frame.
+fn a_pvn2_episode_shows_its_maps(b: &Browser, base: &str) {
     // The PVN2 toy preset from the submit page; its episodes show the predicted maps beside
     // the frame and the top-down path, scrubbed together.
     b.goto(&format!("{base}/#/submit"));
@@ -264,7 +292,7 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
     );
     let mut spec: serde_json::Value = serde_json::from_str(spec_text.as_str().unwrap()).unwrap();
     spec["job_id"] = "web-ui-pvn2".into();
-    submit(&b, &spec);
+    submit(b, &spec);
     b.wait_for(
         "the pvn2 job page",
         Duration::from_secs(20),
@@ -311,15 +339,18 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "const s = document.getElementById('scrub'); s.value = Math.round(s.max / 2); s.dispatchEvent(new Event('input'));",
         json!([]),
     );
-    shot(&b, "web-episode-pvn2");
+    shot(b, "web-episode-pvn2");
+}
 
+/// The jobs list, then the object database with its crops and a bad upload's error.
+fn the_jobs_list_and_object_database_show(b: &Browser, base: &str) {
     b.goto(&format!("{base}/#/jobs"));
     b.wait_for(
         "the job row",
         Duration::from_secs(20),
         "return document.querySelector(\".job-row[data-id='web-ui-job']\") !== null",
     );
-    shot(&b, "web-jobs");
+    shot(b, "web-jobs");
 
     // The object database: built-in objects with their crops (rendered on request, fetched
     // with the token); adding one without a name shows the server's error naming it.
@@ -337,7 +368,5 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
         "const e = document.getElementById('object-error'); return e && e.textContent",
     );
     assert!(err.as_str().unwrap().starts_with("name:"), "{err}");
-    shot(&b, "web-objects");
-    drop(b);
-    let _ = std::fs::remove_dir_all(&dir);
+    shot(b, "web-objects");
 }

@@ -17,7 +17,7 @@ use burn::module::Module;
 use burn::tensor::Device;
 
 use crate::LearnError;
-use crate::checkpoint::{self, Architecture, CheckpointConfig};
+use crate::checkpoint::{self, Architecture};
 use crate::tensors::ImageSize;
 use crate::unet::{UNet, UNetConfig};
 
@@ -61,34 +61,6 @@ impl GroundingModels {
             crops: self.crops.valid(),
             phrases: self.phrases.valid(),
         }
-    }
-
-    /// Writes the three checkpoints under `dir`, with `metadata` (training settings and
-    /// results) in each.
-    pub fn save(&self, dir: &Path, metadata: &serde_json::Value) -> Result<(), LearnError> {
-        let with = |arch| {
-            let mut c = CheckpointConfig::new(arch, 0);
-            c.metadata = metadata.clone();
-            c
-        };
-        checkpoint::save(
-            &dir.join(OBJECTNESS_DIR),
-            &with(Architecture::of(&self.objectness_config)?),
-            &self.objectness,
-            None,
-        )?;
-        checkpoint::save(
-            &dir.join(CROP_DIR),
-            &with(Architecture::fixed(CropEmbedding::ARCHITECTURE)),
-            &self.crops,
-            None,
-        )?;
-        checkpoint::save(
-            &dir.join(PHRASE_DIR),
-            &with(Architecture::fixed(PhraseEmbedding::ARCHITECTURE)),
-            &self.phrases,
-            None,
-        )
     }
 
     /// Loads the checkpoints of `dir` (verifying their checksums) onto `device`.

@@ -26,13 +26,16 @@ use aviary_sim::render::ar::{self, ArConfig, ArSample};
 use aviary_sim::world::landmarks;
 use aviary_sim::world::novel_objects::{is_held_out, novel_objects};
 
+use super::crop_embedding::CropEmbedding;
 use super::crop_embedding::{self, CropTraining};
 use super::grounder::{EmbeddedDatabase, ground_frames};
-use super::models::GroundingModels;
+use super::models::{CROP_DIR, GroundingModels, OBJECTNESS_DIR, PHRASE_DIR};
+use super::phrase_embedding::PhraseEmbedding;
 use super::phrase_embedding::{self, PhraseTraining};
 use super::region_proposals::box_iou;
 use crate::LearnError;
-use crate::pipeline::{Progress, check_cancelled};
+use crate::checkpoint::{self, Architecture, CheckpointConfig};
+use crate::pipeline::{Progress, RunDir, check_cancelled};
 use crate::segmenter::{MaskedFrame, SegmenterConfig, train_segmenter};
 use crate::tensors::ImageSize;
 use crate::unet::UNetConfig;
@@ -312,8 +315,12 @@ pub fn objectness_target(mask: &image::GrayImage, separate: bool) -> Vec<u8> {
 /// Seeds of the evaluation frames, far from the training ones.
 const EVAL_SEED_OFFSET: u64 = 1 << 32;
 
-/// Runs the whole pipeline, writing the models to `out`; `device` trains (autodiff is
-/// added here), evaluation runs on the CPU backend.
+/// Trains the grounding networks into run directory `out` (`objectness/`,
+/// `crop_embedding/`, `phrase_embedding/`, then `report.json`) and evaluates them, on the
+/// CPU backend, from the saved files. Resumable: a rerun on the same directory (with the same
+/// config) keeps every network already trained, trains the rest and evaluates again; the AR
+/// frames are rendered again when a stage that needs them has not finished (the same frames,
+/// by seed). `device` trains (autodiff is added here).
 pub fn train_grounding(
     cfg: &GroundingTrainConfig,
     out: &Path,
@@ -323,19 +330,95 @@ pub fn train_grounding(
 ) -> Result<GroundingReport, LearnError> {
     cfg.validate()?;
     let started = std::time::Instant::now();
-    let size = cfg.size();
+    let run = RunDir::open(out, cfg)?;
     let base = cfg.seed.wrapping_mul(1_000_003);
-
-    progress.stage("frames", cfg.train_frames as u64);
-    let train = ar_frames(
-        renderer,
-        &cfg.ar(LandmarkSet::Seen),
-        base,
-        cfg.train_frames,
+    let train = if run.finished(OBJECTNESS_DIR) && run.finished(CROP_DIR) {
+        Vec::new()
+    } else {
+        progress.stage("frames", cfg.train_frames as u64);
+        ar_frames(
+            renderer,
+            &cfg.ar(LandmarkSet::Seen),
+            base,
+            cfg.train_frames,
+            progress,
+        )?
+    };
+    let segmenter_loss = run.stage(
+        OBJECTNESS_DIR,
+        cfg.segmenter.steps as u64,
         progress,
+        |dir| stage_result(dir, "final_loss"),
+        |dir, progress| train_objectness(cfg, &train, dir, device, progress),
     )?;
+    let (crops, crop_loss) = run.stage(
+        CROP_DIR,
+        cfg.crop_steps as u64,
+        progress,
+        |dir| Ok((stage_result(dir, "crops")?, stage_result(dir, "loss")?)),
+        |dir, progress| train_crop_embedding(cfg, renderer, &train, base, dir, device, progress),
+    )?;
+    let phrase_loss = run.stage(
+        PHRASE_DIR,
+        cfg.phrase_steps as u64,
+        progress,
+        |dir| stage_result(dir, "loss"),
+        |dir, progress| train_phrase_embedding(cfg, dir, device, progress),
+    )?;
+    check_cancelled(progress)?;
 
-    progress.stage("objectness", cfg.segmenter.steps as u64);
+    let cpu = Device::flex();
+    let models = GroundingModels::load(out, &cpu)?;
+    let (seen, unseen, unseen_database) = evaluate_splits(cfg, &models, renderer, base, progress)?;
+    let report = GroundingReport {
+        config: cfg.clone(),
+        segmenter_loss,
+        crop_loss,
+        phrase_loss,
+        crops,
+        seen,
+        unseen,
+        unseen_database,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    run.write_report(&report, &report.markdown())?;
+    Ok(report)
+}
+
+/// A value a finished training stage recorded in its checkpoint (`metadata.results.<key>`).
+fn stage_result<T: serde::de::DeserializeOwned>(dir: &Path, key: &str) -> Result<T, LearnError> {
+    let ck = checkpoint::load_config(dir)?;
+    serde_json::from_value(ck.metadata["results"][key].clone()).map_err(|e| {
+        LearnError::Checkpoint {
+            path: dir.display().to_string(),
+            problem: format!("metadata.results.{key}: {e}"),
+        }
+    })
+}
+
+/// Saves a stage's network as checkpoint `dir`, with the run's settings and the stage's
+/// `results` (what a resumed run reports) in its metadata.
+fn save_stage<M: burn::module::Module + burn::store::ModuleSnapshot>(
+    dir: &Path,
+    architecture: Architecture,
+    model: &M,
+    cfg: &GroundingTrainConfig,
+    results: serde_json::Value,
+) -> Result<(), LearnError> {
+    let mut ck = CheckpointConfig::new(architecture, 0);
+    ck.metadata = serde_json::json!({"config": cfg, "results": results});
+    checkpoint::save(dir, &ck, model, None)
+}
+
+/// Stage `objectness`: the objectness U-Net trained on the AR frames `train`, saved in
+/// `dir`. Returns its last logged loss.
+fn train_objectness(
+    cfg: &GroundingTrainConfig,
+    train: &[ArSample],
+    dir: &Path,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<f32, LearnError> {
     let samples: Vec<MaskedFrame> = train
         .iter()
         .map(|s| MaskedFrame {
@@ -343,10 +426,10 @@ pub fn train_grounding(
             mask: objectness_target(&s.mask, cfg.separate_touching),
         })
         .collect();
-    let (objectness, segmenter_loss) = train_segmenter(
+    let (objectness, loss) = train_segmenter(
         &cfg.segmenter,
         &samples,
-        size,
+        cfg.size(),
         cfg.seed,
         device,
         &mut |step, loss| {
@@ -354,35 +437,60 @@ pub fn train_grounding(
             progress.metric("objectness/loss", step as u64, f64::from(loss));
         },
     )?;
-    check_cancelled(progress)?;
+    let architecture = Architecture::of(&cfg.segmenter.model)?;
+    save_stage(
+        dir,
+        architecture,
+        &objectness,
+        cfg,
+        serde_json::json!({"final_loss": loss}),
+    )?;
+    Ok(loss)
+}
 
+/// Stage `crop_embedding`: the built-in objects' crops rendered and cut from the AR frames
+/// `train`, and the crop embedding trained on them, saved in `dir`. Returns the crops
+/// trained on and the loss at both ends of training.
+fn train_crop_embedding(
+    cfg: &GroundingTrainConfig,
+    renderer: &mut Renderer,
+    train: &[ArSample],
+    base: u64,
+    dir: &Path,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<(usize, [f32; 2]), LearnError> {
     progress.stage("crops", builtin_landmarks().len() as u64);
     let defs = builtin_landmarks();
-    let crops = training_crops(
-        renderer,
-        &defs,
-        &train,
-        cfg.crops_per_object,
-        base,
-        progress,
-    )?;
+    let crops = training_crops(renderer, &defs, train, cfg.crops_per_object, base, progress)?;
     let n_crops = crops.iter().map(Vec::len).sum();
-
-    progress.stage("crop_embedding", cfg.crop_steps as u64);
-    let ad = device.clone().autodiff();
+    progress.stage(CROP_DIR, cfg.crop_steps as u64);
     let crop_cfg = CropTraining {
         steps: cfg.crop_steps,
         learning_rate: cfg.crop_learning_rate,
         seed: cfg.seed,
         ..CropTraining::default()
     };
-    let (crop_net, crop_losses) = crop_embedding::train(&crops, &crop_cfg, &ad)?;
-    for (k, l) in crop_losses.iter().enumerate().step_by(50) {
+    let (crop_net, losses) = crop_embedding::train(&crops, &crop_cfg, &device.clone().autodiff())?;
+    for (k, l) in losses.iter().enumerate().step_by(50) {
         progress.metric("crop_embedding/loss", k as u64, f64::from(*l));
     }
-    check_cancelled(progress)?;
+    let loss = ends(&losses);
+    let architecture = Architecture::fixed(CropEmbedding::ARCHITECTURE);
+    let results = serde_json::json!({"crops": n_crops, "loss": loss});
+    save_stage(dir, architecture, &crop_net, cfg, results)?;
+    Ok((n_crops, loss))
+}
 
-    progress.stage("phrase_embedding", cfg.phrase_steps as u64);
+/// Stage `phrase_embedding`: the phrase embedding trained on the built-in objects' phrases,
+/// saved in `dir`. Returns the loss at both ends of training.
+fn train_phrase_embedding(
+    cfg: &GroundingTrainConfig,
+    dir: &Path,
+    device: &Device,
+    progress: &mut dyn Progress,
+) -> Result<[f32; 2], LearnError> {
+    let defs = builtin_landmarks();
     let phrase_objects: Vec<Vec<String>> = defs.iter().map(|d| database_phrases(d)).collect();
     let phrase_cfg = PhraseTraining {
         steps: cfg.phrase_steps,
@@ -390,23 +498,34 @@ pub fn train_grounding(
         seed: cfg.seed,
         ..PhraseTraining::default()
     };
-    let (phrase_net, phrase_losses) = phrase_embedding::train(&phrase_objects, &phrase_cfg, &ad)?;
-    for (k, l) in phrase_losses.iter().enumerate().step_by(50) {
+    let (phrase_net, losses) =
+        phrase_embedding::train(&phrase_objects, &phrase_cfg, &device.clone().autodiff())?;
+    for (k, l) in losses.iter().enumerate().step_by(50) {
         progress.metric("phrase_embedding/loss", k as u64, f64::from(*l));
     }
+    let loss = ends(&losses);
+    let architecture = Architecture::fixed(PhraseEmbedding::ARCHITECTURE);
+    save_stage(
+        dir,
+        architecture,
+        &phrase_net,
+        cfg,
+        serde_json::json!({"loss": loss}),
+    )?;
+    Ok(loss)
+}
 
-    // Inference on the plain CPU backend, from the saved files (what every user loads).
-    let trained = GroundingModels {
-        objectness,
-        objectness_config: cfg.segmenter.model.clone(),
-        crops: crop_net,
-        phrases: phrase_net,
-    };
-    let metadata = serde_json::json!({"config": cfg, "crops": n_crops});
-    trained.save(out, &metadata)?;
+/// The evaluation: `models` on fresh AR frames of the training objects with the built-in
+/// database, then on frames of the held-out objects once they are added to it (no network
+/// retrained). Returns both metrics and the second database's snapshot id.
+fn evaluate_splits(
+    cfg: &GroundingTrainConfig,
+    models: &GroundingModels,
+    renderer: &mut Renderer,
+    base: u64,
+    progress: &mut dyn Progress,
+) -> Result<(GroundingMetrics, GroundingMetrics, String), LearnError> {
     let cpu = Device::flex();
-    let models = GroundingModels::load(out, &cpu)?;
-
     progress.stage("evaluation", 2 * cfg.eval_frames as u64);
     let mut db = built_in_database(renderer)?;
     let seen_frames = ar_frames(
@@ -417,8 +536,8 @@ pub fn train_grounding(
         progress,
     )?;
     let seen = evaluate(
-        &models,
-        &EmbeddedDatabase::new(&models, &db, &cpu)?,
+        models,
+        &EmbeddedDatabase::new(models, &db, &cpu)?,
         &seen_frames,
         &cpu,
     )?;
@@ -432,8 +551,8 @@ pub fn train_grounding(
         cfg.eval_frames,
         progress,
     )?;
-    let embedded = EmbeddedDatabase::new(&models, &db, &cpu)?;
-    let unseen = evaluate(&models, &embedded, &unseen_frames, &cpu)?;
+    let embedded = EmbeddedDatabase::new(models, &db, &cpu)?;
+    let unseen = evaluate(models, &embedded, &unseen_frames, &cpu)?;
     for (split, m) in [("seen", &seen), ("unseen", &unseen)] {
         for (name, v) in [
             ("proposal_recall", m.proposal_recall),
@@ -444,24 +563,7 @@ pub fn train_grounding(
             progress.metric(&format!("eval/{split}/{name}"), 0, v);
         }
     }
-    let report = GroundingReport {
-        config: cfg.clone(),
-        segmenter_loss,
-        crop_loss: ends(&crop_losses),
-        phrase_loss: ends(&phrase_losses),
-        crops: n_crops,
-        seen,
-        unseen,
-        unseen_database: embedded.snapshot,
-        seconds: started.elapsed().as_secs_f64(),
-    };
-    let path = out.join("report.json");
-    let json = serde_json::to_string_pretty(&report).map_err(sim_err)?;
-    std::fs::write(&path, json).map_err(|e| LearnError::Data {
-        path: path.display().to_string(),
-        problem: e.to_string(),
-    })?;
-    Ok(report)
+    Ok((seen, unseen, embedded.snapshot))
 }
 
 /// The crop embedding's training data, per object of `defs`: `per_object` rendered views

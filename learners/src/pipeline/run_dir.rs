@@ -92,6 +92,11 @@ impl RunDir {
         self.root.join(name)
     }
 
+    /// Whether stage `name` finished (its directory holds a checkpoint `config.json`).
+    pub fn finished(&self, name: &str) -> bool {
+        self.path(name).join("config.json").exists()
+    }
+
     /// Runs stage `name` unless it finished before: a stage is finished when its directory
     /// holds a checkpoint `config.json`, in which case `load` reads it back; otherwise the
     /// progress bar starts with `total` units and `train` produces and saves it into the
@@ -105,7 +110,7 @@ impl RunDir {
         train: impl FnOnce(&Path, &mut dyn Progress) -> Result<T, LearnError>,
     ) -> Result<T, LearnError> {
         let dir = self.path(name);
-        if dir.join("config.json").exists() {
+        if self.finished(name) {
             return load(&dir);
         }
         check_cancelled(progress)?;

@@ -128,6 +128,18 @@ struct RlSchedule {
     checkpoint_every: usize,
 }
 
+impl RlSchedule {
+    /// A run's schedule.
+    fn of(cfg: &SurealConfig) -> Self {
+        Self {
+            iterations: cfg.rl_iterations,
+            eval_every: cfg.eval_every,
+            eval_episodes: cfg.eval_episodes,
+            checkpoint_every: cfg.checkpoint_every,
+        }
+    }
+}
+
 /// The greedy policy's success rate and mean EMD on the first `episodes` held-out
 /// instructions of `world`.
 fn greedy_eval(
@@ -399,6 +411,82 @@ fn fresh_rl_learner(
     RlLearner::new(cfg.rl.clone(), control, device, cfg.seed)
 }
 
+/// SuReAL's supervised side needs oracle flights to start from.
+fn require_oracle(dataset: &[OracleEpisode]) -> Result<(), LearnError> {
+    if dataset.is_empty() {
+        return Err(LearnError::Data {
+            path: "sureal".into(),
+            problem: "no oracle episodes to train Stage 1 on".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Where each side of a run computes, as its report says.
+fn cores(cfg: &SurealConfig) -> String {
+    format!(
+        "rl {}, supervised {}",
+        describe(cfg.rl_threads),
+        describe(cfg.supervised_threads)
+    )
+}
+
+/// Publishes Stage 1's weights as `version` for the RL side.
+fn publish_stage1(
+    weights: &LocalWeights,
+    t: &Stage1Trainer,
+    version: u64,
+) -> Result<(), LearnError> {
+    let bytes = Arc::new(weights_to_bytes(&t.inference())?);
+    weights.publish(Weights {
+        version,
+        step: t.step,
+        parts: vec![(STAGE1.into(), bytes)],
+    })?;
+    Ok(())
+}
+
+/// Takes in every batch the RL side has sent so far (all of them, even after one fails:
+/// the last error is returned).
+fn take_waiting_batches(
+    samples: &dyn SampleChannel,
+    report: &mut SurealReport,
+    dataset: &mut Vec<OracleEpisode>,
+    state: &mut Option<SurealState>,
+    progress: &mut dyn Progress,
+) -> Result<(), LearnError> {
+    let mut result = Ok(());
+    match samples.drain() {
+        Ok(batches) => {
+            for b in batches {
+                if let Err(e) = take_batch(b, report, dataset, state, progress) {
+                    result = Err(e);
+                }
+            }
+        }
+        Err(e) => result = Err(e.into()),
+    }
+    result
+}
+
+/// The end of a supervised epoch: Stage 1 published as `version`, then (with a state
+/// directory) saved with the supervised side's progress.
+fn end_epoch(
+    publish: &dyn Fn(&Stage1Trainer, u64) -> Result<(), LearnError>,
+    stage1: &Stage1Trainer,
+    vocab: &Vocabulary,
+    version: u64,
+    report: &mut SurealReport,
+    state: &Option<SurealState>,
+) -> Result<(), LearnError> {
+    publish(stage1, version)?;
+    report.published += 1;
+    if let Some(s) = state {
+        s.save_supervised(stage1, vocab, &supervised_progress(report, version))?;
+    }
+    Ok(())
+}
+
 /// Runs SuReAL from `stage1` (a supervised start, or fresh) and `control` until
 /// `cfg.rl_iterations` RL iterations are done or `progress` cancels. With `state_dir` both
 /// learners and the grown dataset are kept there as they go ([`super::state`]) and a run
@@ -424,29 +512,12 @@ pub fn run_sureal(
     let cancel = Cancel::new();
     let mut report = SurealReport {
         oracle_episodes: oracle.len(),
-        cores: format!(
-            "rl {}, supervised {}",
-            describe(cfg.rl_threads),
-            describe(cfg.supervised_threads)
-        ),
+        cores: cores(cfg),
         ..SurealReport::default()
     };
     let mut dataset = oracle;
-    if dataset.is_empty() {
-        return Err(LearnError::Data {
-            path: "sureal".into(),
-            problem: "no oracle episodes to train Stage 1 on".into(),
-        });
-    }
-    let publish = |t: &Stage1Trainer, version: u64| -> Result<(), LearnError> {
-        let bytes = Arc::new(weights_to_bytes(&t.inference())?);
-        weights.publish(Weights {
-            version,
-            step: t.step,
-            parts: vec![(STAGE1.into(), bytes)],
-        })?;
-        Ok(())
-    };
+    require_oracle(&dataset)?;
+    let publish = |t: &Stage1Trainer, version: u64| publish_stage1(weights.as_ref(), t, version);
     let (mut state, mut stage1, mut version, learner) = starting_learners(
         cfg,
         stage1,
@@ -475,12 +546,7 @@ pub fn run_sureal(
     let outcome = std::thread::scope(|scope| -> Result<_, LearnError> {
         let (w, s, c) = (weights.clone(), samples.clone(), cancel.clone());
         let rl_pool = &rl_pool;
-        let schedule = RlSchedule {
-            iterations: cfg.rl_iterations,
-            eval_every: cfg.eval_every,
-            eval_episodes: cfg.eval_episodes,
-            checkpoint_every: cfg.checkpoint_every,
-        };
+        let schedule = RlSchedule::of(cfg);
         let rl_checkpoints = rl_checkpoints.as_ref();
         let rl = scope.spawn(move || {
             let r = in_pool(rl_pool, || {
@@ -507,18 +573,13 @@ pub fn run_sureal(
                 cancel.cancel();
                 break;
             }
-            match samples.drain() {
-                Ok(batches) => {
-                    for b in batches {
-                        if let Err(e) =
-                            take_batch(b, &mut report, &mut dataset, &mut state, progress)
-                        {
-                            result = Err(e);
-                        }
-                    }
-                }
-                Err(e) => result = Err(e.into()),
-            }
+            result = take_waiting_batches(
+                samples.as_ref(),
+                &mut report,
+                &mut dataset,
+                &mut state,
+                progress,
+            );
             if result.is_err() {
                 cancel.cancel();
                 break;
@@ -546,16 +607,7 @@ pub fn run_sureal(
                 report.supervised_loss.push(mean);
                 epoch_loss = (0.0, 0);
                 version += 1;
-                if let Err(e) = publish(&stage1, version) {
-                    result = Err(e);
-                    cancel.cancel();
-                    break;
-                }
-                report.published += 1;
-                if let Some(s) = &state
-                    && let Err(e) =
-                        s.save_supervised(&stage1, vocab, &supervised_progress(&report, version))
-                {
+                if let Err(e) = end_epoch(&publish, &stage1, vocab, version, &mut report, &state) {
                     result = Err(e);
                     cancel.cancel();
                     break;

@@ -328,6 +328,46 @@ fn write_to(
         log.channel::<CompressedImage>(s.topic)?;
     }
 
+    write_scene(&mut log, record, instruction.as_deref())?;
+    write_poses(&mut log, record, vision)?;
+    write_frames(&mut log, frames, vision)?;
+    write_extras(&mut log, extras)?;
+    for a in &record.actions {
+        log.write_json(
+            "/actions",
+            a.t,
+            &serde_json::json!({ "t": a.t, "action": a.action }),
+        )?;
+    }
+    let end = record.trajectory.last().map_or(0.0, |s| s.t);
+    log.write_json(
+        "/summary",
+        end.max(record.summary.sim_time_s),
+        &serde_json::to_value(&record.summary).map_err(|e| EpisodeLogError::Encode {
+            what: "/summary".into(),
+            message: e.to_string(),
+        })?,
+    )?;
+    log.w.finish()?;
+    let counts = log
+        .channels
+        .iter()
+        .map(|(t, (_, n))| (t.to_string(), u64::from(*n)))
+        .collect();
+    let buf = log.w.into_inner();
+    let file = buf.into_inner().map_err(|e| EpisodeLogError::Io {
+        path: "episode log".into(),
+        source: e.into_error(),
+    })?;
+    Ok((counts, file))
+}
+
+/// `/world` (the objects, the ground-truth and flown paths) and `/instruction`, at t = 0.
+fn write_scene<W: Write + Seek>(
+    log: &mut Log<W>,
+    record: &EpisodeRecord,
+    instruction: Option<&str>,
+) -> Result<(), EpisodeLogError> {
     let mut entities: Vec<SceneEntity> = record.objects.iter().filter_map(entity).collect();
     if let Some(gt) = &record.ground_truth_path {
         let h = record
@@ -353,9 +393,18 @@ fn write_to(
             entities,
         },
     )?;
-    if let Some(text) = &instruction {
+    if let Some(text) = instruction {
         log.write_json("/instruction", 0.0, &serde_json::json!({ "text": text }))?;
     }
+    Ok(())
+}
+
+/// `/tf` (the camera on the body, the body in the world) and `/drone/pose` at every step.
+fn write_poses<W: Write + Seek>(
+    log: &mut Log<W>,
+    record: &EpisodeRecord,
+    vision: &VisionConfig,
+) -> Result<(), EpisodeLogError> {
     log.write(
         "/tf",
         0.0,
@@ -390,6 +439,15 @@ fn write_to(
             },
         )?;
     }
+    Ok(())
+}
+
+/// Each frame's `/camera/calibration`, `/camera/image` and `/camera/mask`.
+fn write_frames<W: Write + Seek>(
+    log: &mut Log<W>,
+    frames: &[LoggedFrame],
+    vision: &VisionConfig,
+) -> Result<(), EpisodeLogError> {
     let intr = vision.intrinsics;
     let (f, c) = (intr.focal(), intr.principal_point());
     for fr in frames {
@@ -421,7 +479,15 @@ fn write_to(
             )?;
         }
     }
-    for l in layers {
+    Ok(())
+}
+
+/// The extra channels: map layers as grids, JSON series, image series.
+fn write_extras<W: Write + Seek>(
+    log: &mut Log<W>,
+    extras: &super::LogExtras,
+) -> Result<(), EpisodeLogError> {
+    for l in &extras.layers {
         for (t, values) in &l.frames {
             log.write(l.topic, *t, &l.grid(values, stamp(*t)))?;
         }
@@ -445,32 +511,5 @@ fn write_to(
             )?;
         }
     }
-    for a in &record.actions {
-        log.write_json(
-            "/actions",
-            a.t,
-            &serde_json::json!({ "t": a.t, "action": a.action }),
-        )?;
-    }
-    let end = record.trajectory.last().map_or(0.0, |s| s.t);
-    log.write_json(
-        "/summary",
-        end.max(record.summary.sim_time_s),
-        &serde_json::to_value(&record.summary).map_err(|e| EpisodeLogError::Encode {
-            what: "/summary".into(),
-            message: e.to_string(),
-        })?,
-    )?;
-    log.w.finish()?;
-    let counts = log
-        .channels
-        .iter()
-        .map(|(t, (_, n))| (t.to_string(), u64::from(*n)))
-        .collect();
-    let buf = log.w.into_inner();
-    let file = buf.into_inner().map_err(|e| EpisodeLogError::Io {
-        path: "episode log".into(),
-        source: e.into_error(),
-    })?;
-    Ok((counts, file))
+    Ok(())
 }

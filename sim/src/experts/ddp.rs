@@ -329,7 +329,7 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
     let route_len: f64 = route.windows(2).map(|w| (w[1] - w[0]).length()).sum();
     let horizon = (route_len / p.cruise_speed + 2.5).clamp(p.horizon_min_s, p.horizon_max_s);
     let n = (horizon / p.dt).round().max(2.0) as usize;
-    let (a_mat, b_mat) = dynamics(p.dt);
+    let model = dynamics(p.dt);
 
     let goal_yaw = prob.yaw + wrap_angle(prob.goal_yaw - prob.yaw);
     let problem = Problem {
@@ -339,8 +339,73 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
         obstacles: &prob.obstacles,
     };
 
-    // First guess: a feedback rollout of the model along the route, timed by minimum jerk in
-    // arc length.
+    let (mut xs, mut us) = first_guess(prob, &problem, &route, horizon, n, model, goal_yaw);
+    let r = problem.control_weights();
+    let mut gain = p.barrier_gain_start;
+    let mut w = Weights { barrier_gain: gain };
+    let mut cost = problem.total_cost(&xs, &us, w);
+    let mut iterations = 0;
+    let mut mu = 1e-6;
+    loop {
+        for _ in 0..p.max_iterations {
+            iterations += 1;
+            let Some((ks, kk, expected)) = backward_pass(&problem, &xs, &us, w, r, mu, model)
+            else {
+                mu = (mu * 10.0).max(1e-4);
+                continue;
+            };
+            let mut converged = false;
+            match forward_pass(&problem, &xs, &us, &ks, &kk, cost, w, model) {
+                Some(step) => {
+                    xs = step.xs;
+                    us = step.us;
+                    cost = step.cost;
+                    converged = step.converged;
+                    mu = (mu * 0.3).max(1e-6);
+                }
+                None => {
+                    mu = (mu * 10.0).max(1e-4);
+                    if mu > 1e3 || expected.abs() < 1e-9 {
+                        converged = true;
+                    }
+                }
+            }
+            if converged {
+                break;
+            }
+        }
+        if gain >= p.barrier_gain_end {
+            break;
+        }
+        gain = (gain * 10.0).min(p.barrier_gain_end);
+        w = Weights { barrier_gain: gain };
+        cost = problem.total_cost(&xs, &us, w);
+        mu = 1e-6;
+    }
+
+    let (reference, min_dist) = reference_of(prob, &xs, &us, t0, p.dt, goal_yaw);
+    TeacherPlan {
+        reference,
+        cost,
+        iterations,
+        solve_time_s: started.elapsed().as_secs_f64(),
+        min_obstacle_distance: min_dist,
+    }
+}
+
+/// The first guess: a feedback rollout of the model along the route, timed by minimum jerk
+/// in arc length. Returns the `n + 1` states and `n` controls.
+fn first_guess(
+    prob: &TeacherProblem,
+    problem: &Problem<'_>,
+    route: &[DVec3],
+    horizon: f64,
+    n: usize,
+    (a_mat, b_mat): (Mxx, Mxu),
+    goal_yaw: f64,
+) -> (Vec<Vx>, Vec<Vu>) {
+    let p = problem.p;
+    let route_len: f64 = route.windows(2).map(|w| (w[1] - w[0]).length()).sum();
     let cum: Vec<f64> = std::iter::once(0.0)
         .chain(route.windows(2).scan(0.0, |s, w| {
             *s += (w[1] - w[0]).length();
@@ -374,109 +439,118 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
         us.push(u);
         xs.push(a_mat * x + b_mat * u);
     }
+    (xs, us)
+}
 
-    let r = problem.control_weights();
-    let mut gain = p.barrier_gain_start;
-    let mut w = Weights { barrier_gain: gain };
-    let mut cost = problem.total_cost(&xs, &us, w);
-    let mut iterations = 0;
-    let mut mu = 1e-6;
-    loop {
-        let mut converged = false;
-        for _ in 0..p.max_iterations {
-            iterations += 1;
-            // Backward pass.
-            let mut ks = vec![Vu::zeros(); n];
-            let mut kk = vec![Mux::zeros(); n];
-            let mut gx = Vx::zeros();
-            let mut hx = Mxx::zeros();
-            problem.state_cost(&xs[n], w, true, Some((&mut gx, &mut hx)));
-            let (mut vx, mut vxx) = (gx, hx);
-            let mut expected = 0.0;
-            let mut ok = true;
-            for k in (0..n).rev() {
-                problem.state_cost(&xs[k], w, false, Some((&mut gx, &mut hx)));
-                let lu = Vu::from_fn(|i, _| r[i] * us[k][i]);
-                let qx = gx + a_mat.transpose() * vx;
-                let qu = lu + b_mat.transpose() * vx;
-                let qxx = hx + a_mat.transpose() * vxx * a_mat;
-                let mut quu = b_mat.transpose() * vxx * b_mat;
-                for i in 0..4 {
-                    quu[(i, i)] += r[i] + mu;
-                }
-                let qux = b_mat.transpose() * vxx * a_mat;
-                let Some(chol) = quu.cholesky() else {
-                    ok = false;
-                    break;
-                };
-                let kff = -chol.solve(&qu);
-                let kfb = -chol.solve(&qux);
-                expected += kff.dot(&qu) + 0.5 * kff.dot(&(quu * kff));
-                vx =
-                    qx + kfb.transpose() * quu * kff + kfb.transpose() * qu + qux.transpose() * kff;
-                vxx = qxx
-                    + kfb.transpose() * quu * kfb
-                    + kfb.transpose() * qux
-                    + qux.transpose() * kfb;
-                vxx = 0.5 * (vxx + vxx.transpose());
-                ks[k] = kff;
-                kk[k] = kfb;
-            }
-            if !ok {
-                mu = (mu * 10.0).max(1e-4);
-                continue;
-            }
-            // Forward pass with a backtracking line search.
-            let mut accepted = false;
-            let mut alpha = 1.0;
-            for _ in 0..10 {
-                let mut nx = Vec::with_capacity(n + 1);
-                let mut nu = Vec::with_capacity(n);
-                nx.push(xs[0]);
-                for k in 0..n {
-                    let mut u = us[k] + alpha * ks[k] + kk[k] * (nx[k] - xs[k]);
-                    problem.clamp(&mut u);
-                    nu.push(u);
-                    nx.push(a_mat * nx[k] + b_mat * u);
-                }
-                let c = problem.total_cost(&nx, &nu, w);
-                if c < cost {
-                    let improvement = cost - c;
-                    xs = nx;
-                    us = nu;
-                    let rel = improvement / cost.abs().max(1e-9);
-                    cost = c;
-                    accepted = true;
-                    if rel < 1e-5 || improvement < 1e-7 {
-                        converged = true;
-                    }
-                    break;
-                }
-                alpha *= 0.5;
-            }
-            if !accepted {
-                mu = (mu * 10.0).max(1e-4);
-                if mu > 1e3 || expected.abs() < 1e-9 {
-                    converged = true;
-                }
-            } else {
-                mu = (mu * 0.3).max(1e-6);
-            }
-            if converged {
-                break;
-            }
+/// DDP's backward pass around `(xs, us)` with regularisation `mu`: the feed-forward and
+/// feedback gains of every step and the expected cost decrease, or `None` where `Q_uu` is
+/// not positive definite.
+fn backward_pass(
+    problem: &Problem<'_>,
+    xs: &[Vx],
+    us: &[Vu],
+    w: Weights,
+    r: Vu,
+    mu: f64,
+    (a_mat, b_mat): (Mxx, Mxu),
+) -> Option<(Vec<Vu>, Vec<Mux>, f64)> {
+    let n = us.len();
+    let mut ks = vec![Vu::zeros(); n];
+    let mut kk = vec![Mux::zeros(); n];
+    let mut gx = Vx::zeros();
+    let mut hx = Mxx::zeros();
+    problem.state_cost(&xs[n], w, true, Some((&mut gx, &mut hx)));
+    let (mut vx, mut vxx) = (gx, hx);
+    let mut expected = 0.0;
+    let mut ok = true;
+    for k in (0..n).rev() {
+        problem.state_cost(&xs[k], w, false, Some((&mut gx, &mut hx)));
+        let lu = Vu::from_fn(|i, _| r[i] * us[k][i]);
+        let qx = gx + a_mat.transpose() * vx;
+        let qu = lu + b_mat.transpose() * vx;
+        let qxx = hx + a_mat.transpose() * vxx * a_mat;
+        let mut quu = b_mat.transpose() * vxx * b_mat;
+        for i in 0..4 {
+            quu[(i, i)] += r[i] + mu;
         }
-        if gain >= p.barrier_gain_end {
+        let qux = b_mat.transpose() * vxx * a_mat;
+        let Some(chol) = quu.cholesky() else {
+            ok = false;
             break;
-        }
-        gain = (gain * 10.0).min(p.barrier_gain_end);
-        w = Weights { barrier_gain: gain };
-        cost = problem.total_cost(&xs, &us, w);
-        mu = 1e-6;
+        };
+        let kff = -chol.solve(&qu);
+        let kfb = -chol.solve(&qux);
+        expected += kff.dot(&qu) + 0.5 * kff.dot(&(quu * kff));
+        vx = qx + kfb.transpose() * quu * kff + kfb.transpose() * qu + qux.transpose() * kff;
+        vxx = qxx + kfb.transpose() * quu * kfb + kfb.transpose() * qux + qux.transpose() * kfb;
+        vxx = 0.5 * (vxx + vxx.transpose());
+        ks[k] = kff;
+        kk[k] = kfb;
     }
+    ok.then_some((ks, kk, expected))
+}
 
-    // Knots (position, velocity, acceleration, heading) and a final settling knot exactly at
-    // the goal so the tracker converges even if the terminal cost left a small residual.
+/// One accepted step of [`forward_pass`].
+struct ForwardStep {
+    xs: Vec<Vx>,
+    us: Vec<Vu>,
+    cost: f64,
+    converged: bool,
+}
+
+/// DDP's forward pass with a backtracking line search: the first step size (1, 1/2, ...,
+/// ten tries) whose rollout costs less than `cost`, or `None`.
+#[allow(clippy::too_many_arguments)]
+fn forward_pass(
+    problem: &Problem<'_>,
+    xs: &[Vx],
+    us: &[Vu],
+    ks: &[Vu],
+    kk: &[Mux],
+    cost: f64,
+    w: Weights,
+    (a_mat, b_mat): (Mxx, Mxu),
+) -> Option<ForwardStep> {
+    let n = us.len();
+    let mut alpha = 1.0;
+    for _ in 0..10 {
+        let mut nx = Vec::with_capacity(n + 1);
+        let mut nu = Vec::with_capacity(n);
+        nx.push(xs[0]);
+        for k in 0..n {
+            let mut u = us[k] + alpha * ks[k] + kk[k] * (nx[k] - xs[k]);
+            problem.clamp(&mut u);
+            nu.push(u);
+            nx.push(a_mat * nx[k] + b_mat * u);
+        }
+        let c = problem.total_cost(&nx, &nu, w);
+        if c < cost {
+            let improvement = cost - c;
+            let rel = improvement / cost.abs().max(1e-9);
+            return Some(ForwardStep {
+                xs: nx,
+                us: nu,
+                cost: c,
+                converged: rel < 1e-5 || improvement < 1e-7,
+            });
+        }
+        alpha *= 0.5;
+    }
+    None
+}
+
+/// The plan's reference: knots (position, velocity, acceleration, heading) from `t0` every
+/// `dt`, and a final settling knot exactly at the goal so the tracker converges even if the
+/// terminal cost left a small residual; with the plan's least distance to an obstacle.
+fn reference_of(
+    prob: &TeacherProblem,
+    xs: &[Vx],
+    us: &[Vu],
+    t0: f64,
+    dt: f64,
+    goal_yaw: f64,
+) -> (Reference, f64) {
+    let n = us.len();
     let mut knots = Vec::with_capacity(n + 2);
     let mut min_dist = f64::INFINITY;
     for k in 0..=n {
@@ -487,7 +561,7 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
             min_dist = min_dist.min((pos.truncate() - c.centre).length() - c.radius);
         }
         knots.push(ReferenceKnot {
-            t: t0 + k as f64 * p.dt,
+            t: t0 + k as f64 * dt,
             sample: ReferenceSample {
                 position: pos,
                 velocity: DVec3::new(x[3], x[4], x[5]),
@@ -502,20 +576,14 @@ pub fn solve(prob: &TeacherProblem, params: &DdpParams, t0: f64) -> TeacherPlan 
         last.sample.yaw_rate = 0.0;
     }
     knots.push(ReferenceKnot {
-        t: t0 + n as f64 * p.dt + 1.5,
+        t: t0 + n as f64 * dt + 1.5,
         sample: ReferenceSample {
             position: prob.goal,
             yaw: goal_yaw,
             ..Default::default()
         },
     });
-    TeacherPlan {
-        reference: Reference::from_knots(knots),
-        cost,
-        iterations,
-        solve_time_s: started.elapsed().as_secs_f64(),
-        min_obstacle_distance: min_dist,
-    }
+    (Reference::from_knots(knots), min_dist)
 }
 
 #[cfg(test)]

@@ -153,10 +153,6 @@ impl Renderer {
     /// A renderer on a given device.
     pub fn with_device(dev: RenderDevice) -> Result<Self, RenderError> {
         let device = &dev.device;
-        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("aviary-scene"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("scene.wgsl").into()),
-        });
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("aviary-view"),
             entries: &[wgpu::BindGroupLayoutEntry {
@@ -170,9 +166,39 @@ impl Renderer {
                 count: None,
             }],
         });
+        let (objects, spheres) = Self::scene_pipelines(device, &layout);
+        let (mesh_vertices, mesh_indices, mesh_ranges) = Self::mesh_buffers(device);
+        let slots = [
+            Self::make_slot(device, &layout, 64, 4096),
+            Self::make_slot(device, &layout, 64, 4096),
+        ];
+        Ok(Self {
+            dev,
+            objects,
+            spheres,
+            layout,
+            mesh_vertices,
+            mesh_indices,
+            mesh_ranges,
+            slots,
+            next: 0,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The render pipelines of a scene: instanced meshes, and spheres as CPU-expanded
+    /// billboards for the perspective and the orthographic camera.
+    fn scene_pipelines(
+        device: &wgpu::Device,
+        layout: &wgpu::BindGroupLayout,
+    ) -> (wgpu::RenderPipeline, [wgpu::RenderPipeline; 2]) {
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("aviary-scene"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("scene.wgsl").into()),
+        });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("aviary-scene"),
-            bind_group_layouts: &[Some(&layout)],
+            bind_group_layouts: &[Some(layout)],
             immediate_size: 0,
         });
         let targets = [
@@ -280,6 +306,14 @@ impl Renderer {
             })
         };
         let spheres = [sphere_pipeline(false), sphere_pipeline(true)];
+        (objects, spheres)
+    }
+
+    /// Every unit mesh in one vertex and one index buffer, with each kind's (first index,
+    /// index count, base vertex).
+    fn mesh_buffers(
+        device: &wgpu::Device,
+    ) -> (wgpu::Buffer, wgpu::Buffer, [(u32, u32, i32); MESH_KINDS]) {
         let meshes = unit_meshes();
         let mut vertices: Vec<MeshVertex> = Vec::new();
         let mut indices: Vec<u32> = Vec::new();
@@ -303,22 +337,7 @@ impl Renderer {
             contents: bytemuck::cast_slice(&indices),
             usage: wgpu::BufferUsages::INDEX,
         });
-        let slots = [
-            Self::make_slot(device, &layout, 64, 4096),
-            Self::make_slot(device, &layout, 64, 4096),
-        ];
-        Ok(Self {
-            dev,
-            objects,
-            spheres,
-            layout,
-            mesh_vertices,
-            mesh_indices,
-            mesh_ranges,
-            slots,
-            next: 0,
-            scratch: Vec::new(),
-        })
+        (mesh_vertices, mesh_indices, mesh_ranges)
     }
 
     fn make_slot(
@@ -503,29 +522,12 @@ impl Renderer {
     /// Submits a batch for rendering and returns without waiting. At most two batches may be
     /// pending at once.
     pub fn submit(&mut self, views: &[ViewRequest<'_>]) -> Result<Pending, RenderError> {
-        let Some(first) = views.first() else {
-            return Err(RenderError::EmptyBatch);
-        };
-        let tile = (
-            first.camera.intrinsics.width,
-            first.camera.intrinsics.height,
-        );
-        if tile.0 == 0 || tile.1 == 0 {
-            return Err(RenderError::ImageSize(tile.0, tile.1));
-        }
-        let ortho = matches!(first.camera.projection, Projection::Orthographic { .. });
-        if views.iter().any(|v| {
-            (v.camera.intrinsics.width, v.camera.intrinsics.height) != tile
-                || matches!(v.camera.projection, Projection::Orthographic { .. }) != ortho
-        }) {
-            return Err(RenderError::MixedSizes);
-        }
+        let (tile, ortho) = Self::batch_layout(views)?;
         let slot_index = self.next;
         if self.slots[slot_index].busy {
             return Err(RenderError::TooManyPending);
         }
         self.next = (self.next + 1) % self.slots.len();
-        let count = views.len() as u32;
 
         // Per-view uniforms and culled instances.
         let mut gpu_views = Vec::with_capacity(views.len());
@@ -536,33 +538,8 @@ impl Renderer {
             gpu_views.push(Self::gpu_view(v));
             ranges.push(Self::collect(v, &mut scratch));
         }
+        self.prepare_slot(slot_index, tile, views.len(), scratch.len());
         let device = &self.dev.device;
-        {
-            let slot = &self.slots[slot_index];
-            let need_targets = match &slot.targets {
-                Some(t) => t.tile != tile || t.layers < count || t.layers > 2 * count + 8,
-                None => true,
-            };
-            let grow_views = views.len() as u64 > slot.view_capacity;
-            let grow_instances = scratch.len() as u64 > slot.instance_capacity;
-            if grow_views || grow_instances {
-                let nv = slot
-                    .view_capacity
-                    .max(views.len() as u64)
-                    .next_power_of_two();
-                let ni = slot
-                    .instance_capacity
-                    .max(scratch.len() as u64)
-                    .next_power_of_two();
-                let targets = self.slots[slot_index].targets.take();
-                self.slots[slot_index] = Self::make_slot(device, &self.layout, nv, ni);
-                self.slots[slot_index].targets = targets;
-            }
-            if need_targets {
-                let t = self.make_targets(tile, count);
-                self.slots[slot_index].targets = Some(t);
-            }
-        }
         let queue = &self.dev.queue;
         let slot = &mut self.slots[slot_index];
         let mut view_bytes = vec![0u8; views.len() * VIEW_STRIDE as usize];
@@ -649,7 +626,88 @@ impl Renderer {
                 }
             }
         }
-        let layers = ranges.len() as u32;
+        Self::copy_to_readback(&mut encoder, targets, tile, ranges.len() as u32);
+        let submission = queue.submit(Some(encoder.finish()));
+        let state = slot.map_state.clone();
+        state.store(1, Ordering::SeqCst);
+        targets
+            .readback
+            .slice(..)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                state.store(if r.is_ok() { 2 } else { 3 }, Ordering::SeqCst);
+            });
+        slot.busy = true;
+        slot.submission = Some(submission);
+        slot.count = views.len();
+        self.scratch = scratch;
+        Ok(Pending { slot: slot_index })
+    }
+
+    /// The common tile size `(width, height)` of a batch's views and whether they are
+    /// orthographic; a batch renders one size and one projection.
+    fn batch_layout(views: &[ViewRequest<'_>]) -> Result<((u32, u32), bool), RenderError> {
+        let Some(first) = views.first() else {
+            return Err(RenderError::EmptyBatch);
+        };
+        let tile = (
+            first.camera.intrinsics.width,
+            first.camera.intrinsics.height,
+        );
+        if tile.0 == 0 || tile.1 == 0 {
+            return Err(RenderError::ImageSize(tile.0, tile.1));
+        }
+        let ortho = matches!(first.camera.projection, Projection::Orthographic { .. });
+        if views.iter().any(|v| {
+            (v.camera.intrinsics.width, v.camera.intrinsics.height) != tile
+                || matches!(v.camera.projection, Projection::Orthographic { .. }) != ortho
+        }) {
+            return Err(RenderError::MixedSizes);
+        }
+        Ok((tile, ortho))
+    }
+
+    /// Grows slot `slot_index`'s view and instance buffers to hold `views` views and
+    /// `instances` instances, and makes its render targets for `tile` if they do not fit.
+    fn prepare_slot(
+        &mut self,
+        slot_index: usize,
+        tile: (u32, u32),
+        views: usize,
+        instances: usize,
+    ) {
+        let device = &self.dev.device;
+        let count = views as u32;
+
+        let slot = &self.slots[slot_index];
+        let need_targets = match &slot.targets {
+            Some(t) => t.tile != tile || t.layers < count || t.layers > 2 * count + 8,
+            None => true,
+        };
+        let grow_views = views as u64 > slot.view_capacity;
+        let grow_instances = instances as u64 > slot.instance_capacity;
+        if grow_views || grow_instances {
+            let nv = slot.view_capacity.max(views as u64).next_power_of_two();
+            let ni = slot
+                .instance_capacity
+                .max(instances as u64)
+                .next_power_of_two();
+            let targets = self.slots[slot_index].targets.take();
+            self.slots[slot_index] = Self::make_slot(device, &self.layout, nv, ni);
+            self.slots[slot_index].targets = targets;
+        }
+        if need_targets {
+            let t = self.make_targets(tile, count);
+            self.slots[slot_index].targets = Some(t);
+        }
+    }
+
+    /// Copies the first `layers` layers of every render target into the readback buffer.
+    fn copy_to_readback(
+        encoder: &mut wgpu::CommandEncoder,
+        targets: &Targets,
+        tile: (u32, u32),
+        layers: u32,
+    ) {
         for (p, tex) in targets.textures.iter().enumerate() {
             encoder.copy_texture_to_buffer(
                 wgpu::TexelCopyTextureInfo {
@@ -673,20 +731,6 @@ impl Renderer {
                 },
             );
         }
-        let submission = queue.submit(Some(encoder.finish()));
-        let state = slot.map_state.clone();
-        state.store(1, Ordering::SeqCst);
-        targets
-            .readback
-            .slice(..)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                state.store(if r.is_ok() { 2 } else { 3 }, Ordering::SeqCst);
-            });
-        slot.busy = true;
-        slot.submission = Some(submission);
-        slot.count = views.len();
-        self.scratch = scratch;
-        Ok(Pending { slot: slot_index })
     }
 
     /// Waits for a submitted batch and returns its frames in request order.

@@ -161,6 +161,69 @@ pub const PRE_GRASP_MAX_OCCLUSION: f64 = 0.6;
 /// tree reveals it (the thesis's "search arc, then commit").
 pub const SEARCH_RING_CLEARANCE_M: f64 = 0.35;
 
+/// The drone's start for a task around `tree`: in the alley beside the row (rows run along
+/// x), facing the tree. Returns the start's azimuth from the tree (radians), its position
+/// (metres, world) and yaw (radians).
+fn draw_start(config: &OrchardConfig, tree: &Tree, task_rng: &mut SimRng) -> (f64, DVec3, f64) {
+    let side = if task_rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    let az = side * std::f64::consts::FRAC_PI_2 + task_rng.random_range(-0.7..0.7);
+    let dist = task_rng.random_range(config.start_distance_min_m..=config.start_distance_max_m);
+    let height = tree.canopy_centre.z + task_rng.random_range(-0.35..0.25);
+    let start = DVec3::new(
+        tree.base.x + dist * az.cos(),
+        tree.base.y + dist * az.sin(),
+        height,
+    );
+    let facing = (tree.base.y - start.y).atan2(tree.base.x - start.x);
+    let start_yaw = wrap_angle(facing + task_rng.random_range(-0.15..0.15));
+    (az, start, start_yaw)
+}
+
+/// The fruit's azimuth relative to the start's as seen from the tree (radians): in front for
+/// head-on tasks; otherwise on the far side, or on the near side relying on the leaves to
+/// hide it.
+fn draw_fruit_azimuth(scenario: OrchardScenario, task_rng: &mut SimRng) -> f64 {
+    match scenario {
+        OrchardScenario::HeadOn => task_rng.random_range(-0.7..0.7),
+        _ => {
+            if task_rng.random_bool(0.5) {
+                let a = task_rng.random_range(1.6..std::f64::consts::PI);
+                if task_rng.random_bool(0.5) { a } else { -a }
+            } else {
+                task_rng.random_range(-1.0..1.0)
+            }
+        }
+    }
+}
+
+/// Whether a hidden fruit (object `fruit_id` at `fruit_pos`) stays out of view (or mostly
+/// occluded) from the searching teacher's ring around the canopy at `height` on the fruit's
+/// side, where the search would have to find it.
+fn unseen_from_search_ring(
+    world: &World,
+    config: &OrchardConfig,
+    tree: &Tree,
+    fruit_az: f64,
+    height: f64,
+    fruit_pos: DVec3,
+    fruit_id: u32,
+) -> bool {
+    let ring = config.canopy_radius_m + SEARCH_RING_CLEARANCE_M;
+    let eye = DVec3::new(
+        tree.base.x + ring * fruit_az.cos(),
+        tree.base.y + ring * fruit_az.sin(),
+        height,
+    );
+    let from_ring = fruit_occlusion(
+        world,
+        camera_of(eye, wrap_angle(fruit_az + std::f64::consts::PI)),
+        fruit_pos,
+        config.fruit_radius_m,
+        fruit_id,
+    );
+    !from_ring.in_view || from_ring.fraction >= HEAD_ON_MAX_OCCLUSION
+}
+
 impl Orchard {
     /// Generates an orchard and a task for `scenario` from `layout_rng` (trees) and `task_rng`
     /// (fruit and start).
@@ -178,19 +241,8 @@ impl Orchard {
         let target_tree = (config.trees_per_row - 1) / 2;
         let tree = trees[target_tree].clone();
         for _ in 0..ATTEMPTS {
-            // Start in the alley beside the row (rows run along x), facing the tree.
-            let side = if task_rng.random_bool(0.5) { 1.0 } else { -1.0 };
-            let az = side * std::f64::consts::FRAC_PI_2 + task_rng.random_range(-0.7..0.7);
-            let dist =
-                task_rng.random_range(config.start_distance_min_m..=config.start_distance_max_m);
-            let height = tree.canopy_centre.z + task_rng.random_range(-0.35..0.25);
-            let start = DVec3::new(
-                tree.base.x + dist * az.cos(),
-                tree.base.y + dist * az.sin(),
-                height,
-            );
-            let facing = (tree.base.y - start.y).atan2(tree.base.x - start.x);
-            let start_yaw = wrap_angle(facing + task_rng.random_range(-0.15..0.15));
+            let (az, start, start_yaw) = draw_start(config, &tree, task_rng);
+            let height = start.z;
             if scenario == OrchardScenario::NoFruit {
                 let mut world = world0.clone();
                 world.finish();
@@ -207,21 +259,7 @@ impl Orchard {
                     world,
                 });
             }
-            // Fruit azimuth relative to the start direction as seen from the tree.
-            let rel = match scenario {
-                OrchardScenario::HeadOn => task_rng.random_range(-0.7..0.7),
-                _ => {
-                    if task_rng.random_bool(0.5) {
-                        // Far side.
-                        let a = task_rng.random_range(1.6..std::f64::consts::PI);
-                        if task_rng.random_bool(0.5) { a } else { -a }
-                    } else {
-                        // Near side, relying on the leaves to hide it.
-                        task_rng.random_range(-1.0..1.0)
-                    }
-                }
-            };
-            let fruit_az = az + rel;
+            let fruit_az = az + draw_fruit_azimuth(scenario, task_rng);
             let elevation: f64 = task_rng.random_range(-0.45..0.35);
             let depth = task_rng.random_range(0.78..1.0) * config.canopy_radius_m;
             let dir = DVec3::new(
@@ -265,23 +303,12 @@ impl Orchard {
             if at_pre_grasp.fraction > PRE_GRASP_MAX_OCCLUSION {
                 continue;
             }
-            if scenario == OrchardScenario::Hidden {
-                let ring = config.canopy_radius_m + SEARCH_RING_CLEARANCE_M;
-                let eye = DVec3::new(
-                    tree.base.x + ring * fruit_az.cos(),
-                    tree.base.y + ring * fruit_az.sin(),
-                    height,
-                );
-                let from_ring = fruit_occlusion(
-                    &world,
-                    camera_of(eye, wrap_angle(fruit_az + std::f64::consts::PI)),
-                    fruit_pos,
-                    config.fruit_radius_m,
-                    fruit_id,
-                );
-                if !from_ring.in_view || from_ring.fraction >= HEAD_ON_MAX_OCCLUSION {
-                    continue;
-                }
+            if scenario == OrchardScenario::Hidden
+                && unseen_from_search_ring(
+                    &world, config, &tree, fruit_az, height, fruit_pos, fruit_id,
+                )
+            {
+                continue;
             }
             let occ = fruit_occlusion(
                 &world,
