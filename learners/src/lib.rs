@@ -14,7 +14,6 @@ pub mod kernels;
 pub mod layers;
 pub mod lingunet;
 pub mod losses;
-pub mod lr_schedule;
 pub mod ops;
 pub mod orchard;
 pub mod pipeline;

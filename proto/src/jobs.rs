@@ -5,54 +5,61 @@ use serde::{Deserialize, Serialize};
 
 use crate::FieldError;
 
-/// Kinds of job the server runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum JobKind {
-    /// Orchard learner without DAgger: teacher data, segmenter, imitation, evaluation.
-    OrchardImitation,
-    /// Orchard learner with asynchronous DAgger after imitation.
-    OrchardDagger,
-    /// Fly N expert episodes and log them.
-    Rollout,
-    /// PVN2 instruction following trained by supervision: oracle flights, Stage 1
-    /// visitation prediction, Stage 2 by behaviour cloning, closed-loop evaluation.
-    Pvn2Supervised,
-    /// PVN2 trained by SuReAL: the supervised stages, then Stage 1 by supervision and Stage 2
-    /// by PPO at once on intrinsic rewards, closed-loop evaluation.
-    Pvn2Sureal,
-    /// Few-shot grounding: the grounding networks trained (or taken from an earlier
-    /// grounding job), then evaluated with the server's object database on AR frames and
-    /// along logged instruction flights.
-    Grounding,
-}
+/// A job kind's name, the JSON spelling of a spec's `kind` (`rollout`, `orchard-dagger`,
+/// `pvn2-eval`, ...). The set is open: the server's registry of kinds says which exist, what
+/// config each takes ([`KindRules`] for the spec's own fields) and how each runs, so adding
+/// a kind changes nothing here.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(transparent)]
+pub struct JobKind(String);
 
 impl JobKind {
-    /// The JSON spelling.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            JobKind::OrchardImitation => "orchard-imitation",
-            JobKind::OrchardDagger => "orchard-dagger",
-            JobKind::Rollout => "rollout",
-            JobKind::Pvn2Supervised => "pvn2-supervised",
-            JobKind::Pvn2Sureal => "pvn2-sureal",
-            JobKind::Grounding => "grounding",
-        }
+    /// The kind named `name` (whether the server runs it is the registry's question).
+    pub fn new(name: impl Into<String>) -> Self {
+        Self(name.into())
     }
 
-    /// Parses the JSON spelling.
-    pub fn parse(s: &str) -> Option<Self> {
-        [
-            Self::OrchardImitation,
-            Self::OrchardDagger,
-            Self::Rollout,
-            Self::Pvn2Supervised,
-            Self::Pvn2Sureal,
-            Self::Grounding,
-        ]
-        .into_iter()
-        .find(|k| k.as_str() == s)
+    /// The JSON spelling.
+    pub fn as_str(&self) -> &str {
+        &self.0
     }
+}
+
+impl PartialEq<str> for JobKind {
+    fn eq(&self, other: &str) -> bool {
+        self.0 == other
+    }
+}
+
+impl std::fmt::Display for JobKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Whether a kind takes a spec's `start_from`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum StartFrom {
+    /// The kind starts from nothing: `start_from` is refused.
+    #[default]
+    Refused,
+    /// The kind may continue from another job (PVN2 from its Stage 1, grounding from its
+    /// networks).
+    Optional,
+    /// The kind works on another job (an evaluation of it): `start_from` is required.
+    Required,
+}
+
+/// What a job kind admits of a spec's kind-independent fields, given by the server's
+/// registry of kinds to [`JobSpec::validate_basic`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct KindRules {
+    /// Whether the kind takes `start_from`.
+    pub start_from: StartFrom,
+    /// Whether `"executor": "ray"` runs the kind.
+    pub ray: bool,
+    /// Whether the kind takes `rollout` settings.
+    pub rollout: bool,
 }
 
 /// Job states. `queued -> running -> succeeded | failed | cancelled`; a queued job can be
@@ -220,41 +227,47 @@ pub struct JobSpec {
 }
 
 impl JobSpec {
-    /// Checks what does not need the learners (ids, rollout ranges).
-    pub fn validate_basic(&self) -> Result<(), FieldError> {
-        if let Some(id) = &self.job_id
-            && (id.is_empty()
-                || id.len() > 64
-                || !id
+    /// Checks the spec's own fields (ids, executor and Ray settings, rollout ranges) against
+    /// what its kind admits (`rules`, from the server's registry of kinds).
+    pub fn validate_basic(&self, rules: &KindRules) -> Result<(), FieldError> {
+        let is_id = |id: &str| {
+            !id.is_empty()
+                && id.len() <= 64
+                && id
                     .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        };
+        if let Some(id) = &self.job_id
+            && !is_id(id)
         {
             return Err(FieldError::new(
                 "job_id",
                 "must be 1-64 characters of A-Z, a-z, 0-9, '-' and '_'",
             ));
         }
-        if let Some(id) = &self.start_from {
-            if !matches!(
-                self.kind,
-                JobKind::Pvn2Supervised | JobKind::Pvn2Sureal | JobKind::Grounding
-            ) {
+        match (&self.start_from, rules.start_from) {
+            (Some(_), StartFrom::Refused) => {
                 return Err(FieldError::new(
                     "start_from",
-                    "only PVN2 and grounding jobs continue from another job",
+                    format!("a {} job does not continue from another job", self.kind),
                 ));
             }
-            if id.is_empty()
-                || id.len() > 64
-                || !id
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-            {
+            (None, StartFrom::Required) => {
+                return Err(FieldError::new(
+                    "start_from",
+                    format!(
+                        "a {} job works on another job: give that job's id",
+                        self.kind
+                    ),
+                ));
+            }
+            (Some(id), _) if !is_id(id) => {
                 return Err(FieldError::new(
                     "start_from",
                     "must be a job id: 1-64 characters of A-Z, a-z, 0-9, '-' and '_'",
                 ));
             }
+            _ => {}
         }
         match (self.executor, &self.ray) {
             (Executor::Local, Some(_)) => {
@@ -263,15 +276,13 @@ impl JobSpec {
                     "only allowed with \"executor\": \"ray\"",
                 ));
             }
-            (Executor::Ray, _)
-                if !matches!(
-                    self.kind,
-                    JobKind::OrchardImitation | JobKind::OrchardDagger
-                ) =>
-            {
+            (Executor::Ray, _) if !rules.ray => {
                 return Err(FieldError::new(
                     "executor",
-                    "\"ray\" runs orchard-imitation and orchard-dagger jobs; other kinds run \"local\"",
+                    format!(
+                        "\"ray\" does not run {} jobs; they run \"local\"",
+                        self.kind
+                    ),
                 ));
             }
             (Executor::Ray, Some(r)) => {
@@ -290,14 +301,14 @@ impl JobSpec {
             }
             _ => {}
         }
-        match (self.kind, &self.rollout) {
-            (JobKind::Rollout, Some(r)) if !(1..=10_000).contains(&r.episodes) => Err(
-                FieldError::new("rollout.episodes", "must be between 1 and 10000"),
-            ),
-            (JobKind::Rollout, _) => Ok(()),
-            (_, Some(_)) => Err(FieldError::new(
+        match (&self.rollout, rules.rollout) {
+            (Some(_), false) => Err(FieldError::new(
                 "rollout",
-                "only allowed for kind \"rollout\"",
+                format!("a {} job takes no rollout settings", self.kind),
+            )),
+            (Some(r), true) if !(1..=10_000).contains(&r.episodes) => Err(FieldError::new(
+                "rollout.episodes",
+                "must be between 1 and 10000",
             )),
             _ => Ok(()),
         }
@@ -432,11 +443,58 @@ mod tests {
         serde_json::from_value(json).unwrap_or_else(|e| panic!("{e}"))
     }
 
+    /// What the server's registry says of orchard (`ray`) and other kinds.
+    fn rules(json: &serde_json::Value) -> KindRules {
+        let kind = json["kind"].as_str().unwrap_or_default();
+        KindRules {
+            ray: kind.starts_with("orchard-"),
+            rollout: kind == "rollout",
+            start_from: match kind {
+                "pvn2-eval" => StartFrom::Required,
+                k if k.starts_with("pvn2-") => StartFrom::Optional,
+                _ => StartFrom::Refused,
+            },
+        }
+    }
+
     fn field(json: serde_json::Value) -> String {
+        let rules = rules(&json);
         spec(json)
-            .validate_basic()
+            .validate_basic(&rules)
             .err()
             .map_or_else(|| "(accepted)".into(), |e| e.field)
+    }
+
+    #[test]
+    fn start_from_and_rollouts_follow_the_kind() {
+        use serde_json::json;
+        assert_eq!(
+            field(json!({"kind": "pvn2-sureal", "start_from": "a-1"})),
+            "(accepted)"
+        );
+        assert_eq!(field(json!({"kind": "pvn2-sureal"})), "(accepted)");
+        assert_eq!(field(json!({"kind": "pvn2-eval"})), "start_from");
+        assert_eq!(
+            field(json!({"kind": "pvn2-eval", "start_from": "bad id"})),
+            "start_from"
+        );
+        assert_eq!(
+            field(json!({"kind": "rollout", "start_from": "a-1"})),
+            "start_from"
+        );
+        assert_eq!(
+            field(json!({"kind": "rollout", "rollout": {"episodes": 0}})),
+            "rollout.episodes"
+        );
+        assert_eq!(
+            field(json!({"kind": "orchard-dagger", "rollout": {"episodes": 3}})),
+            "rollout"
+        );
+        assert_eq!(field(json!({"kind": "rollout", "job_id": ""})), "job_id");
+        assert_eq!(
+            spec(json!({"kind": "pvn2-eval", "start_from": "x"})).kind,
+            JobKind::new("pvn2-eval")
+        );
     }
 
     #[test]

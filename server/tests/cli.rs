@@ -82,6 +82,39 @@ fn same_seed_gives_byte_identical_episode_files() {
 }
 
 #[test]
+fn kinds_lists_the_registry_and_submit_checks_a_spec_before_sending_it() {
+    let (code, out, err) = aviary(&["kinds", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let listed: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    let names: Vec<&str> = listed
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|k| k["kind"].as_str())
+        .collect();
+    let registry: Vec<&str> = aviary_server::jobs::kinds::KINDS
+        .iter()
+        .map(|k| k.name())
+        .collect();
+    assert_eq!(names, registry);
+    let grounding = listed
+        .as_array()
+        .and_then(|a| a.iter().find(|k| k["kind"] == "grounding"));
+    assert_eq!(
+        grounding.map(|k| k["start_from"].clone()),
+        Some("optional".into())
+    );
+
+    // Refused here, naming the field, before any server is asked (none listens on port 9).
+    let spec = tmp("rollout-with-start.json");
+    std::fs::write(&spec, r#"{"kind": "rollout", "start_from": "earlier"}"#).expect("write");
+    let path = spec.to_str().unwrap_or("");
+    let (code, _, err) = aviary(&["submit", path, "--server", "http://127.0.0.1:9"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("start_from"), "{err}");
+}
+
+#[test]
 fn bad_input_exits_2_and_names_the_problem() {
     let (code, _, err) = aviary(&["episode", "--world", "moon", "--seed", "1"]);
     assert_eq!(code, 2);

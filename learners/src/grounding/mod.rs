@@ -13,6 +13,8 @@
 //!   [`grounder`]: references grounded in frames through an embedded database;
 //!   [`training`]: `aviary train grounding`, with its evaluation on held-out objects;
 //!   [`flights`]: grounding along rendered instruction flights, with the grounding map;
+//!   [`evaluation`]: saved networks evaluated with an object database (frames and
+//!   flights), as `grounding` jobs and `aviary eval grounding` run it;
 //!   [`job_config`]: a `grounding` job's settings.
 //! - [`placeholder_context`]: the bi-LSTM context vector of each placeholder and the
 //!   context-grounding map, the few-shot PVN2's input.
@@ -20,6 +22,7 @@
 pub mod alignment;
 pub mod char_ngrams;
 pub mod crop_embedding;
+pub mod evaluation;
 pub mod flights;
 pub mod grounder;
 pub mod job_config;
@@ -32,6 +35,7 @@ pub mod training;
 pub mod triplet;
 
 // The front door: what the few-shot PVN2 (and any other task) uses of grounding.
+pub use evaluation::{GroundingEvalConfig, GroundingEvaluation, evaluate_grounding};
 pub use flights::SPOT_THRESHOLD;
 pub use grounder::{EmbeddedDatabase, FrameGrounding, ground_frames};
 pub use models::GroundingModels;

@@ -535,7 +535,7 @@ fn dagger(
                     break;
                 }
                 let report = trainer.step.is_multiple_of(100);
-                let rate = crate::lr_schedule::half_cosine(
+                let rate = super::lr_schedule::half_cosine(
                     cfg.dagger.learning_rate,
                     cfg.dagger.final_learning_rate,
                     trainer.step.saturating_sub(start),

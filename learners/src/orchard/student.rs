@@ -94,7 +94,7 @@ impl StudentTrainer {
     /// teacher had seen the fruit; exact masks), at the imitation schedule's rate for this
     /// step. Returns the loss when `report` is set.
     pub fn train_step(&mut self, data: &[Sample], report: bool) -> Result<Option<f32>, LearnError> {
-        let rate = crate::lr_schedule::half_cosine(
+        let rate = super::lr_schedule::half_cosine(
             self.cfg.learning_rate,
             self.cfg.final_learning_rate,
             self.step,

@@ -9,56 +9,12 @@
 //!   those parameters do not admit `null`;
 //! - unsigned integers state their exact range (0 ..= 2^64 - 1), which is what serde accepts.
 
-use aviary_learners::grounding::job_config::GroundingJobConfig;
-use aviary_learners::orchard::OrchardTrainConfig;
-use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_proto::events::JobEvent;
-use aviary_proto::jobs::JobKind;
+use aviary_proto::jobs::StartFrom;
 use serde_json::{Value, json};
-use utoipa::openapi::{RefOr, schema::Schema};
 
-const SCHEMAS: &str = "#/components/schemas";
-
-/// The schemas utoipa generates for `T` and everything it refers to, as JSON.
-fn schemas_of<T: utoipa::ToSchema>() -> Vec<(String, Value)> {
-    let mut v: Vec<(String, RefOr<Schema>)> = Vec::new();
-    T::schemas(&mut v);
-    v.push((T::name().into_owned(), T::schema()));
-    v.into_iter()
-        .map(|(name, s)| (name, serde_json::to_value(s).unwrap_or(Value::Null)))
-        .collect()
-}
-
-/// The config schema (a `$ref` or an inline schema) of one job kind.
-fn config_schema(kind: JobKind) -> Value {
-    match kind {
-        JobKind::OrchardImitation | JobKind::OrchardDagger => json!({
-            "$ref": format!("{SCHEMAS}/{}", <OrchardTrainConfig as utoipa::ToSchema>::name()),
-            "description": "An `aviary train orchard` config (examples/orchard.json); every field is optional and defaults as shown. The job's `seed` replaces the config's; `orchard-imitation` switches DAgger off. Sizes must agree across fields: the segmenter's input is the rendered frame (`vision.intrinsics`), the student's the frame pooled by `downsample` (422 naming the field otherwise)."
-        }),
-        JobKind::Pvn2Supervised => json!({
-            "$ref": format!("{SCHEMAS}/{}", <Pvn2TrainConfig as utoipa::ToSchema>::name()),
-            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-supervised.json); every field is optional and defaults as shown. The job's `seed` replaces the config's; `data.instructions` is refused (jobs fly generated instructions). `\"grounding\": \"few-shot\"` trains the few-shot PVN2: the job first trains its grounding networks (`few_shot.train`, whose image size must be the `vision` size; `few_shot.models` is refused) and grounds every frame through the built-in object database; it trains without SuReAL for now (`\"method\": \"sureal\"` with it is 422 naming `config.method`). Sizes must agree across fields: `stage1.lingunet.input_channels` = `stage1.feature_channels` + 3 (+ 6 with `stage1.grounding_map`), `stage1.lingunet.size` = `stage1.ego_cells` (a multiple of 2^levels), `stage1.lingunet.text` = `stage1.embedding`; frame width and height (`vision.intrinsics`) multiples of 4 (422 naming the field otherwise)."
-        }),
-        JobKind::Pvn2Sureal => json!({
-            "allOf": [
-                {"$ref": format!("{SCHEMAS}/{}", <Pvn2TrainConfig as utoipa::ToSchema>::name())},
-                {"type": "object", "properties": {"method": {"type": "string", "enum": ["sureal"]}}}
-            ],
-            "description": "An `aviary train pvn2` config (examples/jobs/pvn2-sureal.json) whose `method` is SuReAL (leave it out or say \"sureal\"; anything else is 422); `sureal` holds its settings. Otherwise as for `pvn2-supervised`: every field optional, the job's `seed` replaces the config's, `data.instructions` is refused, and sizes must agree across fields. `\"grounding\": \"few-shot\"` is refused (422 naming `config.grounding`): few-shot PVN2 trains in `pvn2-supervised` jobs."
-        }),
-        JobKind::Grounding => json!({
-            "$ref": format!("{SCHEMAS}/{}", <GroundingJobConfig as utoipa::ToSchema>::name()),
-            "description": "A grounding job's config (examples/jobs/grounding.json); every field is optional and defaults as shown. The job's `seed` replaces `train.seed`. With `start_from` (a succeeded grounding job) `train` is not used: that job's networks are evaluated unchanged. The evaluation uses the server's object database as it is when the job runs (`GET /v1/objects`); objects of `landmarks` it does not hold are not asked about."
-        }),
-        JobKind::Rollout => json!({
-            "type": "object",
-            "additionalProperties": false,
-            "maxProperties": 0,
-            "description": "Rollouts take no config (`{}`); their settings are in `rollout`."
-        }),
-    }
-}
+use crate::jobs::job_kind::{SCHEMAS, schemas_of};
+use crate::jobs::kinds::KINDS;
 
 /// `orchard-dagger` -> `OrchardDagger`: schema names from JSON spellings.
 fn pascal_case(kebab: &str) -> String {
@@ -73,79 +29,64 @@ fn pascal_case(kebab: &str) -> String {
     name
 }
 
-fn kind_schema_name(kind: JobKind) -> String {
-    pascal_case(kind.as_str()) + "JobSpec"
-}
-
-/// Replaces the generic `JobSpec` schema with one schema per kind.
+/// Replaces the generic `JobSpec` schema with one schema per registered kind (its config's
+/// schema, and only the spec fields its rules admit), and lists the kinds in `JobKind`.
 fn split_job_spec(doc: &mut Value) {
     let schemas = &mut doc["components"]["schemas"];
     let Some(generic) = schemas.get("JobSpec").cloned() else {
         return;
     };
-    let kinds = [
-        JobKind::Rollout,
-        JobKind::OrchardImitation,
-        JobKind::OrchardDagger,
-        JobKind::Pvn2Supervised,
-        JobKind::Pvn2Sureal,
-        JobKind::Grounding,
-    ];
     let mut one_of = Vec::new();
     let mut mapping = serde_json::Map::new();
-    for kind in kinds {
+    for kind in KINDS {
+        let rules = kind.rules();
+        let config = kind.config_doc();
         let mut s = generic.clone();
-        s["description"] = json!(format!(
-            "A `{}` job: {}",
-            kind.as_str(),
-            kind_description(kind)
-        ));
-        s["properties"]["kind"] = json!({"type": "string", "enum": [kind.as_str()]});
-        s["properties"]["config"] = config_schema(kind);
-        if kind != JobKind::Rollout
-            && let Some(p) = s["properties"].as_object_mut()
-        {
-            p.remove("rollout");
+        s["description"] = json!(format!("A `{}` job: {}", kind.name(), kind.summary()));
+        s["properties"]["kind"] = json!({"type": "string", "enum": [kind.name()]});
+        s["properties"]["config"] = config.schema;
+        let mut required = vec!["kind"];
+        if let Some(p) = s["properties"].as_object_mut() {
+            if !rules.rollout {
+                p.remove("rollout");
+            }
+            if !rules.ray {
+                p.remove("ray");
+                p.insert(
+                    "executor".into(),
+                    json!({"type": "string", "enum": ["local"], "description": "Where the job runs: only `local` for this kind."}),
+                );
+            }
+            match rules.start_from {
+                StartFrom::Refused => {
+                    p.remove("start_from");
+                }
+                StartFrom::Optional => {}
+                StartFrom::Required => required.push("start_from"),
+            }
         }
-        s["required"] = json!(["kind"]);
+        s["required"] = json!(required);
         s["additionalProperties"] = json!(false);
-        let name = kind_schema_name(kind);
+        let name = pascal_case(kind.name()) + "JobSpec";
         let r = format!("{SCHEMAS}/{name}");
-        mapping.insert(kind.as_str().to_string(), json!(r));
+        mapping.insert(kind.name().to_string(), json!(r));
         one_of.push(json!({"$ref": r}));
         schemas[name.as_str()] = s;
+        for (name, c) in config.components {
+            schemas[name.as_str()] = c;
+        }
     }
     schemas["JobSpec"] = json!({
         "description": "What a client submits to `POST /v1/jobs`, one schema per `kind`.",
         "oneOf": one_of,
         "discriminator": {"propertyName": "kind", "mapping": mapping},
     });
-    for (name, s) in schemas_of::<OrchardTrainConfig>()
-        .into_iter()
-        .chain(schemas_of::<Pvn2TrainConfig>())
-        .chain(schemas_of::<GroundingJobConfig>())
-    {
-        schemas[name.as_str()] = s;
-    }
-}
-
-fn kind_description(kind: JobKind) -> &'static str {
-    match kind {
-        JobKind::Rollout => "flies `rollout.episodes` expert episodes and logs each one.",
-        JobKind::OrchardImitation => {
-            "the orchard learner without DAgger (teacher data, segmenter, imitation, evaluation)."
-        }
-        JobKind::OrchardDagger => "the orchard learner with asynchronous DAgger after imitation.",
-        JobKind::Pvn2Supervised => {
-            "PVN2 instruction following trained by supervision (oracle flights, Stage 1 visitation prediction, Stage 2 by behaviour cloning, closed-loop evaluation against the oracle and the instruction-blind baseline)."
-        }
-        JobKind::Grounding => {
-            "few-shot object grounding: the objectness segmenter and the crop and phrase embeddings trained on AR frames of the training objects (or taken unchanged from the `start_from` grounding job), then evaluated with the server's object database on AR frames (`eval/proposal_recall`, `eval/mask_iou`, `eval/alignment_accuracy`) and along rendered instruction flights (`flights/reference_accuracy`, `flights/in_view_accuracy`), which are logged with `/grounding/masks`, `/grounding/map` and `/grounding/references`. The result names the database snapshot it used and the networks' file checksums."
-        }
-        JobKind::Pvn2Sureal => {
-            "PVN2 trained by SuReAL: the supervised stages, then Stage 1 by supervision on the oracle data plus the states the RL side visits and Stage 2 by PPO on intrinsic rewards, concurrently; closed-loop evaluation as for pvn2-supervised. Streams RL metrics (`rl/mean_return`, `rl/success`, `rl/policy_loss`, `rl/value_loss`, `rl/entropy`, `rl/approx_kl`, `rl/reward/<component>`)."
-        }
-    }
+    let names: Vec<&str> = KINDS.iter().map(|k| k.name()).collect();
+    schemas["JobKind"] = json!({
+        "type": "string",
+        "enum": names,
+        "description": "A job kind (the server's registry of kinds; each kind's spec is its `<Kind>JobSpec` schema).",
+    });
 }
 
 /// Documents the events route's stream event by event.

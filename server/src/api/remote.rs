@@ -21,8 +21,9 @@ use super::error::{Error, from_json_error};
 use super::extract::{ApiPath, ApiQuery, bad_parameter};
 use super::jobs::{EpisodePath, JobPath};
 use crate::jobs::episode_logging::log_episode;
-use crate::jobs::job_configs::{field_error, orchard_config};
 use crate::jobs::job_error::JobError;
+use crate::jobs::job_kind::field_error;
+use crate::jobs::kinds::orchard::config as orchard_config;
 use crate::storage::now;
 
 /// Largest checkpoint file a driver may upload, bytes.
@@ -147,7 +148,7 @@ pub async fn task(
     let cfg = orchard_config(&job.spec).map_err(Error::field)?;
     let ray = job.spec.ray.clone().unwrap_or_default();
     Ok(Json(RemoteTask {
-        kind: job.kind,
+        kind: job.kind.clone(),
         config: serde_json::to_value(&cfg).map_err(Error::internal)?,
         rollout_actors: ray.rollout_actors,
         actor_cpus: ray.actor_cpus,

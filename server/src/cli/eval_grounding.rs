@@ -8,12 +8,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use aviary_learners::grounding::flights::{FlightGroundingMetrics, grounded_flights};
-use aviary_learners::grounding::grounder::EmbeddedDatabase;
-use aviary_learners::grounding::models::{GroundingModels, model_checksums};
-use aviary_learners::grounding::training::{
-    GroundingTrainConfig, ar_frames, built_in_database, evaluate,
-};
+use aviary_learners::grounding::models::model_checksums;
+use aviary_learners::grounding::training::{GroundingTrainConfig, built_in_database};
+use aviary_learners::grounding::{GroundingEvalConfig, evaluate_grounding};
 use aviary_learners::pipeline::Silent;
 use aviary_proto::world::LandmarkSet;
 use aviary_sim::object_database::ObjectDatabase;
@@ -82,41 +79,24 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
     }
     let models_err = |e: aviary_learners::LearnError| UsageError(format!("--models: {e}"));
     let device = aviary_learners::device::Device::flex();
-    let models = GroundingModels::load(&a.models, &device).map_err(models_err)?;
-    let before = model_checksums(&a.models).map_err(models_err)?;
+    // Checked before the renderer starts, so a wrong path fails at once.
+    model_checksums(&a.models).map_err(models_err)?;
     let mut renderer = aviary_sim::render::Renderer::new().context("renderer")?;
     let db = database(a.objects.as_deref(), &mut renderer)?;
-    let embedded = EmbeddedDatabase::new(&models, &db, &device).map_err(super::learn_error)?;
-    let set = a.landmarks;
-    let mut cfg = GroundingTrainConfig::default();
-    cfg.segmenter.model = models.objectness_config.clone();
-    let frames = ar_frames(&mut renderer, &cfg.ar(set), a.seed, a.frames, &mut Silent)
-        .map_err(super::learn_error)?;
-    let m = evaluate(&models, &embedded, &frames, &device).map_err(super::learn_error)?;
-    let flights = if a.flights > 0 {
-        let flown = grounded_flights(
-            &models,
-            &embedded,
-            &db,
-            set,
-            a.seed,
-            a.flights,
-            &mut renderer,
-            &device,
-        )
-        .map_err(super::learn_error)?;
-        Some(FlightGroundingMetrics::of(&flown))
-    } else {
-        None
+    let cfg = GroundingEvalConfig {
+        world: GroundingTrainConfig::default().world,
+        landmarks: a.landmarks,
+        frames: a.frames,
+        flights: a.flights,
+        seed: a.seed,
     };
-    let after = model_checksums(&a.models).map_err(super::learn_error)?;
-    anyhow::ensure!(
-        after == before,
-        "a network file changed during the evaluation"
-    );
+    let eval = evaluate_grounding(&a.models, &db, &cfg, &mut renderer, &device, &mut Silent)
+        .map_err(super::learn_error)?;
+    let m = &eval.frames;
+    let flights = (a.flights > 0).then_some(&eval.flights);
     if a.json {
         let v = serde_json::json!({
-            "database_snapshot": embedded.snapshot,
+            "database_snapshot": eval.snapshot,
             "database_objects": db.len(),
             "metrics": m,
             "flights": flights,
@@ -132,7 +112,7 @@ pub fn run(a: GroundingEvalArgs) -> anyhow::Result<()> {
             m.mask_iou,
             m.alignment_accuracy,
             m.box_identity_accuracy,
-            embedded.snapshot,
+            eval.snapshot,
             db.len()
         );
         if let Some(f) = flights {

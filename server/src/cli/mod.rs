@@ -51,6 +51,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Submit a job spec (JSON) to a running server; prints the job.
     Submit(remote::SubmitArgs),
+    /// List the job kinds (what `kind` a spec may name) with what each admits.
+    Kinds(remote::KindsArgs),
     /// List a server's jobs.
     Jobs(remote::JobsArgs),
     /// Print a job's log; `--follow` streams it until the job ends.
@@ -119,6 +121,7 @@ pub fn main() -> ExitCode {
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Submit(a) => remote::submit(a),
+        Command::Kinds(a) => remote::kinds(a),
         Command::Jobs(a) => remote::jobs(a),
         Command::Logs(a) => remote::logs(a),
         Command::Download(a) => remote::download(a),

@@ -149,15 +149,78 @@ pub struct SubmitArgs {
     conn: Connection,
 }
 
-/// Runs `aviary submit`: prints the job object the server answers.
+/// Runs `aviary submit`: checks the spec against the registry of job kinds (as the server
+/// will), then prints the job object the server answers.
 pub fn submit(a: SubmitArgs) -> anyhow::Result<()> {
     let body = std::fs::read(&a.file)
         .map_err(|e| UsageError(format!("FILE: {}: {e}", a.file.display())))?;
-    if let Err(e) = serde_json::from_slice::<serde_json::Value>(&body) {
-        return Err(UsageError(format!("FILE: {}: not JSON: {e}", a.file.display())).into());
-    }
+    let value = serde_json::from_slice::<serde_json::Value>(&body)
+        .map_err(|e| UsageError(format!("FILE: {}: not JSON: {e}", a.file.display())))?;
+    aviary_server::jobs::kinds::parse_spec(&value)
+        .map_err(|e| UsageError(format!("FILE: {}: {e}", a.file.display())))?;
     let r = check(a.conn.request("POST", "/v1/jobs", Some(&body))?, "submit")?;
     println!("{}", String::from_utf8_lossy(&r.body));
+    Ok(())
+}
+
+/// Arguments of `aviary kinds`.
+#[derive(Debug, Args)]
+pub struct KindsArgs {
+    /// Print JSON (`[{"kind", "start_from", "executors", "rollout", "summary"}]`) instead of
+    /// a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `aviary kinds`: the registry of job kinds, as this build's server runs them.
+pub fn kinds(a: KindsArgs) -> anyhow::Result<()> {
+    use aviary_proto::jobs::StartFrom;
+    let rows: Vec<serde_json::Value> = aviary_server::jobs::kinds::KINDS
+        .iter()
+        .map(|k| {
+            let rules = k.rules();
+            let start_from = match rules.start_from {
+                StartFrom::Refused => "no",
+                StartFrom::Optional => "optional",
+                StartFrom::Required => "required",
+            };
+            let executors: &[&str] = if rules.ray {
+                &["local", "ray"]
+            } else {
+                &["local"]
+            };
+            serde_json::json!({
+                "kind": k.name(),
+                "start_from": start_from,
+                "executors": executors,
+                "rollout": rules.rollout,
+                "summary": k.summary(),
+            })
+        })
+        .collect();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    println!(
+        "{:<18} {:<10} {:<10}  SUMMARY",
+        "KIND", "START", "EXECUTORS"
+    );
+    for r in &rows {
+        let executors: Vec<&str> = r["executors"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|e| e.as_str())
+            .collect();
+        println!(
+            "{:<18} {:<10} {:<10}  {}",
+            r["kind"].as_str().unwrap_or_default(),
+            r["start_from"].as_str().unwrap_or_default(),
+            executors.join(","),
+            r["summary"].as_str().unwrap_or_default()
+        );
+    }
     Ok(())
 }
 

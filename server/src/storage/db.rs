@@ -106,7 +106,7 @@ fn job_from_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<(Job, String)> {
     Ok((
         Job {
             id: row.get(0)?,
-            kind: JobKind::parse(&kind).ok_or_else(|| bad("kind", &kind))?,
+            kind: JobKind::new(kind),
             state: JobState::parse(&state).ok_or_else(|| bad("state", &state))?,
             spec,
             created_at: row.get(4)?,
@@ -178,7 +178,7 @@ impl Store {
             tx.commit()?;
             Ok(Ok(Job {
                 id: id.to_string(),
-                kind: spec.kind,
+                kind: spec.kind.clone(),
                 state: JobState::Queued,
                 spec: spec.clone(),
                 created_at: t,

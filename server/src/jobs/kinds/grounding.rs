@@ -15,24 +15,69 @@ use std::sync::atomic::Ordering;
 
 use serde::Serialize;
 
-use aviary_learners::grounding::flights::{
-    FlightGroundingMetrics, GroundedFlight, MAP_CELLS, flight_vision, grounded_flights,
-};
-use aviary_learners::grounding::grounder::EmbeddedDatabase;
+use aviary_learners::grounding::flights::{FlightGroundingMetrics, GroundedFlight, MAP_CELLS};
 use aviary_learners::grounding::job_config::GroundingJobConfig;
-use aviary_learners::grounding::models::{GroundingModels, model_checksums};
-use aviary_learners::grounding::training::{
-    GroundingMetrics, GroundingReport, ar_frames, evaluate, train_grounding,
-};
+use aviary_learners::grounding::training::{GroundingMetrics, GroundingReport, train_grounding};
+use aviary_learners::grounding::{GroundingEvalConfig, GroundingEvaluation, evaluate_grounding};
 use aviary_learners::pipeline::Progress;
 use aviary_sim::render::Renderer;
 
-use super::episode_logging::finish_training_job;
-use super::hub::JobContext;
-use super::job_configs::grounding_config;
-use super::job_error::JobError;
-use super::progress::JobProgress;
+use aviary_proto::FieldError;
+use aviary_proto::jobs::{Job, JobSpec, KindRules, StartFrom};
+
 use crate::episode_log::{ImageSeries, JsonSeries, LogExtras, MapLayer};
+use crate::jobs::episode_logging::finish_training_job;
+use crate::jobs::hub::JobContext;
+use crate::jobs::job_error::JobError;
+use crate::jobs::job_kind::{ConfigDoc, JobKindDef, config_field, decode_config, require_finished};
+use crate::jobs::progress::JobProgress;
+
+/// The `grounding` kind.
+pub struct Grounding;
+
+/// The grounding configuration of a spec (the job's seed replaces the training's).
+fn config(spec: &JobSpec) -> Result<GroundingJobConfig, FieldError> {
+    let mut cfg: GroundingJobConfig = decode_config(spec)?;
+    cfg.train.seed = spec.seed;
+    cfg.validate().map_err(config_field)?;
+    Ok(cfg)
+}
+
+impl JobKindDef for Grounding {
+    fn name(&self) -> &'static str {
+        "grounding"
+    }
+
+    fn summary(&self) -> &'static str {
+        "few-shot object grounding: the objectness segmenter and the crop and phrase embeddings trained on AR frames of the training objects (or taken unchanged from the `start_from` grounding job), then evaluated with the server's object database on AR frames (`eval/proposal_recall`, `eval/mask_iou`, `eval/alignment_accuracy`) and along rendered instruction flights (`flights/reference_accuracy`, `flights/in_view_accuracy`), which are logged with `/grounding/masks`, `/grounding/map` and `/grounding/references`. The result names the database snapshot it used and the networks' file checksums."
+    }
+
+    fn rules(&self) -> KindRules {
+        KindRules {
+            start_from: StartFrom::Optional,
+            ..KindRules::default()
+        }
+    }
+
+    fn config_doc(&self) -> ConfigDoc {
+        ConfigDoc::of::<GroundingJobConfig>(
+            "A grounding job's config (examples/jobs/grounding.json); every field is optional and defaults as shown. The job's `seed` replaces `train.seed`. With `start_from` (a succeeded grounding job) `train` is not used: that job's networks are evaluated unchanged. The evaluation uses the server's object database as it is when the job runs (`GET /v1/objects`); objects of `landmarks` it does not hold are not asked about.",
+        )
+    }
+
+    fn check_config(&self, spec: &JobSpec) -> Result<(), FieldError> {
+        config(spec).map(|_| ())
+    }
+
+    /// A grounding job evaluates the networks of a succeeded grounding job.
+    fn check_start(&self, _spec: &JobSpec, start: &Job) -> Result<(), FieldError> {
+        require_finished(start, &["grounding"], "grounding", "evaluates the networks of")
+    }
+
+    fn run(&self, ctx: &JobContext) -> Result<(), JobError> {
+        run(ctx)
+    }
+}
 
 /// Subdirectory of a grounding job with its networks.
 pub const MODELS_DIR: &str = "models";
@@ -176,9 +221,9 @@ fn extras(f: &GroundedFlight, width: u32, height: u32) -> LogExtras {
     }
 }
 
-/// Runs the job of `ctx`.
-pub fn run(ctx: &JobContext) -> Result<(), JobError> {
-    let cfg: GroundingJobConfig = grounding_config(&ctx.job.spec)?;
+/// Runs the grounding job of `ctx`.
+fn run(ctx: &JobContext) -> Result<(), JobError> {
+    let cfg = config(&ctx.job.spec)?;
     let mut progress = JobProgress::new(ctx, 0);
     let mut renderer = Renderer::new().map_err(failed)?;
     let (models_dir, models_job): (PathBuf, String) = match &ctx.job.spec.start_from {
@@ -201,10 +246,6 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         ctx.log(format!("evaluating the networks of job {models_job}"));
         None
     };
-    let before = model_checksums(&models_dir)?;
-    let cpu = aviary_learners::device::Device::flex();
-    let models = GroundingModels::load(&models_dir, &cpu)?;
-
     let db = ctx.hub.objects.snapshot(&ctx.hub.store).map_err(failed)?;
     db.save(&ctx.dir.join(DATABASE_DIR)).map_err(failed)?;
     let added: Vec<String> = db
@@ -213,40 +254,23 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         .filter(|e| !e.builtin())
         .map(|e| e.name().to_string())
         .collect();
-    let embedded = EmbeddedDatabase::new(&models, &db, &cpu)?;
-    ctx.log(format!(
-        "object database {}: {} objects, {} added ({})",
-        embedded.snapshot,
-        db.len(),
-        added.len(),
-        added.join(", ")
-    ));
-
-    let base = cfg.train.seed.wrapping_mul(1_000_003) ^ 0x9e01;
-    let frames = ar_frames(
-        &mut renderer,
-        &cfg.train.ar(cfg.landmarks),
-        base,
-        cfg.eval_frames,
-        &mut progress,
-    )?;
-    let frame_metrics = evaluate(&models, &embedded, &frames, &cpu)?;
-    if ctx.stop_requested() {
-        return Err(JobError::Cancelled);
-    }
-
-    let vision = flight_vision(&models);
-    let flown = grounded_flights(
-        &models,
-        &embedded,
-        &db,
-        cfg.landmarks,
-        base,
-        cfg.flights,
-        &mut renderer,
-        &cpu,
-    )?;
-    let flight_metrics = FlightGroundingMetrics::of(&flown);
+    ctx.log(format!("objects added by users: {}", added.join(", ")));
+    let eval = GroundingEvalConfig {
+        world: cfg.train.world,
+        landmarks: cfg.landmarks,
+        frames: cfg.eval_frames,
+        flights: cfg.flights,
+        seed: cfg.train.seed.wrapping_mul(1_000_003) ^ 0x9e01,
+    };
+    let cpu = aviary_learners::device::Device::flex();
+    let GroundingEvaluation {
+        snapshot,
+        frames: frame_metrics,
+        flown,
+        flights: flight_metrics,
+        model_checksums,
+        vision,
+    } = evaluate_grounding(&models_dir, &db, &eval, &mut renderer, &cpu, &mut progress)?;
     ctx.hub
         .episodes
         .fetch_add(flown.len() as u64, Ordering::Relaxed);
@@ -266,13 +290,6 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
     ] {
         progress.metric(name, 0, v);
     }
-
-    let after = model_checksums(&models_dir)?;
-    if after != before {
-        return Err(JobError::Failed(
-            "a network file changed during the evaluation".into(),
-        ));
-    }
     let logged: Vec<_> = flown
         .iter()
         .map(|f| {
@@ -281,11 +298,11 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         })
         .collect();
     let report = GroundingJobReport {
-        database_snapshot: embedded.snapshot.clone(),
+        database_snapshot: snapshot,
         database_objects: db.len(),
         added_objects: added,
         models_job,
-        model_checksums: after,
+        model_checksums,
         frames: frame_metrics,
         flights: flight_metrics,
         flown: flown

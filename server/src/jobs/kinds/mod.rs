@@ -1,99 +1,55 @@
-//! What each job kind does. Orchard and PVN2 jobs run their task's learner in the job's
-//! directory (so a restarted job resumes from its checkpoints; PVN2 in `pvn2_job.rs`);
-//! rollouts fly expert episodes and keep each episode's record.
+//! The registry of job kinds: every kind the server runs, one file each (`kinds/<file>.rs`,
+//! implementing [`JobKindDef`]), listed once in [`registry!`] below. Submission
+//! ([`parse_spec`], [`check_start`]), the scheduler ([`run`]), the OpenAPI document and the
+//! CLI read the kinds from [`KINDS`]; adding a kind is one new file and one line here.
 
-use std::sync::atomic::Ordering;
+use aviary_proto::FieldError;
+use aviary_proto::jobs::{Executor, Job, JobSpec};
 
-use aviary_learners::LearnError;
-use aviary_learners::orchard::train_orchard;
-use aviary_learners::pipeline::Progress;
-use aviary_proto::events::JobEvent;
-use aviary_proto::jobs::{JobKind, JobSpec};
-use aviary_proto::{EpisodeSpec, FieldError, PolicySpec};
-
-use aviary_sim::episode::vision::VisionConfig;
-use aviary_sim::render::Renderer;
-
-use super::episode_logging::{finish_training_job, log_episode, write_record};
 use super::hub::JobContext;
-use super::job_configs::{
-    field_error, grounding_config, orchard_config, pvn2_config, rollout_config,
-};
 use super::job_error::JobError;
-use super::progress::JobProgress;
-use crate::episode_log::LogExtras;
-use crate::storage::now;
+use super::job_kind::{JobKindDef, field_error};
 
-/// Checks that `spec`'s `start_from` names a job it can continue from: `start` is that job
-/// as stored (`None`: no such job), a PVN2 job that succeeded, trained with a compatible
-/// config. Errors name `start_from`.
-pub fn check_start(
-    spec: &JobSpec,
-    start: Option<&aviary_proto::jobs::Job>,
-) -> Result<(), FieldError> {
-    let Some(id) = &spec.start_from else {
-        return Ok(());
+/// Declares each kind's file and lists its kinds (a file may hold several, e.g. orchard's
+/// two), in the order the OpenAPI document gives them.
+macro_rules! registry {
+    ($($file:ident => [$($kind:ident),+ $(,)?]),+ $(,)?) => {
+        $(pub mod $file;)+
+
+        /// Every job kind the server runs.
+        pub static KINDS: &[&dyn JobKindDef] = &[$($(&$file::$kind),+),+];
     };
-    let bad = |problem: String| FieldError::new("start_from", problem);
-    let start = start.ok_or_else(|| bad(format!("there is no job {id:?}")))?;
-    if spec.kind == JobKind::Grounding {
-        if start.kind != JobKind::Grounding {
-            return Err(bad(format!(
-                "job {id:?} is a {} job; a grounding job evaluates the networks of a grounding job",
-                start.kind.as_str()
-            )));
-        }
-        if start.state != aviary_proto::jobs::JobState::Succeeded {
-            return Err(bad(format!(
-                "job {id:?} has not succeeded (it is {}); start from a finished job",
-                start.state.as_str()
-            )));
-        }
-        return Ok(());
-    }
-    if !matches!(start.kind, JobKind::Pvn2Supervised | JobKind::Pvn2Sureal) {
-        return Err(bad(format!(
-            "job {id:?} is a {} job; a PVN2 job continues only from a PVN2 job",
-            start.kind.as_str()
-        )));
-    }
-    if start.state != aviary_proto::jobs::JobState::Succeeded {
-        return Err(bad(format!(
-            "job {id:?} has not succeeded (it is {}); continue from a finished job",
-            start.state.as_str()
-        )));
-    }
-    let (old, new) = (pvn2_config(&start.spec)?, pvn2_config(spec)?);
-    aviary_learners::pvn::start_from::check_compatible(&old, &new).map_err(|e| match e {
-        LearnError::Invalid(f) => f,
-        other => bad(other.to_string()),
-    })
+}
+
+registry! {
+    rollout => [Rollout],
+    orchard => [IMITATION, DAGGER],
+    pvn2 => [SUPERVISED, SUREAL],
+    grounding => [Grounding],
+}
+
+/// The kind a spec names, or an error naming `kind` that lists the kinds there are.
+pub fn find(kind: &str) -> Result<&'static dyn JobKindDef, FieldError> {
+    KINDS
+        .iter()
+        .copied()
+        .find(|k| k.name() == kind)
+        .ok_or_else(|| {
+            let names: Vec<&str> = KINDS.iter().map(|k| k.name()).collect();
+            FieldError::new(
+                "kind",
+                format!("unknown kind {kind:?}; the kinds are {}", names.join(", ")),
+            )
+        })
 }
 
 /// Parses and checks a submitted spec (what `POST /v1/jobs` answers 422 for): the spec's own
-/// fields, then its kind's config, naming the first bad field.
+/// fields against what its kind admits, then its kind's config, naming the first bad field.
 pub fn parse_spec(value: &serde_json::Value) -> Result<JobSpec, FieldError> {
     let spec: JobSpec = serde_path_to_error::deserialize(value).map_err(|e| field_error("", e))?;
-    spec.validate_basic()?;
-    match spec.kind {
-        JobKind::OrchardImitation | JobKind::OrchardDagger => {
-            orchard_config(&spec)?;
-        }
-        JobKind::Pvn2Supervised | JobKind::Pvn2Sureal => {
-            pvn2_config(&spec)?;
-        }
-        JobKind::Grounding => {
-            grounding_config(&spec)?;
-        }
-        JobKind::Rollout => {
-            if !spec.config.is_empty() {
-                return Err(FieldError::new(
-                    "config",
-                    "rollout jobs take no config; their settings are in \"rollout\"",
-                ));
-            }
-        }
-    }
+    let kind = find(spec.kind.as_str())?;
+    spec.validate_basic(&kind.rules())?;
+    kind.check_config(&spec)?;
     Ok(spec)
 }
 
@@ -103,11 +59,24 @@ pub fn validate(spec: &JobSpec) -> Result<(), FieldError> {
     parse_spec(&value).map(|_| ())
 }
 
-/// Runs the job of `ctx` to completion (or cancellation).
+/// Checks that `spec`'s `start_from` names a job its kind can start from: `start` is that
+/// job as stored (`None`: no such job). Errors name `start_from`.
+pub fn check_start(spec: &JobSpec, start: Option<&Job>) -> Result<(), FieldError> {
+    let Some(id) = &spec.start_from else {
+        return Ok(());
+    };
+    let start =
+        start.ok_or_else(|| FieldError::new("start_from", format!("there is no job {id:?}")))?;
+    find(spec.kind.as_str())?.check_start(spec, start)
+}
+
+/// Runs the job of `ctx` to completion (or cancellation): on the Ray cluster for
+/// `"executor": "ray"` (kinds whose rules admit it), otherwise by its kind.
 pub fn run(ctx: &JobContext) -> Result<(), JobError> {
+    let kind = find(ctx.job.spec.kind.as_str())?;
     std::fs::create_dir_all(&ctx.dir)
         .map_err(|e| JobError::Failed(format!("{}: {e}", ctx.dir.display())))?;
-    if ctx.job.spec.executor == aviary_proto::jobs::Executor::Ray {
+    if ctx.job.spec.executor == Executor::Ray {
         let Some(cluster) = ctx.hub.ray.get() else {
             return Err(JobError::Failed(
                 "this job runs on Ray, but the server was started without --ray-address".into(),
@@ -115,99 +84,7 @@ pub fn run(ctx: &JobContext) -> Result<(), JobError> {
         };
         return super::ray_executor::run(ctx, cluster);
     }
-    match ctx.job.kind {
-        JobKind::OrchardImitation | JobKind::OrchardDagger => run_orchard(ctx),
-        JobKind::Rollout => run_rollout(ctx),
-        JobKind::Pvn2Supervised | JobKind::Pvn2Sureal => super::pvn2_job::run(ctx),
-        JobKind::Grounding => super::grounding_job::run(ctx),
-    }
-}
-
-fn run_orchard(ctx: &JobContext) -> Result<(), JobError> {
-    let cfg = orchard_config(&ctx.job.spec)?;
-    let (device, label) = aviary_learners::device::select(None)?;
-    ctx.log(format!("learner device {label}"));
-    let mut progress = JobProgress::new(ctx, cfg.student.batch as u64);
-    let report = train_orchard(&cfg, &ctx.dir.join("run"), &device, &mut progress)?;
-    let e = &report.eval;
-    for (name, v) in report.final_metrics() {
-        progress.metric(name, report.steps, v);
-    }
-    ctx.hub.episodes.fetch_add(
-        (e.overall.episodes + e.no_fruit.episodes) as u64,
-        Ordering::Relaxed,
-    );
-    // Log a few of the final student's episodes (head-on and hidden pairs).
-    let (_, nets, _) =
-        aviary_learners::orchard::pipeline::load_networks(&ctx.dir.join("run"), &device)?;
-    let records =
-        aviary_learners::orchard::pipeline::record_student_episodes(&cfg, &nets, 1, &device)?;
-    let logged: Vec<_> = records
-        .into_iter()
-        .map(|r| (r, LogExtras::default()))
-        .collect();
-    finish_training_job(ctx, &logged, &cfg.vision, &report)
-}
-
-fn run_rollout(ctx: &JobContext) -> Result<(), JobError> {
-    let (r, world) = rollout_config(&ctx.job.spec);
-    let dir = ctx.dir.join("episodes");
-    let records = ctx.dir.join("records");
-    for d in [&dir, &records] {
-        std::fs::create_dir_all(d)
-            .map_err(|e| JobError::Failed(format!("{}: {e}", d.display())))?;
-    }
-    let vision = VisionConfig::default();
-    let mut renderer = None;
-    let mut successes = 0usize;
-    for i in 0..r.episodes {
-        if ctx.stop_requested() {
-            return Err(JobError::Cancelled);
-        }
-        let path = records.join(format!("{i:06}.json"));
-        let log = dir.join(format!("{i:06}.mcap"));
-        // Episodes already logged before a restart are not flown again.
-        let summary = if let Ok(text) = std::fs::read_to_string(&path)
-            && let Ok(rec) = serde_json::from_str::<aviary_proto::EpisodeRecord>(&text)
-            && log.exists()
-        {
-            rec.summary
-        } else {
-            let spec = EpisodeSpec::new(
-                world.clone(),
-                ctx.job.spec.seed.wrapping_add(i as u64),
-                PolicySpec::Expert,
-            );
-            let rec = aviary_sim::episode::runner::run_episode(&spec)
-                .map_err(|e| JobError::Failed(e.to_string()))?;
-            if renderer.is_none() {
-                renderer = Some(Renderer::new().map_err(|e| JobError::Failed(e.to_string()))?);
-            }
-            if let Some(r) = renderer.as_mut() {
-                log_episode(r, &rec, &vision, &log)?;
-            }
-            write_record(&path, &rec)?;
-            ctx.hub.episodes.fetch_add(1, Ordering::Relaxed);
-            rec.summary
-        };
-        successes += usize::from(summary.success);
-        ctx.emit(&JobEvent::Episode {
-            index: i as u64,
-            summary: Box::new(summary),
-            time: now(),
-        });
-        ctx.emit(&JobEvent::Metric {
-            name: "rollout/success_rate".into(),
-            step: (i + 1) as u64,
-            value: successes as f64 / (i + 1) as f64,
-            time: now(),
-        });
-        let _ =
-            ctx.hub
-                .store
-                .set_progress(&ctx.job.id, "rollout", (i + 1) as f64 / r.episodes as f64);
-    }
-    Ok(())
+    kind.run(ctx)
 }
 
 #[cfg(test)]
@@ -222,6 +99,7 @@ mod tests {
     fn every_example_job_spec_is_accepted() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/jobs");
         let mut n = 0;
+        let mut shown = std::collections::BTreeSet::new();
         for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{dir:?}: {e}")) {
             let path = entry.map(|e| e.path()).unwrap_or_default();
             if path.extension().is_none_or(|x| x != "json") {
@@ -229,14 +107,51 @@ mod tests {
             }
             let text = std::fs::read_to_string(&path).unwrap_or_default();
             let value: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-            assert!(
-                parse_spec(&value).is_ok(),
-                "{path:?}: {:?}",
-                parse_spec(&value)
-            );
+            let spec = parse_spec(&value);
+            assert!(spec.is_ok(), "{path:?}: {spec:?}");
+            if let Ok(s) = spec {
+                shown.insert(s.kind.as_str().to_string());
+            }
             n += 1;
         }
         assert!(n >= 10, "{n} example specs");
+        for kind in KINDS {
+            assert!(
+                shown.contains(kind.name()),
+                "no example spec of kind {} in examples/jobs/",
+                kind.name()
+            );
+        }
+    }
+
+    #[test]
+    fn kind_names_are_unique_and_unknown_kinds_list_them() {
+        let names: std::collections::BTreeSet<&str> = KINDS.iter().map(|k| k.name()).collect();
+        assert_eq!(names.len(), KINDS.len(), "a kind registered twice");
+        let e = parse_spec(&serde_json::json!({"kind": "juggling"})).err();
+        let e = e.map(|e| (e.field, e.problem.contains("orchard-dagger")));
+        assert_eq!(e, Some(("kind".to_string(), true)));
+    }
+
+    #[test]
+    fn no_two_kinds_name_different_config_schemas_alike() {
+        // The OpenAPI document holds every kind's components side by side: one name, one
+        // schema (two kinds may share a component, as orchard's two and PVN2's two do).
+        let mut seen: std::collections::BTreeMap<String, (serde_json::Value, &str)> =
+            std::collections::BTreeMap::new();
+        for kind in KINDS {
+            for (name, schema) in kind.config_doc().components {
+                if let Some((other, by)) = seen.get(&name) {
+                    assert_eq!(
+                        other,
+                        &schema,
+                        "component {name}: {} and {by} mean different schemas",
+                        kind.name()
+                    );
+                }
+                seen.insert(name, (schema, kind.name()));
+            }
+        }
     }
 
     #[test]
@@ -264,11 +179,11 @@ mod tests {
         let spec = ray(serde_json::json!({"dagger": {"synchronous": true}}));
         assert_eq!(field_of(spec), "config.dagger.synchronous");
         let spec = parse_spec(&ray(serde_json::json!({}))).map_err(|e| e.field);
-        let cfg = spec.and_then(|s| orchard_config(&s).map_err(|e| e.field));
+        let cfg = spec.and_then(|s| orchard::config(&s).map_err(|e| e.field));
         assert_eq!(cfg.map(|c| c.dagger.synchronous), Ok(false));
         // Local jobs keep the default, synchronous DAgger.
         let local = serde_json::json!({"kind": "orchard-dagger"});
-        let cfg = parse_spec(&local).and_then(|s| orchard_config(&s));
+        let cfg = parse_spec(&local).and_then(|s| orchard::config(&s));
         assert_eq!(
             cfg.map(|c| c.dagger.synchronous).map_err(|e| e.field),
             Ok(true)
