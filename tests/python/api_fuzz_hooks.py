@@ -49,6 +49,9 @@ CROSS_FIELD = (
     "ray",
     # Ray jobs fly DAgger asynchronously and refuse an explicit `dagger.synchronous: true`.
     "config.dagger.synchronous",
+    # pvn2-eval's instruction file: a layout's names must be catalogue landmarks, and its
+    # positions and paths must lie inside the arena, whose size is the instruction's `world`'s.
+    "config.instructions",
 )
 
 # POST /v1/objects: what an upload's parts contain (an image must decode as PNG or JPEG) and

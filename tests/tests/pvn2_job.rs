@@ -3,7 +3,8 @@
 //! 1's losses and EMD and the evaluation arrive as events), then both stages' checkpoints are
 //! downloaded and loaded (Stage 1 with its vocabulary) and an episode log is downloaded and
 //! checked for the predicted visitation channels. Then a `pvn2-sureal` job continues from
-//! it (`start_from`): SuReAL with its RL metrics, its reward channels and its checkpoints.
+//! it (`start_from`): SuReAL with its RL metrics, its reward channels and its checkpoints;
+//! and `pvn2-eval` jobs fly the trained job on an instruction file sent over HTTP.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use aviary_learners::pvn::stage1::load_stage1;
@@ -152,7 +153,9 @@ fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
         assert_eq!(c.messages, actions, "{topic}: one map per action step");
     }
 
+    let training_report = result.data["report"].clone();
     sureal_continues_from_the_supervised_job(&server, &dir);
+    pvn2_eval_flies_a_finished_job(&server, &training_report);
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -289,4 +292,115 @@ fn sureal_continues_from_the_supervised_job(server: &Server, dir: &std::path::Pa
             load_stage1(&local, &device).unwrap();
         }
     }
+}
+
+/// Runs a job to its end and returns its result report (`None` unless it succeeded).
+fn run_to_result(server: &Server, spec: &serde_json::Value) -> serde_json::Value {
+    let r = server.request("POST", "/v1/jobs", Some(&spec.to_string()));
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let id = r.json()["id"].as_str().unwrap().to_string();
+    let (status, events) = follow_sse(
+        &server.addr,
+        &format!("/v1/jobs/{id}/events"),
+        TOKEN,
+        None,
+        |_| false,
+    );
+    assert_eq!(status, 200);
+    let last_state = events
+        .iter()
+        .rev()
+        .find(|e| e.data["type"] == "state")
+        .map(|e| e.data["state"].clone());
+    assert_eq!(last_state, Some("succeeded".into()), "{events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.data["type"] == "metric" && e.data["name"] == "eval/success_rate"),
+        "no eval/success_rate metric"
+    );
+    events
+        .iter()
+        .find(|e| e.data["type"] == "result")
+        .map(|e| e.data["report"].clone())
+        .expect("a result event")
+}
+
+/// `pvn2-eval` jobs over HTTP (the kind added through the registry): an instruction file
+/// generated here is flown by the oracle and by the trained `pvn2-toy` student, each report
+/// holding exactly the file's instructions; the student on the run's own held-out episodes
+/// reproduces the training job's evaluation episode for episode; a missing or unfinished
+/// start is refused naming `start_from`.
+fn pvn2_eval_flies_a_finished_job(server: &Server, training: &serde_json::Value) {
+    use aviary_proto::{EpisodeSpec, PolicySpec, WorldKind, WorldSpec};
+    use aviary_sim::episode::Task;
+    use aviary_sim::instructions::{InstructionRecord, InstructionSet};
+    let mut set = InstructionSet::default();
+    for seed in 9_000..9_004 {
+        let spec = EpisodeSpec::new(
+            WorldSpec::preset(WorldKind::ArenaCage),
+            seed,
+            PolicySpec::Expert,
+        );
+        if let Task::Arena(t) = Task::from_spec(&spec).unwrap() {
+            set.instructions.push(InstructionRecord::from_instruction(
+                WorldKind::ArenaCage,
+                &t.arena,
+                &t.instruction,
+            ));
+        }
+    }
+    assert_eq!(set.instructions.len(), 4);
+    let file: serde_json::Value = serde_json::from_str(&set.to_json()).unwrap();
+    let texts: Vec<&str> = set.instructions.iter().map(|i| i.text.as_str()).collect();
+
+    for bad in [
+        serde_json::json!({"kind": "pvn2-eval"}),
+        serde_json::json!({"kind": "pvn2-eval", "start_from": "no-such-job"}),
+    ] {
+        let r = server.request("POST", "/v1/jobs", Some(&bad.to_string()));
+        assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
+        assert_eq!(r.json()["field"], "start_from");
+    }
+
+    let mut oracle_success = 0.0;
+    for policy in ["oracle", "student"] {
+        let spec = serde_json::json!({
+            "kind": "pvn2-eval",
+            "start_from": "pvn2-toy",
+            "config": {"instructions": file, "policy": policy},
+        });
+        let report = run_to_result(server, &spec);
+        let flown: Vec<&str> = report["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|r| r["instruction"].as_str())
+            .collect();
+        assert_eq!(flown, texts, "{policy}: the file's instructions, in order");
+        assert_eq!(report["episodes"], 4, "{policy}");
+        let success = report["success_rate"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&success), "{policy}: {success}");
+        if policy == "oracle" {
+            oracle_success = success;
+        }
+    }
+    // The carrot oracle follows the file's ground-truth paths (87.5% on held-out sets).
+    assert!(oracle_success >= 0.5, "oracle success {oracle_success}");
+
+    // The same networks on the run's own first held-out batch: the training job's numbers.
+    let batch = 20;
+    let spec = serde_json::json!({
+        "kind": "pvn2-eval",
+        "start_from": "pvn2-toy",
+        "config": {"episodes": batch},
+    });
+    let report = run_to_result(server, &spec);
+    let outcomes = |r: &serde_json::Value| -> Vec<serde_json::Value> {
+        r["results"].as_array().unwrap()[..batch]
+            .iter()
+            .map(|e| serde_json::json!([e["seed"], e["outcome"], e["metrics"]]))
+            .collect()
+    };
+    assert_eq!(outcomes(&report), outcomes(&training["eval"]));
 }

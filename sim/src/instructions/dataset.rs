@@ -23,26 +23,31 @@ use crate::world::arena::{Arena, PlacedLandmark};
 use super::Instruction;
 
 /// One segment of a stored instruction.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentRecord {
     /// The sentence.
+    #[schema(min_length = 1)]
     pub text: String,
-    /// Its ground-truth path, `[x, y]` metres.
+    /// Its ground-truth path, `[x, y]` metres in world ENU, inside the arena.
+    #[schema(min_items = 2)]
     pub path: Vec<[f64; 2]>,
 }
 
 /// A stored instruction: the layout it was written for, its text and ground-truth path.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InstructionRecord {
     /// The arena family (`arena-cage` or `arena-large`), which sets its size and limits.
     pub world: WorldKind,
-    /// Landmark placements.
+    /// Landmark placements (catalogue names, positions inside the arena).
     pub layout: Vec<PlacedLandmark>,
     /// The paragraph.
+    #[schema(min_length = 1)]
     pub text: String,
-    /// Ground-truth path, `[x, y]` metres; starts at the drone's start position.
+    /// Ground-truth path, `[x, y]` metres in world ENU, inside the arena; starts at the
+    /// drone's start position.
+    #[schema(min_items = 2)]
     pub path: Vec<[f64; 2]>,
     /// Start heading, radians.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -53,10 +58,11 @@ pub struct InstructionRecord {
 }
 
 /// A file of instructions.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InstructionSet {
     /// The instructions.
+    #[schema(min_items = 1)]
     pub instructions: Vec<InstructionRecord>,
 }
 
@@ -85,7 +91,16 @@ impl InstructionSet {
     pub fn from_json(text: &str) -> Result<Self, SimError> {
         let set: InstructionSet = serde_json::from_str(text)
             .map_err(|e| FieldError::new("instructions", e.to_string()))?;
-        for (i, r) in set.instructions.iter().enumerate() {
+        set.validate()?;
+        Ok(set)
+    }
+
+    /// Checks what the types do not: each instruction's world is an arena, its paths have
+    /// two points or more inside it, its text is not blank, its start heading is finite, and
+    /// its layout builds (catalogue names, positions inside the arena). Errors name the
+    /// field (`instructions[3].path[7]`, `instructions[0].layout[2].name`).
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for (i, r) in self.instructions.iter().enumerate() {
             let config = r
                 .arena_config()
                 .map_err(|e| FieldError::new(format!("instructions[{i}].world"), e.problem))?;
@@ -98,7 +113,10 @@ impl InstructionSet {
                 )?;
             }
             if r.text.trim().is_empty() {
-                return Err(FieldError::new(format!("instructions[{i}].text"), "is empty").into());
+                return Err(FieldError::new(
+                    format!("instructions[{i}].text"),
+                    "is empty",
+                ));
             }
             if let Some(y) = r.start_yaw
                 && !y.is_finite()
@@ -106,11 +124,28 @@ impl InstructionSet {
                 return Err(FieldError::new(
                     format!("instructions[{i}].start_yaw"),
                     "must be finite",
-                )
-                .into());
+                ));
+            }
+            match r.arena() {
+                Ok(_) => {}
+                Err(SimError::Invalid(f)) => {
+                    // The arena names its placements `landmarks[k]`; the record calls them
+                    // its layout.
+                    let field = f.field.replacen("landmarks", "layout", 1);
+                    return Err(FieldError::new(
+                        format!("instructions[{i}].{field}"),
+                        f.problem,
+                    ));
+                }
+                Err(other) => {
+                    return Err(FieldError::new(
+                        format!("instructions[{i}].layout"),
+                        other.to_string(),
+                    ));
+                }
             }
         }
-        Ok(set)
+        Ok(())
     }
 
     /// Reads and validates a set from a file.

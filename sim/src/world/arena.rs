@@ -33,12 +33,12 @@ pub struct Landmark {
 
 /// Where one landmark stands: the serialised form of a layout (instruction datasets carry
 /// these so crowdsourced instructions can be flown in the world they were written for).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlacedLandmark {
     /// Catalogue name.
     pub name: String,
-    /// Base centre `[x, y]`, metres.
+    /// Base centre `[x, y]`, metres in world ENU.
     pub position: [f64; 2],
     /// Rotation about z, radians.
     #[serde(default)]

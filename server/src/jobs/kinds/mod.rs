@@ -26,6 +26,7 @@ registry! {
     orchard => [IMITATION, DAGGER],
     pvn2 => [SUPERVISED, SUREAL],
     grounding => [Grounding],
+    pvn2_eval => [Pvn2Eval],
 }
 
 /// The kind a spec names, or an error naming `kind` that lists the kinds there are.
