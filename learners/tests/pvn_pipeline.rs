@@ -6,14 +6,18 @@
 //! Stage 1 steps: at 1,000 the margin depended on the machine's rendering (28.0% against
 //! 12.0% on 2026-12-21's VM, 19.5% on 2026-12-23's with Vulkan's lavapipe, a fail by one
 //! episode); at 1,500 the same VM gave 33.0% against 12.0%. A rerun on the same directory
-//! resumes: it trains nothing and reports the same evaluation.
+//! reads the finished run back, and its saved networks fly the first held-out batch exactly
+//! as its evaluation did.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::time::Instant;
 
 use aviary_learners::pipeline::Silent;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
-use aviary_learners::runs::pvn2::train_pvn2;
+use aviary_learners::runs::pvn2::{
+    Pvn2EvalPolicy, eval_set, evaluate_policy, load_networks, train_pvn2,
+};
+use aviary_sim::render::Renderer;
 use burn::tensor::Device;
 
 /// The CI-sized configuration: the server's toy preset (`examples/jobs/pvn2-toy.json`, small
@@ -41,7 +45,8 @@ fn pvn2_learns_to_follow_instructions_better_than_the_instruction_blind_baseline
     let cfg = ci_config();
     let out = std::env::temp_dir().join(format!("aviary-pvn2-ci-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let report = train_pvn2(&cfg, &out, &Device::flex(), &mut Silent).unwrap();
+    let device = Device::flex();
+    let report = train_pvn2(&cfg, &out, &device, &mut Silent).unwrap();
     let first = t0.elapsed().as_secs_f64();
     let base = report.baseline.as_ref().unwrap();
     let oracle = report.oracle.as_ref().unwrap();
@@ -67,8 +72,22 @@ fn pvn2_learns_to_follow_instructions_better_than_the_instruction_blind_baseline
         base.all.emd_m
     );
     assert!(oracle.all.success_rate >= report.eval.all.success_rate);
-    let again = train_pvn2(&cfg, &out, &Device::flex(), &mut Silent).unwrap();
-    assert_eq!(again.eval, report.eval);
-    assert_eq!(again.stage1, report.stage1);
+    // A rerun reads the finished run back (no training, no flights) ...
+    let again = train_pvn2(&cfg, &out, &device, &mut Silent).unwrap();
+    assert_eq!(again, report);
+    // ... and the networks it saved fly the first held-out batch as its evaluation did.
+    let (_, nets) = load_networks(&out, &device).unwrap();
+    let mut renderer = Renderer::new().unwrap();
+    let batch = cfg.eval.batch;
+    let first = evaluate_policy(
+        &cfg,
+        &mut renderer,
+        &eval_set(&cfg, batch),
+        Pvn2EvalPolicy::Student(&nets),
+        &device,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(first.results, report.eval.results[..batch]);
     let _ = std::fs::remove_dir_all(&out);
 }

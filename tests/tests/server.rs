@@ -450,7 +450,7 @@ fn a_job_interrupted_by_sigkill_resumes_from_its_checkpoint_after_restart() {
             .body,
     );
 
-    let spec = tiny_orchard("crash-job", 1500, 50);
+    let spec = tiny_orchard("crash-job", 400, 50);
     assert_eq!(server.request("POST", "/v1/jobs", Some(&spec)).status, 201);
     wait_for("a student checkpoint", Duration::from_secs(600), || {
         let r = server

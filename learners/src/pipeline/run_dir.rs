@@ -118,6 +118,14 @@ impl RunDir {
         train(&dir, progress)
     }
 
+    /// The report of a run that finished (`report.json`, written after every stage), or
+    /// `None` while it has not: a report that does not parse as `R` (written by another
+    /// version, or cut short) counts as not finished, so the run evaluates again.
+    pub fn finished_report<R: DeserializeOwned>(&self) -> Option<R> {
+        let text = std::fs::read_to_string(self.path("report.json")).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+
     /// Writes `report.json` and `report.md`.
     pub fn write_report<R: Serialize>(&self, report: &R, markdown: &str) -> Result<(), LearnError> {
         let p = self.path("report.json");

@@ -1292,6 +1292,13 @@ pub fn train_pvn2_from(
     cfg.validate()?;
     let t0 = Instant::now();
     let run = RunDir::open(out, cfg)?;
+    // A finished run is read back, not flown again: its report is written after every
+    // stage, and re-flying its evaluation (1,200 episodes at the defaults) would only repeat
+    // it. `aviary eval pvn2` and `pvn2-eval` jobs evaluate a finished run anew.
+    if let Some(report) = run.finished_report::<Pvn2Report>() {
+        progress.log("the run has finished: its report is read back");
+        return Ok(report);
+    }
     if let Some(start) = start {
         let rec = crate::pvn::start_from::seed_run(&run, cfg, start)?;
         progress.log(&format!(
@@ -1394,7 +1401,8 @@ mod tests {
 
     /// The toy preset's networks on a handful of flights, with SuReAL after the supervised
     /// stages: the report carries SuReAL's, its networks are the ones `load_networks` reads
-    /// back, and a rerun resumes without training.
+    /// back, a rerun of the finished run reads its report back, and one without the report
+    /// resumes without training.
     #[test]
     fn a_sureal_run_trains_saves_and_resumes() -> Result<(), LearnError> {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/jobs/pvn2-toy.json");
@@ -1436,6 +1444,13 @@ mod tests {
             to_vec(c.value(&x))
         };
         assert_eq!(probe(&nets.control)?, probe(&saved)?);
+        // A finished run is read back as it is.
+        let again = train_pvn2(&cfg, &out, &device, &mut crate::pipeline::Silent)?;
+        assert_eq!(again, report);
+        // Killed after its stages but before its report, it resumes from the saved stages
+        // (training nothing) and evaluates them to the same numbers.
+        std::fs::remove_file(out.join("report.json"))
+            .map_err(|e| LearnError::Sim(e.to_string()))?;
         let again = train_pvn2(&cfg, &out, &device, &mut crate::pipeline::Silent)?;
         assert_eq!(again.sureal, report.sureal);
         assert_eq!(again.eval, report.eval);
