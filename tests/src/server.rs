@@ -112,11 +112,43 @@ impl Server {
         )
     }
 
+    /// Submits `spec`, follows the job's events to its end and checks that it went
+    /// `queued -> running -> succeeded`; returns the events. Panics otherwise (test helper).
+    pub fn run_job(&self, spec: &serde_json::Value) -> Vec<SseEvent> {
+        let r = self.request("POST", "/v1/jobs", Some(&spec.to_string()));
+        assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+        let id = r.json()["id"].as_str().unwrap_or_default().to_string();
+        let (status, events) = follow_sse(
+            &self.addr,
+            &format!("/v1/jobs/{id}/events"),
+            &self.token,
+            None,
+            |_| false,
+        );
+        assert_eq!(status, 200);
+        let states: Vec<&str> = events
+            .iter()
+            .filter(|e| e.data["type"] == "state")
+            .filter_map(|e| e.data["state"].as_str())
+            .collect();
+        assert_eq!(states, ["queued", "running", "succeeded"], "{events:?}");
+        events
+    }
+
     /// Kills the process (SIGKILL).
     pub fn kill(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// The report of a job's `result` event. Panics without one (test helper).
+pub fn result_report(events: &[SseEvent]) -> serde_json::Value {
+    events
+        .iter()
+        .find(|e| e.data["type"] == "result")
+        .map(|e| e.data["report"].clone())
+        .unwrap_or_else(|| panic!("no result event in {events:?}"))
 }
 
 impl Drop for Server {

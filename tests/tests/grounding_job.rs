@@ -14,40 +14,9 @@ use aviary_sim::render::Renderer;
 use aviary_sim::world::novel_objects::{is_held_out, novel_objects};
 use aviary_tests::multipart::form;
 use aviary_tests::python::workspace_root;
-use aviary_tests::server::{Server, follow_sse, request};
+use aviary_tests::server::{Server, request, result_report as report};
 
 const TOKEN: &str = "test-token-grounding-0123";
-
-/// Submits `spec` and follows it to its end; returns the events.
-fn run_job(server: &Server, spec: &serde_json::Value) -> Vec<aviary_tests::server::SseEvent> {
-    let id = spec["job_id"].as_str().unwrap();
-    let r = server.request("POST", "/v1/jobs", Some(&spec.to_string()));
-    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
-    let (status, events) = follow_sse(
-        &server.addr,
-        &format!("/v1/jobs/{id}/events"),
-        TOKEN,
-        None,
-        |_| false,
-    );
-    assert_eq!(status, 200);
-    let states: Vec<&str> = events
-        .iter()
-        .filter(|e| e.data["type"] == "state")
-        .filter_map(|e| e.data["state"].as_str())
-        .collect();
-    assert_eq!(states, ["queued", "running", "succeeded"], "{events:?}");
-    events
-}
-
-fn report(events: &[aviary_tests::server::SseEvent]) -> serde_json::Value {
-    events
-        .iter()
-        .find(|e| e.data["type"] == "result")
-        .expect("a result event")
-        .data["report"]
-        .clone()
-}
 
 #[test]
 fn an_object_added_over_http_is_grounded_by_the_next_evaluation() {
@@ -59,7 +28,7 @@ fn an_object_added_over_http_is_grounded_by_the_next_evaluation() {
         std::fs::read_to_string(workspace_root().join("examples/jobs/grounding-toy.json")).unwrap();
     let mut spec: serde_json::Value = serde_json::from_str(&preset).unwrap();
     spec["job_id"] = "grounding-toy".into();
-    let events = run_job(&server, &spec);
+    let events = server.run_job(&spec);
     let stages: Vec<&str> = events
         .iter()
         .filter(|e| e.data["type"] == "stage")
@@ -119,7 +88,7 @@ fn an_object_added_over_http_is_grounded_by_the_next_evaluation() {
         "start_from": "grounding-toy",
         "config": {"landmarks": "unseen", "eval_frames": 30, "flights": 2},
     });
-    let events = run_job(&server, &spec);
+    let events = server.run_job(&spec);
     let second = report(&events);
     assert_eq!(
         second["model_checksums"], first["model_checksums"],

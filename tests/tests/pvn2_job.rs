@@ -10,7 +10,7 @@
 use aviary_learners::pvn::stage1::load_stage1;
 use aviary_learners::runs::pvn2::load_control;
 use aviary_tests::python::workspace_root;
-use aviary_tests::server::{Server, follow_sse};
+use aviary_tests::server::{Server, follow_sse, result_report};
 
 const TOKEN: &str = "test-token-pvn2-0123456789";
 
@@ -294,36 +294,17 @@ fn sureal_continues_from_the_supervised_job(server: &Server, dir: &std::path::Pa
     }
 }
 
-/// Runs a job to its end and returns its result report (`None` unless it succeeded).
+/// Runs an evaluation job to its end (it must succeed and stream `eval/success_rate`) and
+/// returns its result report.
 fn run_to_result(server: &Server, spec: &serde_json::Value) -> serde_json::Value {
-    let r = server.request("POST", "/v1/jobs", Some(&spec.to_string()));
-    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
-    let id = r.json()["id"].as_str().unwrap().to_string();
-    let (status, events) = follow_sse(
-        &server.addr,
-        &format!("/v1/jobs/{id}/events"),
-        TOKEN,
-        None,
-        |_| false,
-    );
-    assert_eq!(status, 200);
-    let last_state = events
-        .iter()
-        .rev()
-        .find(|e| e.data["type"] == "state")
-        .map(|e| e.data["state"].clone());
-    assert_eq!(last_state, Some("succeeded".into()), "{events:?}");
+    let events = server.run_job(spec);
     assert!(
         events
             .iter()
             .any(|e| e.data["type"] == "metric" && e.data["name"] == "eval/success_rate"),
         "no eval/success_rate metric"
     );
-    events
-        .iter()
-        .find(|e| e.data["type"] == "result")
-        .map(|e| e.data["report"].clone())
-        .expect("a result event")
+    result_report(&events)
 }
 
 /// `pvn2-eval` jobs over HTTP (the kind added through the registry): an instruction file
