@@ -131,18 +131,35 @@ class LearnerActor:
         return self.native.send(batch)
 
     def changed_files(self) -> list[tuple[str, bytes]]:
+        """The run's files that are new or changed since the last call, as (path, bytes).
+
+        The learner keeps writing while this walks: it removes old step checkpoints, so a
+        directory or file can vanish between being listed and being read. ``os.walk`` skips a
+        directory it can no longer open, and a file gone before it is read is left out (the
+        next call sees the directory as it is then).
+        """
         out = []
-        for p in sorted(self.dir.rglob("*")):
-            rel = p.relative_to(self.dir)
-            if not p.is_file() or rel.parts[0] in LOCAL_ONLY:
-                continue
-            if any(part.startswith(".") for part in rel.parts) or p.suffix == ".tmp":
-                continue
-            st = p.stat()
-            key = (st.st_size, st.st_mtime_ns)
-            if self.seen.get(str(rel)) != key:
+        for root, dirs, files in os.walk(self.dir):
+            base = Path(root)
+            top = base == self.dir
+            dirs[:] = sorted(
+                d for d in dirs if not d.startswith(".") and not (top and d in LOCAL_ONLY)
+            )
+            for name in sorted(files):
+                p = base / name
+                if name.startswith(".") or p.suffix == ".tmp":
+                    continue
+                rel = p.relative_to(self.dir)
+                try:
+                    st = p.stat()
+                    key = (st.st_size, st.st_mtime_ns)
+                    if self.seen.get(str(rel)) == key:
+                        continue
+                    data = p.read_bytes()
+                except FileNotFoundError:
+                    continue
                 self.seen[str(rel)] = key
-                out.append((rel.as_posix(), p.read_bytes()))
+                out.append((rel.as_posix(), data))
         return out
 
     def outcome(self) -> str | None:
