@@ -1,9 +1,11 @@
-// aviary's web UI: jobs, submission, live job pages and the episode viewer. Plain ES modules
+// aviary's web UI: jobs, submission, live job pages, the episode viewer and live flights
+// (fly.js). Plain ES modules
 // served from the aviary binary; it talks only to the server that serves it.
 "use strict";
 
 import { drawChart } from "/ui/chart.js";
 import { MAP_LAYERS, decodeEpisode } from "/ui/mcap.js";
+import { flyPage } from "/ui/fly.js";
 
 const TOKEN_KEY = "aviary-token";
 const main = document.getElementById("main");
@@ -514,6 +516,9 @@ async function route() {
     if ((m = h.match(/^#\/job\/([\w-]+)$/))) return await jobPage(m[1]);
     if (h === "#/submit") return await submitPage();
     if (h === "#/objects") return await objectsPage();
+    if (h === "#/fly") {
+      return await flyPage({ api, el, main, token, onLeave: (f) => { pageAbort = { abort: f }; } });
+    }
     return await jobsPage();
   } catch (e) {
     main.append(el("p", { class: "error" }, String(e)));

@@ -77,6 +77,18 @@ impl Vocabulary {
         self.words.len() <= 1
     }
 
+    /// The words of `text` this vocabulary does not know (each once, in order of appearance):
+    /// they encode as [`UNKNOWN`].
+    pub fn unknown_words(&self, text: &str) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for w in tokenize(text) {
+            if !self.index.contains_key(&w) && !out.contains(&w) {
+                out.push(w);
+            }
+        }
+        out
+    }
+
     /// The ids of `text`'s words (unknown words as [`UNKNOWN`]); at least one id.
     pub fn encode(&self, text: &str) -> Vec<usize> {
         let ids: Vec<usize> = tokenize(text)

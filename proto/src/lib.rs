@@ -23,6 +23,7 @@ pub mod action;
 pub mod episode;
 pub mod error;
 pub mod events;
+pub mod flights;
 pub mod jobs;
 pub mod metrics;
 pub mod objects;

@@ -5,6 +5,7 @@ pub mod api;
 pub mod bench;
 pub mod client;
 pub mod episode_log;
+pub mod flights;
 pub mod jobs;
 pub mod serve;
 pub mod storage;

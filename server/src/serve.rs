@@ -25,6 +25,8 @@ pub struct ServeOptions {
     pub max_running: usize,
     /// Jobs that may wait in the queue.
     pub max_queued: usize,
+    /// Live flights at once.
+    pub max_flights: usize,
     /// Largest request body, bytes.
     pub body_limit: usize,
     /// The Ray cluster for `"executor": "ray"` jobs, if any.
@@ -82,8 +84,11 @@ pub async fn serve(opts: ServeOptions) -> Result<(), ServeError> {
     let scheduler = Scheduler::new(hub.clone(), opts.max_running);
     scheduler.recover();
     let running = scheduler.running();
+    let flights = crate::flights::Flights::new(&opts.data_dir, opts.max_flights);
+    flights.warm_up();
     let app = Arc::new(App {
         hub: hub.clone(),
+        flights,
         token: token.clone(),
         max_queued: opts.max_queued,
         running: running.clone(),

@@ -59,6 +59,12 @@ CROSS_FIELD = (
 # the part (`image[2]`, `phrase[3]`).
 UPLOAD_CONTENT = ("image[", "phrase[")
 
+# POST /v1/flights: the job must exist, be a PVN2 job and have succeeded (the fuzzed server has
+# none, so every well-formed request ends here), a typed flight needs its instruction (not
+# blank), a checkpoint must be one of the job's, PVN2 flies only the arena worlds, and a start
+# must be inside the arena and clear of its landmarks: state no schema can state.
+FLIGHT_FIELDS = ("job", "instruction", "checkpoint", "world", "start")
+
 # What a valid request may get besides success: wrong token, forbidden, no such resource, an
 # id reused with another spec, a full queue (5xx is the not_a_server_error check's).
 ALLOWED = {401, 403, 404, 409, 429}
@@ -79,6 +85,9 @@ def valid_requests_are_accepted(ctx, response, case):
     field = body.get("field") or ""
     submission = case.operation.label == "POST /v1/jobs"
     if submission and response.status_code == 422 and field.startswith(CROSS_FIELD):
+        return None
+    flight = case.operation.label == "POST /v1/flights"
+    if flight and response.status_code == 422 and field.startswith(FLIGHT_FIELDS):
         return None
     upload = case.operation.label == "POST /v1/objects"
     if upload and response.status_code == 422 and field.startswith(UPLOAD_CONTENT):

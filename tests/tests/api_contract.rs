@@ -67,7 +67,7 @@ fn the_api_holds_its_openapi_contract_under_property_based_fuzzing() {
     println!("{text}");
     assert!(ok, "schemathesis found contract violations:\n{text}");
     // It really exercised the API: every operation, and the stateful phase.
-    assert!(text.contains("Tested: 25"), "{text}");
+    assert!(text.contains("Tested: 32"), "{text}");
     assert!(text.contains("✅ Stateful"), "{text}");
 }
 

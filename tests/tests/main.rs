@@ -6,6 +6,7 @@
 
 mod api_contract;
 mod determinism;
+mod flights;
 mod grounding_job;
 mod objects_api;
 mod pvn2_job;

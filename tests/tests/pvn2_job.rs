@@ -156,6 +156,7 @@ fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
     let training_report = result.data["report"].clone();
     sureal_continues_from_the_supervised_job(&server, &dir);
     pvn2_eval_flies_a_finished_job(&server, &training_report);
+    crate::flights::live_flights_fly_the_trained_job(&server, &dir, "pvn2-toy");
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }

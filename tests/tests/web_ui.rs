@@ -52,6 +52,7 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
     a_checkpoint_downloads(&b);
     an_episode_scrubs(&b);
     a_pvn2_episode_shows_its_maps(&b, &base);
+    the_fly_page_flies_the_trained_policy(&b, &base);
     the_jobs_list_and_object_database_show(&b, &base);
     drop(b);
     let _ = std::fs::remove_dir_all(&dir);
@@ -340,6 +341,49 @@ fn a_pvn2_episode_shows_its_maps(b: &Browser, base: &str) {
         json!([]),
     );
     shot(b, "web-episode-pvn2");
+}
+
+/// The Fly page with the trained `web-ui-pvn2` job: the layout's map and landmarks load, a
+/// typed instruction flies in real time, frames and visitation overlays arrive decision by
+/// decision (a screenshot mid-flight), and the summary ends it.
+fn the_fly_page_flies_the_trained_policy(b: &Browser, base: &str) {
+    b.goto(&format!("{base}/#/fly"));
+    let names = b.wait_for(
+        "the layout",
+        Duration::from_secs(30),
+        "const j = document.querySelector(\"#fly-job option[value='web-ui-pvn2']\"); const l = document.querySelectorAll('#fly-landmarks .landmark'); return j && l.length && [...l].map(x => x.textContent)",
+    );
+    assert!(!names.as_array().unwrap().is_empty(), "{names}");
+    b.eval(
+        "const t = document.getElementById('fly-instruction'); t.value = arguments[0]; t.dispatchEvent(new Event('input'));",
+        json!(["fly to the tree and stop before it"]),
+    );
+    b.click("#fly-go");
+    let step = b.wait_for(
+        "frames and overlays",
+        Duration::from_secs(60),
+        "const c = document.getElementById('fly-camera'); const m = document.getElementById('fly-map'); const i = Number(c.dataset.index); return c.src.startsWith('data:image/png') && m.dataset.overlayStep !== undefined && i >= 3 && i",
+    );
+    assert!(step.as_f64().unwrap() >= 3.0, "{step}");
+    shot(b, "web-fly");
+    let ended = b.wait_for(
+        "the summary",
+        Duration::from_secs(120),
+        "const s = document.getElementById('fly-summary'); return s.dataset.ended",
+    );
+    assert!(
+        ["stopped", "timed-out", "crashed"].contains(&ended.as_str().unwrap()),
+        "{ended}"
+    );
+    assert!(
+        b.eval(
+            "return document.getElementById('fly-download') !== null",
+            json!([])
+        )
+        .as_bool()
+        .unwrap(),
+        "the log can be downloaded"
+    );
 }
 
 /// The jobs list, then the object database with its crops and a bad upload's error.

@@ -258,16 +258,27 @@ pub fn bc_targets(actions: &[[f32; 3]], device: &Device) -> Tensor<2> {
 /// The commands flown at test time: the means, stopping when P(stop) exceeds `threshold`
 /// (drif: 0.5, 0.1 for the behaviour-cloned variant).
 pub fn greedy_commands(d: &ActionDistribution, threshold: f64) -> Vec<VelocityCommand> {
+    greedy_decisions(d, threshold)
+        .into_iter()
+        .map(|(c, _)| c)
+        .collect()
+}
+
+/// [`greedy_commands`] with each sample's P(stop), for watchers of a flight.
+pub fn greedy_decisions(d: &ActionDistribution, threshold: f64) -> Vec<(VelocityCommand, f32)> {
     let v = to_vec(d.v_mean.clone()).unwrap_or_default();
     let w = to_vec(d.w_mean.clone()).unwrap_or_default();
     let p = to_vec(sigmoid(d.stop_logit.clone())).unwrap_or_default();
     v.iter()
         .zip(&w)
         .zip(&p)
-        .map(|((v, w), p)| VelocityCommand {
-            v_forward: (f64::from(*v) * SPEED_SCALE).clamp(0.0, SPEED_SCALE),
-            yaw_rate: f64::from(*w).clamp(-1.0, 1.0),
-            stop: f64::from(*p) > threshold,
+        .map(|((v, w), p)| {
+            let c = VelocityCommand {
+                v_forward: (f64::from(*v) * SPEED_SCALE).clamp(0.0, SPEED_SCALE),
+                yaw_rate: f64::from(*w).clamp(-1.0, 1.0),
+                stop: f64::from(*p) > threshold,
+            };
+            (c, *p)
         })
         .collect()
 }

@@ -17,6 +17,8 @@
 //! - [`few_shot_run`]: a few-shot run's grounding networks, database and grounded flights;
 //! - [`policy`]: PVN2 flying rendered episodes in closed loop (and recording its maps);
 //! - [`integrator`]: the leaky integrator that accumulates projected features over a flight;
+//! - [`live_flight`]: one flight watched decision by decision (the server's live flights),
+//!   built and flown as an evaluation's;
 //! - [`labels`]: visitation labels from ground-truth paths, masked by what has been observed;
 //! - [`oracle_data`]: carrot-planner flights recorded frame by frame, as safetensors shards;
 //! - [`start_from`]: continuing from another run's oracle flights and Stage 1 checkpoint;
@@ -39,6 +41,7 @@ pub mod few_shot;
 pub mod few_shot_run;
 pub mod integrator;
 pub mod labels;
+pub mod live_flight;
 pub mod oracle_data;
 pub mod policy;
 pub mod stage1;

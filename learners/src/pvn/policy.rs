@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::tensors::ImageSize;
 use crate::tensors::{rgb_batch, to_vec};
 
-use super::control::{ControlInput, ControlNet, greedy_commands};
+use super::control::{ControlInput, ControlNet, greedy_decisions};
 use super::few_shot::{FewShotGrounder, MaskMap, SpottedInstruction, planes_tensor};
 use super::labels::goal_label;
 use super::stage1::{EgoStep, FlightMap, Stage1, Stage1Config, StepGeometry, global_grid};
@@ -217,13 +217,16 @@ pub(crate) fn pose_of(ep: &Episode) -> [f32; 6] {
     ]
 }
 
+/// The velocity command that ends an episode where it is.
+pub const STOP: VelocityCommand = VelocityCommand {
+    v_forward: 0.0,
+    yaw_rate: 0.0,
+    stop: true,
+};
+
 /// The command that ends an episode where it is.
 pub fn stop() -> Command {
-    Command::Action(Action::Velocity(VelocityCommand {
-        v_forward: 0.0,
-        yaw_rate: 0.0,
-        stop: true,
-    }))
+    Command::Action(Action::Velocity(STOP))
 }
 
 /// Stage 1's work on one step of a batch: the predictions and Stage 2's inputs.
@@ -404,21 +407,39 @@ impl Pvn2Policy {
     }
 }
 
-impl BatchImagePolicy for Pvn2Policy {
-    fn act_batch(
+/// One decision of PVN2 for one episode of a batch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pvn2Decision {
+    /// The velocity command (greedy: the means, stop when P(stop) passes the threshold).
+    pub command: VelocityCommand,
+    /// Stage 2's probability of stopping now.
+    pub p_stop: f32,
+}
+
+impl Pvn2Policy {
+    /// Decides one step of a batch (what [`BatchImagePolicy::act_batch`] flies), with each
+    /// decision's P(stop); a recording policy also keeps the step's distributions
+    /// ([`Pvn2Policy::trace`]). A step Stage 1 could not run stops every episode.
+    pub fn decide(
         &mut self,
         ids: &[usize],
         episodes: &[&Episode],
         frames: &[Frame],
-    ) -> Vec<Command> {
+    ) -> Vec<Pvn2Decision> {
         if frames.is_empty() {
             return Vec::new();
         }
         let Some(step) = self.stage1_step(ids, episodes, frames) else {
-            return ids.iter().map(|_| stop()).collect();
+            return ids
+                .iter()
+                .map(|_| Pvn2Decision {
+                    command: STOP,
+                    p_stop: 1.0,
+                })
+                .collect();
         };
-        let commands =
-            greedy_commands(&self.nets.control.forward(&step.input), self.stop_threshold);
+        let decisions =
+            greedy_decisions(&self.nets.control.forward(&step.input), self.stop_threshold);
         if self.record {
             let frames = self.global_frames(&step, ids, episodes);
             for (&id, frame) in ids.iter().zip(frames) {
@@ -427,9 +448,32 @@ impl BatchImagePolicy for Pvn2Policy {
                 }
             }
         }
-        commands
+        decisions
             .into_iter()
-            .map(|c| Command::Action(Action::Velocity(c)))
+            .map(|(command, p_stop)| Pvn2Decision { command, p_stop })
+            .collect()
+    }
+
+    /// The recorded distributions of episode `id` (empty unless recording).
+    pub fn trace(&self, id: usize) -> Option<&VisitationTrace> {
+        self.flights
+            .get(id)?
+            .as_ref()
+            .filter(|_| self.record)
+            .map(|f| &f.trace)
+    }
+}
+
+impl BatchImagePolicy for Pvn2Policy {
+    fn act_batch(
+        &mut self,
+        ids: &[usize],
+        episodes: &[&Episode],
+        frames: &[Frame],
+    ) -> Vec<Command> {
+        self.decide(ids, episodes, frames)
+            .into_iter()
+            .map(|d| Command::Action(Action::Velocity(d.command)))
             .collect()
     }
 }

@@ -655,7 +655,33 @@ pub fn load_networks_with(
     database: Option<&aviary_sim::object_database::ObjectDatabase>,
     device: &Device,
 ) -> Result<(Pvn2TrainConfig, Pvn2Networks), LearnError> {
-    let (cfg, mut nets) = load_trained(out, device)?;
+    load_networks_at(out, None, database, device)
+}
+
+/// [`load_networks_with`], flying the Stage 1 checkpoint `stage1` (a `stage1/step-N`
+/// directory of the run) with the run's Stage 2 instead of the networks it finished with.
+pub fn load_networks_at(
+    out: &Path,
+    stage1: Option<&Path>,
+    database: Option<&aviary_sim::object_database::ObjectDatabase>,
+    device: &Device,
+) -> Result<(Pvn2TrainConfig, Pvn2Networks), LearnError> {
+    let (cfg, mut nets) = match stage1 {
+        None => load_trained(out, device)?,
+        Some(dir) => {
+            let cfg = read_config(out)?;
+            let (s1cfg, stage1, vocab, _) = load_stage1(dir, device)?;
+            let control = load_control(&out.join("stage2"), device)?;
+            let nets = Pvn2Networks {
+                cfg: s1cfg,
+                stage1,
+                control,
+                vocab,
+                grounder: None,
+            };
+            (cfg, nets)
+        }
+    };
     if cfg.grounding == Pvn2Grounding::FewShot {
         nets.grounder = Some(run_grounder(out, &cfg, database, device)?);
     }

@@ -249,6 +249,7 @@ pub async fn delete_job(
     }
     app.hub.store.delete(&id).map_err(Error::internal)?;
     let _ = std::fs::remove_dir_all(app.hub.job_dir(&id));
+    app.flights.forget_job(&id);
     Ok(StatusCode::NO_CONTENT)
 }
 

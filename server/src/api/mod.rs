@@ -4,6 +4,7 @@
 pub mod error;
 pub mod events;
 pub mod extract;
+pub mod flights;
 pub mod jobs;
 pub mod objects;
 pub mod openapi;
@@ -26,6 +27,8 @@ use crate::jobs::Hub;
 pub struct App {
     /// Jobs, events, store.
     pub hub: Arc<Hub>,
+    /// Live flights.
+    pub flights: Arc<crate::flights::Flights>,
     /// The bearer token.
     pub token: String,
     /// Most jobs that may wait in the queue.
@@ -154,7 +157,7 @@ async fn metrics(State(app): State<AppState>) -> Response {
         description = "Training jobs, live events, episode logs and checkpoints of an aviary server. Every `/v1` route needs `Authorization: Bearer <token>`."
     ),
     modifiers(&BearerAuth),
-    tags((name = "jobs", description = "Training and rollout jobs"), (name = "objects", description = "The few-shot object database: objects grounding can recognise, each a few image crops and phrases"), (name = "remote", description = "What the driver of a job running on a Ray cluster reports back through (events, checkpoint files, episodes)"), (name = "server", description = "Health, metrics, this document"), (name = "web", description = "The browser UI"))
+    tags((name = "jobs", description = "Training and rollout jobs"), (name = "flights", description = "Live flights: a trained PVN2 flying one typed or generated instruction while clients watch its decisions, and the layouts it flies in"), (name = "objects", description = "The few-shot object database: objects grounding can recognise, each a few image crops and phrases"), (name = "remote", description = "What the driver of a job running on a Ray cluster reports back through (events, checkpoint files, episodes)"), (name = "server", description = "Health, metrics, this document"), (name = "web", description = "The browser UI"))
 )]
 struct ApiDoc;
 
@@ -216,6 +219,11 @@ pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi, Router<AppState>
         )
         .routes(routes!(objects::get_object, objects::delete_object))
         .routes(routes!(objects::image))
+        .routes(routes!(flights::start, flights::list))
+        .routes(routes!(flights::get_flight, flights::stop))
+        .routes(routes!(flights::events))
+        .routes(routes!(flights::log))
+        .routes(routes!(flights::layout))
         .split_for_parts();
     let (open, mut doc) = OpenApiRouter::<AppState>::with_openapi(ApiDoc::openapi())
         .routes(routes!(healthz))

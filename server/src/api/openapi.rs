@@ -3,8 +3,8 @@
 //! - `JobSpec` becomes one schema per job kind (`oneOf` with `kind` as the discriminator),
 //!   each with its kind's config schema (generated from the config types), so a client knows
 //!   every field and the server is no stricter than the document;
-//! - the events route's `text/event-stream` describes each Server-Sent Event (`id`, `data`
-//!   holding a `JobEvent` as JSON);
+//! - the events routes' `text/event-stream` describe each Server-Sent Event (`id`, `data`
+//!   holding a `JobEvent`, or a flight's `FlightEvent`, as JSON);
 //! - every operation with path, query or header parameters documents its 400 answer, and
 //!   those parameters do not admit `null`;
 //! - unsigned integers state their exact range (0 ..= 2^64 - 1), which is what serde accepts.
@@ -95,7 +95,7 @@ fn describe_events(doc: &mut Value) {
     for (name, s) in schemas_of::<JobEvent>() {
         schemas[name.as_str()] = s;
     }
-    name_event_variants(schemas);
+    name_event_variants(schemas, "JobEvent", "");
     schemas["ServerSentEvent"] = json!({
         "description": "One Server-Sent Event of a job's stream (the stream's body is a sequence of these; it ends after the job's terminal `state` event).",
         "type": "object",
@@ -115,31 +115,74 @@ fn describe_events(doc: &mut Value) {
     ok["content"] = json!({
         "text/event-stream": {"schema": {"$ref": format!("{SCHEMAS}/ServerSentEvent")}}
     });
+    describe_flight_events(doc);
 }
 
-/// Gives each `JobEvent` variant a component of its own (`StateEvent`, `MetricEvent`, ...)
-/// with `type` as the discriminator, so generated clients get one named class per event.
-fn name_event_variants(schemas: &mut Value) {
-    let Some(variants) = schemas["JobEvent"]["oneOf"].as_array().cloned() else {
+/// Documents a flight's event stream the same way (`FlightEvent`s in `data`).
+fn describe_flight_events(doc: &mut Value) {
+    use aviary_proto::flights::FlightEvent;
+    let schemas = &mut doc["components"]["schemas"];
+    for (name, s) in schemas_of::<FlightEvent>() {
+        schemas[name.as_str()] = s;
+    }
+    name_event_variants(schemas, "FlightEvent", "Flight");
+    schemas["FlightServerSentEvent"] = json!({
+        "description": "One Server-Sent Event of a flight's stream: its decisions in order, then its summary (or error), after which the stream ends.",
+        "type": "object",
+        "required": ["id", "data"],
+        "properties": {
+            "id": {"type": "string", "pattern": "^[0-9]+$", "description": "The event's number in the flight, from 0 (send it back as `Last-Event-ID` to resume)."},
+            "event": {"type": "string", "enum": ["message"], "description": "Always the default event type."},
+            "data": {
+                "type": "string",
+                "contentMediaType": "application/json",
+                "contentSchema": {"$ref": format!("{SCHEMAS}/FlightEvent")},
+                "description": "A `FlightEvent` as JSON."
+            }
+        }
+    });
+    let ok = &mut doc["paths"]["/v1/flights/{id}/events"]["get"]["responses"]["200"];
+    ok["content"] = json!({
+        "text/event-stream": {"schema": {"$ref": format!("{SCHEMAS}/FlightServerSentEvent")}}
+    });
+}
+
+/// The `type` tag of one variant of an internally tagged enum's schema (on the variant, or on
+/// one of its `allOf` parts for a variant that wraps a struct).
+fn variant_tag(v: &Value) -> Option<String> {
+    let own = v["properties"]["type"]["enum"][0]
+        .as_str()
+        .map(str::to_string);
+    own.or_else(|| {
+        v["allOf"].as_array()?.iter().find_map(|p| {
+            p["properties"]["type"]["enum"][0]
+                .as_str()
+                .map(str::to_string)
+        })
+    })
+}
+
+/// Gives each variant of the event enum `root` a component of its own (`StateEvent`,
+/// `MetricEvent`, ...; `prefix` before each name) with `type` as the discriminator, so
+/// generated clients get one named class per event.
+fn name_event_variants(schemas: &mut Value, root: &str, prefix: &str) {
+    let Some(variants) = schemas[root]["oneOf"].as_array().cloned() else {
         return;
     };
     let mut refs = Vec::new();
     let mut mapping = serde_json::Map::new();
     for v in variants {
-        let Some(tag) = v["properties"]["type"]["enum"][0]
-            .as_str()
-            .map(str::to_string)
-        else {
+        let Some(tag) = variant_tag(&v) else {
             continue;
         };
-        let name = pascal_case(&tag) + "Event";
+        let name = format!("{prefix}{}Event", pascal_case(&tag));
         let r = format!("{SCHEMAS}/{name}");
         refs.push(json!({"$ref": r}));
         mapping.insert(tag, json!(r));
         schemas[name.as_str()] = v;
     }
-    schemas["JobEvent"]["oneOf"] = Value::Array(refs);
-    schemas["JobEvent"]["discriminator"] = json!({"propertyName": "type", "mapping": mapping});
+    schemas[root]["oneOf"] = Value::Array(refs);
+    schemas[root]["discriminator"] = json!({"propertyName": "type", "mapping": mapping});
 }
 
 /// Adds the 400 answer to every operation that takes parameters and lacks one.

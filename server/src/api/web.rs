@@ -20,6 +20,11 @@ const FILES: &[(&str, &str, &str)] = &[
         include_str!("../../../web-client/chart.js"),
     ),
     (
+        "fly.js",
+        "text/javascript; charset=utf-8",
+        include_str!("../../../web-client/fly.js"),
+    ),
+    (
         "mcap.js",
         "text/javascript; charset=utf-8",
         include_str!("../../../web-client/mcap.js"),

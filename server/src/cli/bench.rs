@@ -63,6 +63,20 @@ enum BenchWhat {
         #[arg(long, default_value_t = 10.0)]
         sse_seconds: f64,
     },
+    /// Live flights: time to the first event and per-decision latency (p50, p99) at real
+    /// time and full speed, and how much two real-time flights slow a training job (trains
+    /// the toy PVN2 preset three times: a few minutes).
+    Flights {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Flights per pace.
+        #[arg(long, default_value_t = 5)]
+        flights: usize,
+        /// Decisions per real-time flight (half a second each).
+        #[arg(long, default_value_t = 20)]
+        real_time_actions: u32,
+    },
     /// Vector-environment steps per second with rendering (the loop the Python package's
     /// Gymnasium environments run), for each world and number of sub-environments.
     Envs {
@@ -118,6 +132,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             worlds,
         } => envs(json, seconds, &num_envs, &worlds),
         BenchWhat::Render { json, seconds } => render(json, seconds),
+        BenchWhat::Flights {
+            json,
+            flights: n,
+            real_time_actions,
+        } => flights(json, n, real_time_actions),
     }
 }
 
@@ -319,5 +338,44 @@ fn render(json: bool, seconds: f64) -> anyhow::Result<()> {
         );
         println!("instances per view      {:>8.1}", r.instances_per_view);
     }
+    Ok(())
+}
+
+/// `aviary bench flights`.
+fn flights(json: bool, n: usize, real_time_actions: u32) -> anyhow::Result<()> {
+    if n == 0 || n > 100 {
+        return Err(super::UsageError("--flights: must be 1..=100".into()).into());
+    }
+    if !(1..=1000).contains(&real_time_actions) {
+        return Err(super::UsageError("--real-time-actions: must be 1..=1000".into()).into());
+    }
+    let r = aviary_server::bench::flights::bench_flights(
+        &aviary_server::bench::flights::FlightBenchOptions {
+            flights: n,
+            real_time_actions,
+        },
+    )?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    for (name, p) in [("real time", &r.real_time), ("max speed", &r.max_speed)] {
+        println!(
+            "{name}: {} flights, {} decisions; first event p50 {:.0} ms, p99 {:.0} ms; per decision p50 {:.1} ms, p99 {:.1} ms",
+            p.flights,
+            p.decisions,
+            p.first_event_p50_ms,
+            p.first_event_p99_ms,
+            p.decision_p50_ms,
+            p.decision_p99_ms
+        );
+    }
+    println!(
+        "training: {:.1} s alone, {:.1} s with two flights ({} flown): {:+.1}%",
+        r.training_alone_s,
+        r.training_with_flights_s,
+        r.flights_during_training,
+        100.0 * r.training_slowdown
+    );
     Ok(())
 }

@@ -6,6 +6,7 @@ mod episode;
 mod eval;
 mod eval_grounding;
 mod eval_pvn2;
+mod fly;
 mod instructions;
 mod metrics;
 mod objects;
@@ -57,6 +58,9 @@ enum Command {
     Jobs(remote::JobsArgs),
     /// Print a job's log; `--follow` streams it until the job ends.
     Logs(remote::LogsArgs),
+    /// Fly a finished PVN2 job's policy live on a server: one line per decision, then the
+    /// summary (`aviary fly --job ID --instruction TEXT`).
+    Fly(fly::FlyArgs),
     /// Download a job's checkpoint (weights + config) or one of its episode logs.
     Download(remote::DownloadArgs),
     /// The few-shot object database: list, add or delete a server's objects; render a
@@ -124,6 +128,7 @@ pub fn main() -> ExitCode {
         Command::Kinds(a) => remote::kinds(a),
         Command::Jobs(a) => remote::jobs(a),
         Command::Logs(a) => remote::logs(a),
+        Command::Fly(a) => fly::run(a),
         Command::Download(a) => remote::download(a),
         Command::Objects(a) => objects::run(a),
     };

@@ -31,7 +31,7 @@ pub struct Connection {
 
 impl Connection {
     /// `host:port` of the server.
-    fn addr(&self) -> Result<String, UsageError> {
+    pub(super) fn addr(&self) -> Result<String, UsageError> {
         let url = self
             .server
             .clone()
@@ -56,7 +56,7 @@ impl Connection {
         })
     }
 
-    fn token(&self) -> Result<String, UsageError> {
+    pub(super) fn token(&self) -> Result<String, UsageError> {
         if let Some(t) = self
             .token
             .clone()

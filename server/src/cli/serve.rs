@@ -8,7 +8,7 @@ use aviary_server::serve::{ServeOptions, serve};
 use clap::Args;
 
 /// `aviary serve` options.
-#[derive(Debug, Args, Default)]
+#[derive(Debug, Args)]
 pub struct ServeArgs {
     /// Address to listen on (port 0: any free port).
     #[arg(long, default_value = "127.0.0.1:8080")]
@@ -27,6 +27,9 @@ pub struct ServeArgs {
     /// Jobs that may wait in the queue.
     #[arg(long, default_value_t = 100)]
     pub max_queued: usize,
+    /// Live flights (`POST /v1/flights`) flying at once; further requests answer 429.
+    #[arg(long, default_value_t = 2)]
+    pub max_flights: usize,
     /// Largest request body, bytes.
     #[arg(long, default_value_t = 1 << 20)]
     pub body_limit: usize,
@@ -46,6 +49,20 @@ pub struct ServeArgs {
     pub ray_python: Option<String>,
 }
 
+impl Default for ServeArgs {
+    /// What `aviary serve` parses to with no options, so that a bare `aviary` serves the same
+    /// way (a derived default would run no jobs and allow no flights).
+    fn default() -> Self {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Bare {
+            #[command(flatten)]
+            serve: ServeArgs,
+        }
+        Bare::parse_from(["aviary"]).serve
+    }
+}
+
 /// Runs `aviary serve`.
 pub fn run(a: ServeArgs) -> anyhow::Result<()> {
     let opts = ServeOptions {
@@ -59,6 +76,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
             .filter(|t| !t.is_empty()),
         max_running: a.max_running,
         max_queued: a.max_queued.max(1),
+        max_flights: a.max_flights.max(1),
         body_limit: a.body_limit.max(1024),
         ray: a
             .ray_address

@@ -30,6 +30,13 @@ pub struct LoggedFrame {
     pub mask: Vec<u8>,
 }
 
+impl LoggedFrame {
+    /// `frame` of `scene` at sim time `t`, with its class-coloured mask.
+    pub fn from_frame(t: f64, frame: &Frame, scene: &Scene) -> Self {
+        logged(t, frame, scene)
+    }
+}
+
 fn logged(t: f64, frame: &Frame, scene: &Scene) -> LoggedFrame {
     LoggedFrame {
         t,

@@ -4,6 +4,7 @@
 //! them beside the first-person frame. Cells carry RGBA (a heat colour whose opacity grows with
 //! the probability, normalised per step by its largest cell).
 
+use aviary_learners::pvn::policy::VisitationTrace;
 use foxglove::schemas::packed_element_field::NumericType;
 use foxglove::schemas::{Grid, PackedElementField, Pose, Quaternion, Timestamp, Vector2, Vector3};
 
@@ -23,6 +24,33 @@ pub struct MapLayer {
     pub colour: [u8; 3],
     /// `(sim time s, cells x cells values >= 0, row-major)` per step.
     pub frames: Vec<(f64, Vec<f32>)>,
+}
+
+/// The layers of one flight's trace: the two distributions, and a few-shot policy's
+/// grounding map (`/grounding/map`).
+pub fn visitation_layers(trace: &VisitationTrace) -> Vec<MapLayer> {
+    let layer = |topic, colour, pick: &dyn Fn(usize) -> Vec<f32>| MapLayer {
+        topic,
+        cells: trace.cells,
+        origin: trace.origin,
+        cell_m: trace.side_m / trace.cells.max(1) as f64,
+        colour,
+        frames: (0..trace.steps.len())
+            .map(|k| (trace.steps[k].t, pick(k)))
+            .collect(),
+    };
+    let mut out = vec![
+        layer("/pvn/visitation", [255, 120, 0], &|k| {
+            trace.steps[k].trajectory.clone()
+        }),
+        layer("/pvn/goal", [0, 110, 255], &|k| trace.steps[k].goal.clone()),
+    ];
+    if trace.steps.iter().any(|s| s.grounding.is_some()) {
+        out.push(layer("/grounding/map", [255, 60, 0], &|k| {
+            trace.steps[k].grounding.clone().unwrap_or_default()
+        }));
+    }
+    out
 }
 
 impl MapLayer {
@@ -87,6 +115,7 @@ impl MapLayer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use aviary_learners::pvn::policy::VisitationFrame;
 
     #[test]
     fn the_most_likely_cell_is_the_most_opaque_and_empty_maps_are_transparent() {
@@ -107,5 +136,31 @@ mod tests {
         assert!(alpha[1] < alpha[3] && alpha[3] < alpha[2]);
         let empty = layer.grid(&[0.0; 4], None);
         assert!(empty.data.chunks(4).all(|c| c[3] == 0));
+    }
+
+    fn trace(grounding: Option<Vec<f32>>) -> VisitationTrace {
+        VisitationTrace {
+            cells: 2,
+            origin: [0.0, 0.0],
+            side_m: 4.0,
+            steps: vec![VisitationFrame {
+                t: 0.5,
+                trajectory: vec![0.25; 4],
+                goal: vec![0.25; 4],
+                outside: [0.0, 0.0],
+                grounding,
+            }],
+        }
+    }
+
+    #[test]
+    fn a_few_shot_trace_adds_the_grounding_map_layer() {
+        let plain = visitation_layers(&trace(None));
+        let topics: Vec<_> = plain.iter().map(|l| l.topic).collect();
+        assert_eq!(topics, ["/pvn/visitation", "/pvn/goal"]);
+        let few_shot = visitation_layers(&trace(Some(vec![0.0, 0.9, 0.0, 0.0])));
+        let map = few_shot.iter().find(|l| l.topic == "/grounding/map");
+        let map = map.map(|l| (l.cells, l.cell_m, l.frames.clone()));
+        assert_eq!(map, Some((2, 2.0, vec![(0.5, vec![0.0, 0.9, 0.0, 0.0])])));
     }
 }

@@ -484,6 +484,7 @@ impl Episode {
     fn check_path(&mut self) {
         let p = self.quad.state().position;
         match &self.task {
+            Task::Arena(a) if !a.instruction.has_ground_truth() => {}
             Task::Arena(a) => {
                 let d = path::project(
                     &a.instruction.path,
@@ -526,7 +527,9 @@ impl Episode {
         let p = self.quad.state().position.truncate();
         self.outcome = Some(match &self.task {
             Task::Arena(a) => {
-                if (p - a.instruction.goal()).length() <= a.arena.config.success_radius_m() {
+                if a.instruction.has_ground_truth()
+                    && (p - a.instruction.goal()).length() <= a.arena.config.success_radius_m()
+                {
                     Outcome::Success
                 } else {
                     Outcome::Missed
@@ -629,5 +632,56 @@ impl Episode {
     /// World family of the episode.
     pub fn world_kind(&self) -> WorldKind {
         self.spec.world.kind
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::instructions::Instruction;
+    use aviary_proto::{PolicySpec, WorldSpec};
+
+    fn velocity(v_forward: f64, stop: bool) -> Command {
+        Command::Action(Action::Velocity(VelocityCommand {
+            v_forward,
+            yaw_rate: 0.0,
+            stop,
+        }))
+    }
+
+    #[test]
+    fn a_free_instruction_has_no_path_to_leave_and_no_goal_to_reach() {
+        let spec = EpisodeSpec::new(
+            WorldSpec::preset(WorldKind::ArenaCage),
+            3,
+            PolicySpec::Expert,
+        );
+        let generated = Episode::new(&spec).unwrap();
+        let Task::Arena(a) = generated.task() else {
+            panic!("an arena task");
+        };
+        // Started at the generated goal, a stop there is a success only with the path.
+        let goal = a.instruction.goal();
+        let free = Instruction::free("stop here", goal, a.instruction.start_yaw);
+        assert!(!free.has_ground_truth() && a.instruction.has_ground_truth());
+        let mut judged = a.instruction.clone();
+        judged.path = vec![goal, goal + DVec2::new(0.01, 0.0)];
+        for (instruction, want) in [(judged, Outcome::Success), (free.clone(), Outcome::Missed)] {
+            let task = Task::arena(a.arena.clone(), instruction);
+            let mut ep = Episode::with_task(&spec, task, QuadrotorParams::default()).unwrap();
+            ep.step(&velocity(0.0, true)).unwrap();
+            assert_eq!(ep.outcome(), Some(want));
+        }
+        // Flying on from the start never ends as leaving a path (a wall may end it first).
+        let task = Task::arena(
+            a.arena.clone(),
+            Instruction::free("fly", a.instruction.start(), a.instruction.start_yaw),
+        );
+        let mut ep = Episode::with_task(&spec, task, QuadrotorParams::default()).unwrap();
+        for _ in 0..30 {
+            ep.step(&velocity(1.0, false)).unwrap();
+        }
+        assert_ne!(ep.outcome(), Some(Outcome::LeftPath));
     }
 }

@@ -57,6 +57,23 @@ pub struct Instruction {
 }
 
 impl Instruction {
+    /// An instruction typed for a live flight: no ground-truth path, only where the drone
+    /// starts and which way it faces. Its episode is never judged against a path: it does
+    /// not end by leaving one, and a stop is not a success.
+    pub fn free(text: &str, start: DVec2, start_yaw: f64) -> Self {
+        Self {
+            text: text.to_string(),
+            segments: Vec::new(),
+            path: vec![start],
+            start_yaw,
+        }
+    }
+
+    /// Whether it has a ground-truth path to be judged against (not [`Instruction::free`]).
+    pub fn has_ground_truth(&self) -> bool {
+        self.path.len() >= 2
+    }
+
     /// Where the path starts.
     pub fn start(&self) -> DVec2 {
         self.path.first().copied().unwrap_or(DVec2::ZERO)

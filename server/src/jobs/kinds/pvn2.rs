@@ -11,7 +11,6 @@ use std::sync::atomic::Ordering;
 use aviary_learners::pipeline::Progress;
 use aviary_learners::pvn::config::Pvn2Method;
 use aviary_learners::pvn::eval::EvalReport;
-use aviary_learners::pvn::policy::VisitationTrace;
 use aviary_learners::runs::pvn2::{load_networks, record_student_episodes, train_pvn2_from};
 use aviary_learners::sureal::rollout::{RlEpisode, record_rl_episodes};
 
@@ -21,7 +20,8 @@ use aviary_learners::pvn::few_shot::Pvn2Grounding;
 use aviary_proto::FieldError;
 use aviary_proto::jobs::{Job, JobSpec, KindRules, StartFrom};
 
-use crate::episode_log::{JsonSeries, LogExtras, MapLayer};
+use crate::episode_log::map_layers::visitation_layers;
+use crate::episode_log::{JsonSeries, LogExtras};
 use crate::jobs::episode_logging::finish_training_job;
 use crate::jobs::hub::JobContext;
 use crate::jobs::job_error::JobError;
@@ -173,33 +173,6 @@ fn rl_series(rollout: &RlEpisode) -> Vec<JsonSeries> {
     ]
 }
 
-/// The layers of one flight's trace: the two distributions, and a few-shot policy's
-/// grounding map (`/grounding/map`).
-fn layers(trace: &VisitationTrace) -> Vec<MapLayer> {
-    let layer = |topic, colour, pick: &dyn Fn(usize) -> Vec<f32>| MapLayer {
-        topic,
-        cells: trace.cells,
-        origin: trace.origin,
-        cell_m: trace.side_m / trace.cells.max(1) as f64,
-        colour,
-        frames: (0..trace.steps.len())
-            .map(|k| (trace.steps[k].t, pick(k)))
-            .collect(),
-    };
-    let mut out = vec![
-        layer("/pvn/visitation", [255, 120, 0], &|k| {
-            trace.steps[k].trajectory.clone()
-        }),
-        layer("/pvn/goal", [0, 110, 255], &|k| trace.steps[k].goal.clone()),
-    ];
-    if trace.steps.iter().any(|s| s.grounding.is_some()) {
-        out.push(layer("/grounding/map", [255, 60, 0], &|k| {
-            trace.steps[k].grounding.clone().unwrap_or_default()
-        }));
-    }
-    out
-}
-
 /// Streams an evaluation's numbers as metrics `PREFIX/success_rate`, `PREFIX/emd_m`, ...
 pub(crate) fn eval_metrics(
     progress: &mut JobProgress<'_>,
@@ -261,7 +234,7 @@ fn run(ctx: &JobContext) -> Result<(), JobError> {
         .into_iter()
         .map(|(rec, trace)| {
             let extras = LogExtras {
-                layers: layers(&trace),
+                layers: visitation_layers(&trace),
                 ..LogExtras::default()
             };
             (rec, extras)
@@ -277,36 +250,4 @@ fn run(ctx: &JobContext) -> Result<(), JobError> {
         }
     }
     finish_training_job(ctx, &logged, &cfg.vision, &report)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use aviary_learners::pvn::policy::VisitationFrame;
-
-    fn trace(grounding: Option<Vec<f32>>) -> VisitationTrace {
-        VisitationTrace {
-            cells: 2,
-            origin: [0.0, 0.0],
-            side_m: 4.0,
-            steps: vec![VisitationFrame {
-                t: 0.5,
-                trajectory: vec![0.25; 4],
-                goal: vec![0.25; 4],
-                outside: [0.0, 0.0],
-                grounding,
-            }],
-        }
-    }
-
-    #[test]
-    fn a_few_shot_trace_adds_the_grounding_map_layer() {
-        let plain = layers(&trace(None));
-        let topics: Vec<_> = plain.iter().map(|l| l.topic).collect();
-        assert_eq!(topics, ["/pvn/visitation", "/pvn/goal"]);
-        let few_shot = layers(&trace(Some(vec![0.0, 0.9, 0.0, 0.0])));
-        let map = few_shot.iter().find(|l| l.topic == "/grounding/map");
-        let map = map.map(|l| (l.cells, l.cell_m, l.frames.clone()));
-        assert_eq!(map, Some((2, 2.0, vec![(0.5, vec![0.0, 0.9, 0.0, 0.0])])));
-    }
 }

@@ -9,12 +9,11 @@
 //!    and checks that every subscriber received every event id from 1 to the terminal state
 //!    with none missing or repeated.
 
-use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
+
+use super::{BenchError, TOKEN, blocking, err, percentile, start_server};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader as TokioBufReader};
 use tokio::net::TcpStream;
 
@@ -80,74 +79,6 @@ pub struct ServerBenchReport {
     pub cancel_to_cancelled_s: f64,
 }
 
-/// Errors of the benchmark.
-#[derive(Debug, thiserror::Error)]
-pub enum BenchError {
-    /// Starting or talking to the server failed.
-    #[error("{0}")]
-    Server(String),
-}
-
-fn err(e: impl std::fmt::Display) -> BenchError {
-    BenchError::Server(e.to_string())
-}
-
-const TOKEN: &str = "bench-token";
-
-struct ServerProcess {
-    child: Child,
-    addr: String,
-    dir: PathBuf,
-}
-
-impl Drop for ServerProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-fn start_server() -> Result<ServerProcess, BenchError> {
-    let exe = std::env::current_exe().map_err(err)?;
-    let dir = std::env::temp_dir().join(format!("aviary-bench-server-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let mut child = Command::new(exe)
-        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
-        .arg(&dir)
-        .args(["--token", TOKEN])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .map_err(err)?;
-    let stdout = child
-        .stdout
-        .take()
-        .ok_or_else(|| err("no stdout from aviary serve"))?;
-    let mut first = String::new();
-    BufReader::new(stdout).read_line(&mut first).map_err(err)?;
-    let addr = first
-        .trim()
-        .strip_prefix("aviary: listening on http://")
-        .map(|a| a.trim_end_matches('/').to_string())
-        .ok_or_else(|| {
-            err(format!(
-                "unexpected first line from aviary serve: {first:?}"
-            ))
-        })?;
-    Ok(ServerProcess { child, addr, dir })
-}
-
-fn blocking(
-    addr: &str,
-    method: &str,
-    path: &str,
-    body: Option<&[u8]>,
-) -> Result<crate::client::Response, BenchError> {
-    crate::client::request(addr, method, path, Some(TOKEN), &[], body)
-        .map_err(|e| err(format!("{method} {path}: {e}")))
-}
-
 /// A keep-alive HTTP/1.1 connection answering `GET` requests with Content-Length bodies.
 struct KeepAlive {
     r: TokioBufReader<TcpStream>,
@@ -196,14 +127,6 @@ impl KeepAlive {
         self.r.read_exact(&mut body).await?;
         Ok(status)
     }
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
 }
 
 /// Phase 1: open-loop requests; returns (latencies in ms, failures, elapsed seconds).
@@ -297,7 +220,7 @@ fn prom_value(text: &str, name: &str) -> f64 {
 
 /// Runs the benchmark.
 pub fn bench_server(o: &ServerBenchOptions) -> Result<ServerBenchReport, BenchError> {
-    let server = start_server()?;
+    let server = start_server(&[])?;
     let addr = server.addr.clone();
     // A training job that keeps training through both phases (cancelled at the end).
     let spec = serde_json::json!({
