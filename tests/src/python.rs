@@ -88,3 +88,46 @@ pub fn assemble_package(dir: &Path) -> PathBuf {
     std::fs::copy(&so, pkg.join("_aviary.so")).unwrap_or_else(|e| panic!("{}: {e}", so.display()));
     dir.to_path_buf()
 }
+
+/// Generates a Python client of the server at `addr` from its `/openapi.json` with
+/// openapi-python-client, as the package `aviary_client` under `dir`; returns the generator's
+/// output. Panics when it fails or warns that it left a part of the document out (test
+/// helper).
+pub fn generate_client(addr: &str, dir: &Path) -> String {
+    let doc = crate::server::request(addr, "GET", "/openapi.json", None, &[], None);
+    assert_eq!(doc.status, 200);
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    std::fs::write(dir.join("openapi.json"), &doc.body)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    let generator = program("openapi-python-client");
+    // Its post-generation formatter (ruff) is installed beside it.
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let mut dirs: Vec<PathBuf> = generator.parent().map(PathBuf::from).into_iter().collect();
+    dirs.extend(std::env::split_paths(&path));
+    let out = std::process::Command::new(&generator)
+        .current_dir(dir)
+        .env("PATH", std::env::join_paths(dirs).unwrap_or_default())
+        .args(["generate", "--path", "openapi.json", "--meta", "none"])
+        // The generator reads only a few media types; object crops (image/png) are bytes
+        // to it, as octet-stream downloads are (its documented content_type_overrides).
+        .arg("--config")
+        .arg(workspace_root().join("tests/python/openapi_client_config.json"))
+        .args(["--output-path", "aviary_client", "--overwrite"])
+        .output()
+        .unwrap_or_else(|e| panic!("openapi-python-client: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "openapi-python-client failed:\n{text}"
+    );
+    // The generator warns about what it cannot model; nothing may be left out.
+    assert!(
+        !text.contains("Warning"),
+        "the generator skipped parts of the document:\n{text}"
+    );
+    text
+}

@@ -75,31 +75,7 @@ fn the_api_holds_its_openapi_contract_under_property_based_fuzzing() {
 fn a_generated_python_client_parses_a_whole_job_lifecycle() {
     let dir = tmp("client");
     let server = Server::start(&dir.join("data"), TOKEN, &[]);
-    let doc = aviary_tests::server::request(&server.addr, "GET", "/openapi.json", None, &[], None);
-    assert_eq!(doc.status, 200);
-    std::fs::write(dir.join("openapi.json"), &doc.body).unwrap();
-    let generator = program("openapi-python-client");
-    // Its post-generation formatter (ruff) is installed beside it.
-    let path = std::env::var_os("PATH").unwrap_or_default();
-    let mut dirs: Vec<PathBuf> = generator.parent().map(PathBuf::from).into_iter().collect();
-    dirs.extend(std::env::split_paths(&path));
-    let mut generate = Command::new(&generator);
-    generate
-        .current_dir(&dir)
-        .env("PATH", std::env::join_paths(dirs).unwrap())
-        .args(["generate", "--path", "openapi.json", "--meta", "none"])
-        // The generator reads only a few media types; object crops (image/png) are bytes
-        // to it, as octet-stream downloads are (its documented content_type_overrides).
-        .arg("--config")
-        .arg(workspace_root().join("tests/python/openapi_client_config.json"))
-        .args(["--output-path", "aviary_client", "--overwrite"]);
-    let (ok, text) = output(generate);
-    assert!(ok, "openapi-python-client failed:\n{text}");
-    // The generator warns about what it cannot model; nothing may be left out.
-    assert!(
-        !text.contains("Warning"),
-        "the generator skipped parts of the document:\n{text}"
-    );
+    aviary_tests::python::generate_client(&server.addr, &dir);
     let mut run = Command::new(python());
     run.current_dir(&dir)
         .env("PYTHONPATH", &dir)

@@ -4,7 +4,8 @@
 //! scores exactly what `aviary eval pvn2 --instructions` scores for the same instruction,
 //! layout and start (both build and fly the episode the same way), and whose MCAP log holds
 //! the visitation channels; a typed instruction with an unknown word; the flight limit (429
-//! with `Retry-After`), `DELETE`, and a watcher hanging up stopping its flight; `aviary fly`.
+//! with `Retry-After`), `DELETE`, and a watcher hanging up stopping its flight; `aviary fly`;
+//! the Python client generated from `/openapi.json` through a flight's lifecycle.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
@@ -98,6 +99,28 @@ pub(crate) fn live_flights_fly_the_trained_job(server: &Server, data_dir: &Path,
     typed_flight_names_landmarks_and_unknown_words(server, job, &layout);
     the_limit_delete_and_hanging_up(server, job);
     the_cli_flies(server, job);
+    a_generated_client_parses_a_flight(server, data_dir, job);
+}
+
+/// The Python client generated from `/openapi.json` parses a flight's whole lifecycle.
+fn a_generated_client_parses_a_flight(server: &Server, data_dir: &Path, job: &str) {
+    use aviary_tests::python::{generate_client, python, workspace_root};
+    let dir = data_dir.join("generated-client");
+    generate_client(&server.addr, &dir);
+    let out = Command::new(python())
+        .current_dir(&dir)
+        .env("PYTHONPATH", &dir)
+        .arg(workspace_root().join("tests/python/generated_client_flight.py"))
+        .args([&format!("http://{}", server.addr), &server.token, job])
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "the generated client failed:\n{text}");
+    assert!(text.contains("flight lifecycle: ok"), "{text}");
 }
 
 fn refuses_bad_requests(server: &Server, job: &str, layout: &Layout) {

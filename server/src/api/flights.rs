@@ -274,6 +274,7 @@ pub enum ArenaWorld {
 #[into_params(parameter_in = Query)]
 pub struct LayoutQuery {
     /// `arena-cage` (default) or `arena-large`.
+    #[param(inline)]
     world: Option<ArenaWorld>,
     /// The layout's seed (default 0).
     seed: Option<u64>,
