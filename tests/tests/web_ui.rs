@@ -356,7 +356,10 @@ fn the_fly_page_flies_the_trained_policy(b: &Browser, base: &str) {
     assert!(!names.as_array().unwrap().is_empty(), "{names}");
     b.eval(
         "const t = document.getElementById('fly-instruction'); t.value = arguments[0]; t.dispatchEvent(new Event('input'));",
-        json!(["fly to the tree and stop before it"]),
+        json!([format!(
+            "go towards {} and stop before it",
+            names[0].as_str().unwrap_or("the tree")
+        )]),
     );
     b.click("#fly-go");
     let step = b.wait_for(
