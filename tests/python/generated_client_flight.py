@@ -7,7 +7,6 @@ list, the MCAP log, and DELETE of a finished flight.
 usage: generated_client_flight.py BASE_URL TOKEN JOB
 """
 
-import json
 import sys
 
 from aviary_client import AuthenticatedClient
@@ -17,35 +16,14 @@ from aviary_client.models import (
     FlightServerSentEvent, FlightSummaryEvent, Layout,
 )
 from aviary_client.models.layout_world import LayoutWorld
+from generated_client_checks import check, read_events
 
 EVENTS = {"decision": FlightDecisionEvent, "summary": FlightSummaryEvent, "error": FlightErrorEvent}
 
 
-def check(what, answer, model):
-    """The parsed answer must be an instance of the model the document promises."""
-    if not isinstance(answer, model):
-        raise SystemExit(f"{what}: expected {model.__name__}, got {answer!r}")
-    print(f"{what}: {model.__name__}")
-    return answer
-
-
 def events(client, flight_id):
-    """Reads the flight's event stream to its end, each event through the generated models."""
-    seen = []
-    with client.get_httpx_client().stream("GET", f"/v1/flights/{flight_id}/events", timeout=120) as r:
-        assert r.status_code == 200, r.status_code
-        fields = {}
-        for line in r.iter_lines():
-            if line == "":
-                if "data" in fields:
-                    sse = FlightServerSentEvent.from_dict(fields)
-                    data = json.loads(sse.data)
-                    seen.append(EVENTS[data["type"]].from_dict(data))
-                fields = {}
-            elif not line.startswith(":") and ":" in line:
-                k, _, v = line.partition(":")
-                fields[k] = v.removeprefix(" ")
-    return seen
+    """The flight's events, each through the generated models."""
+    return read_events(client, f"/v1/flights/{flight_id}/events", FlightServerSentEvent, EVENTS)
 
 
 def main():

@@ -10,7 +10,6 @@ generated client's own HTTP connection and each event is parsed with the generat
 usage: generated_client_lifecycle.py BASE_URL TOKEN
 """
 
-import json
 import sys
 import time
 
@@ -24,6 +23,7 @@ from aviary_client.models import (
     ApiError, EpisodeEvent, Job, JobList, LogEvent, MetricEvent, MetricHistory, MetricNames,
     ProgressEvent, ResultEvent, RolloutJobSpec, ServerSentEvent, StageEvent, StateEvent,
 )
+from generated_client_checks import check, read_events
 
 EVENTS = {
     "state": StateEvent, "stage": StageEvent, "progress": ProgressEvent, "log": LogEvent,
@@ -31,31 +31,9 @@ EVENTS = {
 }
 
 
-def check(what, answer, model):
-    """The parsed answer must be an instance of the model the document promises."""
-    if not isinstance(answer, model):
-        raise SystemExit(f"{what}: expected {model.__name__}, got {answer!r}")
-    print(f"{what}: {model.__name__}")
-    return answer
-
-
 def events(client, job_id):
-    """Reads the job's event stream to its end, parsing each event with generated models."""
-    seen = []
-    with client.get_httpx_client().stream("GET", f"/v1/jobs/{job_id}/events", timeout=120) as r:
-        assert r.status_code == 200, r.status_code
-        fields = {}
-        for line in r.iter_lines():
-            if line == "":
-                if "data" in fields:
-                    sse = ServerSentEvent.from_dict(fields)
-                    data = json.loads(sse.data)
-                    seen.append(EVENTS[data["type"]].from_dict(data))
-                fields = {}
-            elif not line.startswith(":") and ":" in line:
-                k, _, v = line.partition(":")
-                fields[k] = v.removeprefix(" ")
-    return seen
+    """The job's events, each through the generated models."""
+    return read_events(client, f"/v1/jobs/{job_id}/events", ServerSentEvent, EVENTS)
 
 
 def main():

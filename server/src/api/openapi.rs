@@ -89,62 +89,74 @@ fn split_job_spec(doc: &mut Value) {
     });
 }
 
-/// Documents the events route's stream event by event.
-fn describe_events(doc: &mut Value) {
-    let schemas = &mut doc["components"]["schemas"];
-    for (name, s) in schemas_of::<JobEvent>() {
-        schemas[name.as_str()] = s;
-    }
-    name_event_variants(schemas, "JobEvent", "");
-    schemas["ServerSentEvent"] = json!({
-        "description": "One Server-Sent Event of a job's stream (the stream's body is a sequence of these; it ends after the job's terminal `state` event).",
-        "type": "object",
-        "required": ["id", "data"],
-        "properties": {
-            "id": {"type": "string", "pattern": "^[0-9]+$", "description": "The event's sequence number in the job (send it back as `Last-Event-ID` to resume)."},
-            "event": {"type": "string", "enum": ["message"], "description": "Always the default event type."},
-            "data": {
-                "type": "string",
-                "contentMediaType": "application/json",
-                "contentSchema": {"$ref": format!("{SCHEMAS}/JobEvent")},
-                "description": "A `JobEvent` as JSON."
-            }
-        }
-    });
-    let ok = &mut doc["paths"]["/v1/jobs/{id}/events"]["get"]["responses"]["200"];
-    ok["content"] = json!({
-        "text/event-stream": {"schema": {"$ref": format!("{SCHEMAS}/ServerSentEvent")}}
-    });
-    describe_flight_events(doc);
+/// One event-stream route as the document describes it.
+struct Stream {
+    /// The route (`/v1/jobs/{id}/events`).
+    route: &'static str,
+    /// The enum of its events' `data` (`JobEvent`).
+    events: &'static str,
+    /// Before each variant's component name (`Flight` -> `FlightDecisionEvent`).
+    prefix: &'static str,
+    /// The component of one Server-Sent Event.
+    sse: &'static str,
+    /// What one event of the stream is.
+    description: &'static str,
+    /// What its `id` counts.
+    id: &'static str,
 }
 
-/// Documents a flight's event stream the same way (`FlightEvent`s in `data`).
-fn describe_flight_events(doc: &mut Value) {
-    use aviary_proto::flights::FlightEvent;
-    let schemas = &mut doc["components"]["schemas"];
-    for (name, s) in schemas_of::<FlightEvent>() {
-        schemas[name.as_str()] = s;
-    }
-    name_event_variants(schemas, "FlightEvent", "Flight");
-    schemas["FlightServerSentEvent"] = json!({
-        "description": "One Server-Sent Event of a flight's stream: its decisions in order, then its summary (or error), after which the stream ends.",
-        "type": "object",
-        "required": ["id", "data"],
-        "properties": {
-            "id": {"type": "string", "pattern": "^[0-9]+$", "description": "The event's number in the flight, from 0 (send it back as `Last-Event-ID` to resume)."},
-            "event": {"type": "string", "enum": ["message"], "description": "Always the default event type."},
-            "data": {
-                "type": "string",
-                "contentMediaType": "application/json",
-                "contentSchema": {"$ref": format!("{SCHEMAS}/FlightEvent")},
-                "description": "A `FlightEvent` as JSON."
-            }
+/// Documents the events routes' streams event by event: each stream's body is a sequence of
+/// Server-Sent Events whose `data` holds one event enum's JSON.
+fn describe_events(doc: &mut Value) {
+    {
+        let schemas = &mut doc["components"]["schemas"];
+        for (name, s) in schemas_of::<JobEvent>() {
+            schemas[name.as_str()] = s;
         }
-    });
-    let ok = &mut doc["paths"]["/v1/flights/{id}/events"]["get"]["responses"]["200"];
-    ok["content"] = json!({
-        "text/event-stream": {"schema": {"$ref": format!("{SCHEMAS}/FlightServerSentEvent")}}
-    });
+        for (name, s) in schemas_of::<aviary_proto::flights::FlightEvent>() {
+            schemas[name.as_str()] = s;
+        }
+    }
+    let streams = [
+        Stream {
+            route: "/v1/jobs/{id}/events",
+            events: "JobEvent",
+            prefix: "",
+            sse: "ServerSentEvent",
+            description: "One Server-Sent Event of a job's stream (the stream's body is a sequence of these; it ends after the job's terminal `state` event).",
+            id: "The event's sequence number in the job (send it back as `Last-Event-ID` to resume).",
+        },
+        Stream {
+            route: "/v1/flights/{id}/events",
+            events: "FlightEvent",
+            prefix: "Flight",
+            sse: "FlightServerSentEvent",
+            description: "One Server-Sent Event of a flight's stream: its decisions in order, then its summary (or error), after which the stream ends.",
+            id: "The event's number in the flight, from 0 (send it back as `Last-Event-ID` to resume).",
+        },
+    ];
+    for s in streams {
+        let schemas = &mut doc["components"]["schemas"];
+        name_event_variants(schemas, s.events, s.prefix);
+        schemas[s.sse] = json!({
+            "description": s.description,
+            "type": "object",
+            "required": ["id", "data"],
+            "properties": {
+                "id": {"type": "string", "pattern": "^[0-9]+$", "description": s.id},
+                "event": {"type": "string", "enum": ["message"], "description": "Always the default event type."},
+                "data": {
+                    "type": "string",
+                    "contentMediaType": "application/json",
+                    "contentSchema": {"$ref": format!("{SCHEMAS}/{}", s.events)},
+                    "description": format!("A `{}` as JSON.", s.events)
+                }
+            }
+        });
+        doc["paths"][s.route]["get"]["responses"]["200"]["content"] = json!({
+            "text/event-stream": {"schema": {"$ref": format!("{SCHEMAS}/{}", s.sse)}}
+        });
+    }
 }
 
 /// The `type` tag of one variant of an internally tagged enum's schema (on the variant, or on

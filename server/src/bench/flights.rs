@@ -6,9 +6,9 @@
 //!    `POST` to the first decision's arrival at the client, and each decision's latency: at
 //!    real time, how late it arrives against its due time (the flight's first decision plus
 //!    its sim time); at full speed, the gap since the previous decision;
-//! 2. trains the toy preset again alone, and once more while two real-time flights fly
-//!    back to back for its whole run; the slowdown is the second run's wall time over the
-//!    first's, minus one.
+//! 2. trains the toy preset alone and while two real-time flights fly back to back for its
+//!    whole run, alternately `training_rounds` times; the slowdown is the mean wall time
+//!    beside flights over the mean alone, minus one.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -28,6 +28,8 @@ pub struct FlightBenchOptions {
     pub flights: usize,
     /// Decisions per real-time flight (each takes half a second).
     pub real_time_actions: u32,
+    /// Training runs alone and beside flights, alternately (each pair about two minutes).
+    pub training_rounds: usize,
 }
 
 /// Latencies at one pace, milliseconds.
@@ -43,8 +45,9 @@ pub struct PaceReport {
     pub first_event_p99_ms: f64,
     /// The largest.
     pub first_event_max_ms: f64,
-    /// Per-decision latency, median (real time: lateness against the due time; max speed:
-    /// the gap between decisions).
+    /// Per-decision latency, median (real time: arrival against the due time, the first
+    /// decision's arrival plus the sim time since, negative when early; max speed: the gap
+    /// between decisions, i.e. what one decision costs the server).
     pub decision_p50_ms: f64,
     /// Its 99th percentile.
     pub decision_p99_ms: f64,
@@ -57,10 +60,14 @@ pub struct FlightBenchReport {
     pub real_time: PaceReport,
     /// Full-speed flights.
     pub max_speed: PaceReport,
-    /// The toy PVN2 training run alone, seconds.
+    /// The toy PVN2 training run alone, mean seconds.
     pub training_alone_s: f64,
-    /// The same run while two real-time flights fly, seconds.
+    /// The same run while two real-time flights fly, mean seconds.
     pub training_with_flights_s: f64,
+    /// Each run alone, seconds.
+    pub training_alone_runs_s: Vec<f64>,
+    /// Each run beside flights, seconds.
+    pub training_with_flights_runs_s: Vec<f64>,
     /// Flights flown during that run.
     pub flights_during_training: usize,
     /// `training_with_flights_s / training_alone_s - 1`.
@@ -149,8 +156,10 @@ fn fly(
                     latencies.push(if speed == "max" {
                         last.map_or(0.0, |l| (now - l).as_secs_f64() * 1e3)
                     } else {
-                        let due = at + Duration::from_secs_f64((t - t_first).max(0.0));
-                        now.saturating_duration_since(due).as_secs_f64() * 1e3
+                        // Signed: a decision can arrive a little before its due time as
+                        // the client reckons it (its clock starts at the first arrival).
+                        let since_first = (now - at).as_secs_f64();
+                        (since_first - (t - t_first).max(0.0)) * 1e3
                     });
                 }
             }
@@ -198,8 +207,31 @@ pub fn bench_flights(o: &FlightBenchOptions) -> Result<FlightBenchReport, BenchE
     train(&server, "policy", 1)?;
     let real_time = pace(&server, "policy", "real-time", o)?;
     let max_speed = pace(&server, "policy", "max", o)?;
-    let alone = train(&server, "alone", 2)?;
-    // Two flight loops for the whole of the second run.
+    // Alone and with flights, alternately, so that the VM's drift between runs falls on both.
+    let (mut alone, mut with, mut flown) = (Vec::new(), Vec::new(), 0usize);
+    for round in 0..o.training_rounds {
+        alone.push(train(&server, &format!("alone-{round}"), 2)?);
+        let (t, n) = train_beside_flights(&server, &format!("with-flights-{round}"))?;
+        with.push(t);
+        flown += n;
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let (alone_s, with_s) = (mean(&alone), mean(&with));
+    Ok(FlightBenchReport {
+        real_time,
+        max_speed,
+        training_alone_s: alone_s,
+        training_with_flights_s: with_s,
+        training_alone_runs_s: alone,
+        training_with_flights_runs_s: with,
+        flights_during_training: flown,
+        training_slowdown: with_s / alone_s - 1.0,
+    })
+}
+
+/// Trains job `id` while two real-time flights fly back to back; returns its running time
+/// and the flights flown.
+fn train_beside_flights(server: &ServerProcess, id: &str) -> Result<(f64, usize), BenchError> {
     let stop = Arc::new(AtomicBool::new(false));
     let loops: Vec<_> = (0..2u64)
         .map(|k| {
@@ -216,16 +248,8 @@ pub fn bench_flights(o: &FlightBenchOptions) -> Result<FlightBenchReport, BenchE
             })
         })
         .collect();
-    let with = train(&server, "with-flights", 2);
+    let t = train(server, id, 2);
     stop.store(true, Ordering::Relaxed);
-    let flown: usize = loops.into_iter().map(|h| h.join().unwrap_or(0)).sum();
-    let with = with?;
-    Ok(FlightBenchReport {
-        real_time,
-        max_speed,
-        training_alone_s: alone,
-        training_with_flights_s: with,
-        flights_during_training: flown,
-        training_slowdown: with / alone - 1.0,
-    })
+    let flown = loops.into_iter().map(|h| h.join().unwrap_or(0)).sum();
+    Ok((t?, flown))
 }

@@ -76,6 +76,9 @@ enum BenchWhat {
         /// Decisions per real-time flight (half a second each).
         #[arg(long, default_value_t = 20)]
         real_time_actions: u32,
+        /// Training runs alone and beside two flights, alternately.
+        #[arg(long, default_value_t = 2)]
+        training_rounds: usize,
     },
     /// Vector-environment steps per second with rendering (the loop the Python package's
     /// Gymnasium environments run), for each world and number of sub-environments.
@@ -136,7 +139,8 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             json,
             flights: n,
             real_time_actions,
-        } => flights(json, n, real_time_actions),
+            training_rounds,
+        } => flights(json, n, real_time_actions, training_rounds),
     }
 }
 
@@ -342,7 +346,15 @@ fn render(json: bool, seconds: f64) -> anyhow::Result<()> {
 }
 
 /// `aviary bench flights`.
-fn flights(json: bool, n: usize, real_time_actions: u32) -> anyhow::Result<()> {
+fn flights(
+    json: bool,
+    n: usize,
+    real_time_actions: u32,
+    training_rounds: usize,
+) -> anyhow::Result<()> {
+    if !(1..=10).contains(&training_rounds) {
+        return Err(super::UsageError("--training-rounds: must be 1..=10".into()).into());
+    }
     if n == 0 || n > 100 {
         return Err(super::UsageError("--flights: must be 1..=100".into()).into());
     }
@@ -353,6 +365,7 @@ fn flights(json: bool, n: usize, real_time_actions: u32) -> anyhow::Result<()> {
         &aviary_server::bench::flights::FlightBenchOptions {
             flights: n,
             real_time_actions,
+            training_rounds,
         },
     )?;
     if json {
@@ -371,9 +384,11 @@ fn flights(json: bool, n: usize, real_time_actions: u32) -> anyhow::Result<()> {
         );
     }
     println!(
-        "training: {:.1} s alone, {:.1} s with two flights ({} flown): {:+.1}%",
+        "training: {:.1} s alone ({:?}), {:.1} s with two flights ({:?}; {} flown): {:+.1}%",
         r.training_alone_s,
+        r.training_alone_runs_s,
         r.training_with_flights_s,
+        r.training_with_flights_runs_s,
         r.flights_during_training,
         100.0 * r.training_slowdown
     );
