@@ -221,6 +221,13 @@ fn every_route_answers_as_documented_and_the_job_deletes(server: &Server, spec: 
         ("GET", "/v1/objects/{name}"),
         ("DELETE", "/v1/objects/{name}"),
         ("GET", "/v1/objects/{name}/images/{i}"),
+        ("GET", "/v1/flights"),
+        ("POST", "/v1/flights"),
+        ("GET", "/v1/flights/{id}"),
+        ("DELETE", "/v1/flights/{id}"),
+        ("GET", "/v1/flights/{id}/events"),
+        ("GET", "/v1/flights/{id}/log"),
+        ("GET", "/v1/layouts"),
         ("GET", "/"),
         ("GET", "/ui/{file}"),
     ];
@@ -295,6 +302,26 @@ fn every_route_answers_as_documented_and_the_job_deletes(server: &Server, spec: 
             None,
         ),
         ("GET", "/v1/jobs/{id}", "/v1/jobs/unknown".to_string(), None),
+        // Flights of a job that is no policy, and of none (the flights tests fly real ones).
+        (
+            "POST",
+            "/v1/flights",
+            "/v1/flights".to_string(),
+            Some(r#"{"job": "e2e-job-1", "instruction": "go"}"#),
+        ),
+        ("GET", "/v1/flights", "/v1/flights".to_string(), None),
+        (
+            "GET",
+            "/v1/flights/{id}",
+            "/v1/flights/flight-000042".to_string(),
+            None,
+        ),
+        (
+            "GET",
+            "/v1/layouts",
+            "/v1/layouts?world=arena-large&seed=3".to_string(),
+            None,
+        ),
     ] {
         api.check(m, template, &server.request(m, &path, body));
     }
