@@ -302,29 +302,10 @@ fn every_route_answers_as_documented_and_the_job_deletes(server: &Server, spec: 
             None,
         ),
         ("GET", "/v1/jobs/{id}", "/v1/jobs/unknown".to_string(), None),
-        // Flights of a job that is no policy, and of none (the flights tests fly real ones).
-        (
-            "POST",
-            "/v1/flights",
-            "/v1/flights".to_string(),
-            Some(r#"{"job": "e2e-job-1", "instruction": "go"}"#),
-        ),
-        ("GET", "/v1/flights", "/v1/flights".to_string(), None),
-        (
-            "GET",
-            "/v1/flights/{id}",
-            "/v1/flights/flight-000042".to_string(),
-            None,
-        ),
-        (
-            "GET",
-            "/v1/layouts",
-            "/v1/layouts?world=arena-large&seed=3".to_string(),
-            None,
-        ),
     ] {
         api.check(m, template, &server.request(m, &path, body));
     }
+    flight_routes_answer_as_documented(server, &api);
     api.check(
         "GET",
         "/v1/jobs",
@@ -345,6 +326,29 @@ fn every_route_answers_as_documented_and_the_job_deletes(server: &Server, spec: 
         server.request("GET", "/v1/jobs/e2e-job-1", None).status,
         404
     );
+}
+
+/// The flight routes answer as documented: a flight of a job that is no policy (refused), the
+/// list, a flight that does not exist, a layout (the flights tests fly real flights).
+fn flight_routes_answer_as_documented(server: &Server, api: &Spec) {
+    for (m, template, path, body) in [
+        (
+            "POST",
+            "/v1/flights",
+            "/v1/flights",
+            Some(r#"{"job": "e2e-job-1", "instruction": "go"}"#),
+        ),
+        ("GET", "/v1/flights", "/v1/flights", None),
+        ("GET", "/v1/flights/{id}", "/v1/flights/flight-000042", None),
+        (
+            "GET",
+            "/v1/layouts",
+            "/v1/layouts?world=arena-large&seed=3",
+            None,
+        ),
+    ] {
+        api.check(m, template, &server.request(m, path, body));
+    }
 }
 
 #[test]
