@@ -359,10 +359,18 @@ fn the_limit_delete_and_hanging_up(server: &Server, job: &str) {
     assert_eq!(r.status, 404);
 }
 
+/// `aviary` pointed at `server` (its URL and token in the environment the CLI reads).
+fn fly_cli(server: &Server) -> Command {
+    let mut c = Command::new(aviary_bin());
+    c.env("AVIARY_SERVER", format!("http://{}", server.addr))
+        .env("AVIARY_TOKEN", &server.token);
+    c
+}
+
 fn the_cli_flies(server: &Server, job: &str) {
     let out_file =
         std::env::temp_dir().join(format!("aviary-cli-flight-{}.mcap", std::process::id()));
-    let out = Command::new(aviary_bin())
+    let out = fly_cli(server)
         .args([
             "fly",
             "--job",
@@ -374,12 +382,6 @@ fn the_cli_flies(server: &Server, job: &str) {
         .arg(SEED.to_string())
         .arg("--out")
         .arg(&out_file)
-        .args([
-            "--server",
-            &format!("http://{}", server.addr),
-            "--token",
-            &server.token,
-        ])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -400,14 +402,8 @@ fn the_cli_flies(server: &Server, job: &str) {
             .starts_with(b"\x89MCAP0\r\n")
     );
     let _ = std::fs::remove_file(&out_file);
-    let bad = Command::new(aviary_bin())
+    let bad = fly_cli(server)
         .args(["fly", "--job", job, "--instruction", ""])
-        .args([
-            "--server",
-            &format!("http://{}", server.addr),
-            "--token",
-            &server.token,
-        ])
         .output()
         .unwrap();
     assert_eq!(

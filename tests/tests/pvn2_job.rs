@@ -65,23 +65,8 @@ fn the_toy_pvn2_preset_trains_over_http_with_checkpoints_and_visitation_logs() {
         std::fs::read_to_string(workspace_root().join("examples/jobs/pvn2-toy.json")).unwrap();
     let mut spec: serde_json::Value = serde_json::from_str(&preset).unwrap();
     spec["job_id"] = "pvn2-toy".into();
-    let r = server.request("POST", "/v1/jobs", Some(&spec.to_string()));
-    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
-
-    let (status, events) = follow_sse(
-        &server.addr,
-        "/v1/jobs/pvn2-toy/events",
-        TOKEN,
-        None,
-        |_| false,
-    );
-    assert_eq!(status, 200);
-    let states: Vec<&str> = events
-        .iter()
-        .filter(|e| e.data["type"] == "state")
-        .filter_map(|e| e.data["state"].as_str())
-        .collect();
-    assert_eq!(states, ["queued", "running", "succeeded"], "{events:?}");
+    // Submitted, followed to its end, queued -> running -> succeeded.
+    let events = server.run_job(&spec);
     let stages: Vec<&str> = events
         .iter()
         .filter(|e| e.data["type"] == "stage")
