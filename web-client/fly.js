@@ -1,10 +1,15 @@
 // The Fly page: pick a finished PVN2 job and a layout, type (or draw) an instruction, press
 // Fly, and watch the flight decision by decision: the drone's camera, the top-down map with
 // the flown path and the predicted visitation and goal distributions, P(stop), and the
-// summary at the end. Talks to /v1/layouts and /v1/flights only.
+// summary at the end. An orchard job flies an episode (a scenario and a seed) instead: the
+// camera beside the U-Net's fruit mask, the rule that chose each action, the flown path.
+// Talks to /v1/layouts and /v1/flights only.
 "use strict";
 
 const POLICY_KINDS = ["pvn2-supervised", "pvn2-sureal"];
+const ORCHARD_KINDS = ["orchard-imitation", "orchard-dagger"];
+// The orchard path's plot: metres across the canvas, centred on the start.
+const ORCHARD_SPAN_M = 8;
 
 // Reads an SSE response body, calling onEvent with each event's parsed data.
 async function readEvents(response, onEvent) {
@@ -30,7 +35,8 @@ const TRAJECTORY = [255, 120, 0], GOAL = [0, 110, 255];
 
 export async function flyPage({ api, el, main, token, onLeave }) {
   const jobs = (await (await api("GET", "/v1/jobs?limit=200")).json()).jobs || [];
-  const policies = jobs.filter((j) => POLICY_KINDS.includes(j.kind) && j.state === "succeeded");
+  const policies = jobs.filter((j) => (POLICY_KINDS.includes(j.kind) || ORCHARD_KINDS.includes(j.kind)) && j.state === "succeeded");
+  const isOrchard = () => ORCHARD_KINDS.includes((policies.find((j) => j.id === jobSelect.value) || {}).kind);
   const jobSelect = el("select", { id: "fly-job" }, policies.map((j) => el("option", { value: j.id }, `${j.id} (${j.kind})`)));
   const world = el("select", { id: "fly-world" }, el("option", { value: "arena-cage" }, "arena-cage"), el("option", { value: "arena-large" }, "arena-large"));
   const seed = el("input", { id: "fly-seed", type: "number", min: 0, value: 0, style: "width: 6em" });
@@ -39,6 +45,10 @@ export async function flyPage({ api, el, main, token, onLeave }) {
   const err = el("div", { class: "error", id: "fly-error" });
   const map = el("canvas", { id: "fly-map", width: 384, height: 384 });
   const camera = el("img", { id: "fly-camera", alt: "the drone's camera" });
+  const mask = el("img", { id: "fly-mask", alt: "the U-Net's fruit mask" });
+  const scenario = el("select", { id: "fly-scenario" }, ["head-on", "hidden", "no-fruit"].map((s) => el("option", { value: s }, s)));
+  const episodeSeed = el("input", { id: "fly-episode-seed", type: "number", min: 0, placeholder: "first evaluation episode", style: "width: 13em" });
+  const mapCaption = el("div", { class: "muted" });
   const pstop = el("div", { id: "fly-pstop" }, "P(stop): –");
   const status = el("div", { id: "fly-status", class: "muted" });
   const summary = el("div", { id: "fly-summary" });
@@ -47,6 +57,8 @@ export async function flyPage({ api, el, main, token, onLeave }) {
   const flyButton = el("button", { id: "fly-go" }, "Fly");
   const stopButton = el("button", { id: "fly-stop", disabled: "" }, "Stop");
   let layout = null, mapImage = null, start = null, path = [], last = null, flight = null, abort = null;
+  // Where the latest orchard flight started (the centre of its plot).
+  let orchardStart = null;
   onLeave(() => { if (abort) abort.abort(); });
 
   // World -> canvas pixels: the map image covers layout.min..layout.max, north up.
@@ -72,9 +84,27 @@ export async function flyPage({ api, el, main, token, onLeave }) {
       g.fillRect(px0, py0, px1 - px0 + 0.5, py1 - py0 + 0.5);
     }
   };
+  // An orchard flight's path, top down around its start (north up), with the start's heading.
+  const drawOrchard = (g) => {
+    const s = orchardStart;
+    g.fillStyle = "#e8f0e0"; g.fillRect(0, 0, map.width, map.height);
+    if (!s) return;
+    const k = map.width / ORCHARD_SPAN_M;
+    const px = (x, y) => [map.width / 2 + (x - s.x) * k, map.height / 2 - (y - s.y) * k];
+    if (path.length) {
+      g.strokeStyle = "#cf222e"; g.lineWidth = 2.5; g.beginPath();
+      path.forEach(([x, y], i) => { const [u, v] = px(x, y); i ? g.lineTo(u, v) : g.moveTo(u, v); });
+      g.stroke();
+    }
+    const [u, v] = px(s.x, s.y);
+    g.fillStyle = "#000"; g.beginPath(); g.arc(u, v, 5, 0, 7); g.fill();
+    g.strokeStyle = "#000"; g.lineWidth = 2; g.beginPath(); g.moveTo(u, v);
+    g.lineTo(u + 14 * Math.cos(s.yaw), v - 14 * Math.sin(s.yaw)); g.stroke();
+  };
   const draw = () => {
     const g = map.getContext("2d");
     g.clearRect(0, 0, map.width, map.height);
+    if (isOrchard()) { drawOrchard(g); return; }
     if (!layout) return;
     if (mapImage) g.drawImage(mapImage, 0, 0, map.width, map.height);
     if (last && last.visitation) {
@@ -114,7 +144,7 @@ export async function flyPage({ api, el, main, token, onLeave }) {
   };
   // A click on the map moves the start there (facing the same way).
   map.addEventListener("click", (e) => {
-    if (!layout || flight) return;
+    if (!layout || flight || isOrchard()) return;
     const b = map.getBoundingClientRect();
     const [x, y] = toWorld((e.clientX - b.left) * (map.width / b.width), (e.clientY - b.top) * (map.height / b.height));
     start = { x, y, yaw: start ? start.yaw : 0 };
@@ -122,13 +152,18 @@ export async function flyPage({ api, el, main, token, onLeave }) {
   });
   const drawGenerated = () => { if (layout) text.value = layout.generated_instruction; };
   const fly = async () => {
-    err.textContent = ""; summary.replaceChildren(); logLink.replaceChildren(); path = []; last = null;
-    const body = { job: jobSelect.value, world: world.value, layout_seed: Number(seed.value) || 0, instruction: text.value, start, speed: speed.value };
+    err.textContent = ""; summary.replaceChildren(); summary.removeAttribute("data-ended"); logLink.replaceChildren(); path = []; last = null;
+    const orchard = isOrchard();
+    const body = orchard
+      ? { job: jobSelect.value, scenario: scenario.value, speed: speed.value, ...(episodeSeed.value !== "" ? { seed: Number(episodeSeed.value) } : {}) }
+      : { job: jobSelect.value, world: world.value, layout_seed: Number(seed.value) || 0, instruction: text.value, start, speed: speed.value };
     const r = await api("POST", "/v1/flights", JSON.stringify(body));
     const f = await r.json();
     if (!r.ok) { err.textContent = f.field ? `${f.field}: ${f.message}` : f.message; return; }
     flight = f; flyButton.disabled = true; stopButton.disabled = false;
-    status.textContent = `${f.id}: flying "${f.instruction}"`;
+    orchardStart = orchard ? f.start : null;
+    status.textContent = orchard ? `${f.id}: flying ${f.scenario} episode ${f.layout_seed}` : `${f.id}: flying "${f.instruction}"`;
+    draw();
     abort = new AbortController();
     try {
       const s = await fetch(`/v1/flights/${f.id}/events`, { headers: { Authorization: `Bearer ${token()}`, Accept: "text/event-stream" }, signal: abort.signal });
@@ -138,12 +173,16 @@ export async function flyPage({ api, el, main, token, onLeave }) {
           path.push([ev.pose.position[0], ev.pose.position[1]]);
           camera.src = `data:image/png;base64,${ev.frame_png}`;
           camera.setAttribute("data-index", String(ev.index));
-          pstop.textContent = `P(stop): ${ev.action.p_stop.toFixed(2)} · v ${ev.action.v.toFixed(2)} m/s · ω ${ev.action.w.toFixed(2)} rad/s · decision ${ev.index + 1}`;
+          if (ev.mask_png) mask.src = `data:image/png;base64,${ev.mask_png}`;
+          const head = ev.action.mode ? `${ev.action.mode}` : `P(stop): ${ev.action.p_stop.toFixed(2)}`;
+          pstop.textContent = `${head} · v ${ev.action.v.toFixed(2)} m/s · ω ${ev.action.w.toFixed(2)} rad/s · decision ${ev.index + 1}`;
           draw();
         } else if (ev.type === "summary") {
           const m = ev.summary;
           summary.replaceChildren(el("b", {}, `${m.ended}`), ` after ${m.decisions} decisions, ${m.path_length_m.toFixed(2)} m flown`,
-            m.success !== undefined ? ` · ${m.success ? "success" : "no success"} (EMD ${m.emd_m.toFixed(3)} m)` : "",
+            m.emd_m !== undefined ? ` · ${m.success ? "success" : "no success"} (EMD ${m.emd_m.toFixed(3)} m)` : "",
+            m.fruit_distance_m !== undefined ? ` · ${m.success ? "reached the fruit" : "did not reach the fruit"} (${m.fruit_distance_m.toFixed(2)} m from the pre-grasp pose)` : "",
+            m.fruit_seen === false ? " · the fruit never showed" : "",
             ...m.landmarks.map((l) => ` · ${l.name} ${l.distance_m.toFixed(2)} m away`),
             m.unknown_words.length ? ` · unknown words: ${m.unknown_words.join(", ")}` : "");
           summary.setAttribute("data-ended", m.ended);
@@ -166,15 +205,31 @@ export async function flyPage({ api, el, main, token, onLeave }) {
   stopButton.addEventListener("click", () => { if (flight) api("DELETE", `/v1/flights/${flight.id}`); });
   world.addEventListener("change", loadLayout);
   seed.addEventListener("change", loadLayout);
+  const pvnControls = el("span", {}, " · world ", world, " · layout seed ", seed);
+  const orchardControls = el("span", {}, " · scenario ", scenario, " · episode seed ", episodeSeed);
+  const instructionRow = el("p", {}, "Instruction ", text, " ", el("button", { id: "fly-generated", onclick: drawGenerated }, "Generated one"));
+  // Shows the controls of the chosen job's task.
+  const applyTask = () => {
+    const orchard = isOrchard();
+    for (const [node, on] of [[pvnControls, !orchard], [instructionRow, !orchard], [landmarks, !orchard], [orchardControls, orchard], [mask, orchard]]) {
+      node.style.display = on ? "" : "none";
+    }
+    mapCaption.textContent = orchard
+      ? `top down around the start (${ORCHARD_SPAN_M} m across): flown path (red)`
+      : "top down (click to set the start): flown path (red), predicted visitation (orange) and goal (blue)";
+    path = []; last = null; orchardStart = null; draw();
+  };
+  jobSelect.addEventListener("change", applyTask);
   main.replaceChildren(el("h2", {}, "Fly"),
-    policies.length ? "" : el("p", { class: "error" }, "No finished PVN2 job yet: train one (the pvn2-toy preset) first."),
-    el("p", {}, "Policy ", jobSelect, " · world ", world, " · layout seed ", seed, " · pace ", speed),
+    policies.length ? "" : el("p", { class: "error" }, "No finished PVN2 or orchard job yet: train one (the pvn2-toy preset) first."),
+    el("p", {}, "Policy ", jobSelect, pvnControls, orchardControls, " · pace ", speed),
     landmarks,
-    el("p", {}, "Instruction ", text, " ", el("button", { id: "fly-generated", onclick: drawGenerated }, "Generated one")),
+    instructionRow,
     el("p", {}, flyButton, " ", stopButton, " ", logLink), err, status,
     el("div", { class: "viewer" },
-      el("div", {}, el("div", { class: "muted" }, "the drone's camera"), camera, pstop),
-      el("div", {}, el("div", { class: "muted" }, "top down (click to set the start): flown path (red), predicted visitation (orange) and goal (blue)"), map)),
+      el("div", {}, el("div", { class: "muted" }, "the drone's camera"), camera, mask, pstop),
+      el("div", {}, mapCaption, map)),
     summary);
+  applyTask();
   await loadLayout();
 }

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod bins;
 pub mod checkpoint;
 pub mod device;
+pub mod flight_watch;
 pub mod ground_map;
 pub mod grounding;
 pub mod kernels;

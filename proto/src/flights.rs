@@ -1,12 +1,13 @@
-//! Live flights (`/v1/flights`): a trained PVN2 flying one instruction in one layout while a
-//! client watches, decision by decision, and the layouts (`/v1/layouts`) a client offers to
-//! talk about. Positions are world ENU metres, headings radians (0 facing east).
+//! Live flights (`/v1/flights`): a trained PVN2 flying one instruction in one layout, or a
+//! trained orchard student approaching the fruit of one episode, while a client watches,
+//! decision by decision; and the layouts (`/v1/layouts`) a client offers to talk about.
+//! Positions are world ENU metres, headings radians (0 facing east).
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::pose::Pose;
-use crate::world::WorldKind;
+use crate::world::{OrchardScenario, WorldKind};
 
 /// Where the instruction of a flight comes from.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -48,7 +49,9 @@ pub struct StartPose {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FlightRequest {
-    /// A finished `pvn2-supervised` or `pvn2-sureal` job (plain or few-shot PVN2).
+    /// A finished `pvn2-supervised` or `pvn2-sureal` job (plain or few-shot PVN2), or a
+    /// finished `orchard-imitation` or `orchard-dagger` job (then `scenario` and `seed` say
+    /// what it flies, and the instruction fields must be left out).
     pub job: String,
     /// One of the job's Stage 1 checkpoints (`stage1-step-N`, as `GET
     /// /v1/jobs/{id}/checkpoints` lists them), flown with the job's Stage 2; default: the
@@ -78,6 +81,13 @@ pub struct FlightRequest {
     /// `real-time` (default) or `max`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed: Option<FlightSpeed>,
+    /// An orchard job's scenario: `head-on` (default), `hidden` or `no-fruit`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<OrchardScenario>,
+    /// An orchard job's episode seed (default 0): the same scenario and seed give the same
+    /// tree, fruit and start as `aviary eval orchard`'s episode of that seed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
 }
 
 /// A flight's state.
@@ -151,7 +161,8 @@ pub struct NamedLandmark {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct FlightSummary {
     /// `stopped` (the policy stopped), `timed-out`, `crashed`, `left-path` (a generated
-    /// instruction's corridor) or `cancelled`.
+    /// instruction's corridor) or `cancelled`; an orchard flight: `reached` (the pre-grasp
+    /// pose), `timed-out`, `crashed`, `left-area` or `cancelled`.
     pub ended: String,
     /// Decisions the policy took (the stop a cancel or the action limit adds is not one).
     pub decisions: usize,
@@ -166,7 +177,8 @@ pub struct FlightSummary {
     /// Words of the instruction the policy's vocabulary does not know (they flew as the
     /// unknown token).
     pub unknown_words: Vec<String>,
-    /// Stopped within the success radius of the goal (only with a ground-truth path).
+    /// Stopped within the success radius of the goal (only with a ground-truth path); an
+    /// orchard flight: reached the pre-grasp pose (only with fruit).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub success: Option<bool>,
     /// Earth mover's distance between flown and ground-truth paths, metres (only with a
@@ -176,6 +188,13 @@ pub struct FlightSummary {
     /// Distance from the final position to the goal, metres (only with a ground-truth path).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stop_distance_m: Option<f64>,
+    /// An orchard flight: distance from the final position to the pre-grasp position,
+    /// metres (only with fruit).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fruit_distance_m: Option<f64>,
+    /// An orchard flight: whether the fruit showed in any frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fruit_seen: Option<bool>,
 }
 
 /// A live flight.
@@ -189,11 +208,14 @@ pub struct Flight {
     pub checkpoint: String,
     /// State.
     pub state: FlightState,
-    /// The arena family.
+    /// The world family (`orchard` for an orchard job's flight).
     pub world: WorldKind,
-    /// The layout's seed.
+    /// The layout's seed (an orchard flight: its episode seed).
     pub layout_seed: u64,
-    /// The instruction flown.
+    /// The orchard scenario (orchard flights only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<OrchardScenario>,
+    /// The instruction flown (empty for an orchard flight).
     pub instruction: String,
     /// Where it came from.
     pub instruction_from: InstructionFrom,
@@ -217,16 +239,28 @@ pub struct Flight {
 }
 
 /// The action of a decision.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct FlightAction {
-    /// Forward speed, m/s.
+    /// Forward speed, m/s (an orchard flight: of its first waypoint).
     pub v: f64,
-    /// Yaw rate, rad/s.
+    /// Yaw rate, rad/s (an orchard flight: of its first waypoint).
     pub w: f64,
-    /// Stage 2's probability of stopping now.
+    /// Stage 2's probability of stopping now (0 for an orchard flight).
     pub p_stop: f32,
     /// Whether the drone stops here.
     pub stop: bool,
+    /// An orchard flight: the waypoints flown, body-frame (FLU) increments `[dx, dy, dz,
+    /// dyaw]` in metres and radians, one per `waypoint_period_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waypoints: Option<Vec<[f64; 4]>>,
+    /// Seconds between those waypoints.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waypoint_period_s: Option<f64>,
+    /// An orchard flight: which rule chose the action: `network` (the classifier's
+    /// waypoints), `hold` (the last ones, through a short mask dropout), `search` (yaw in
+    /// place, the mask is empty) or `hover` (the mask is too large).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mode: Option<String>,
 }
 
 /// Stage 1's distributions at a decision, on the flight's global map: `cells` x `cells`
@@ -260,9 +294,13 @@ pub struct FlightDecision {
     pub action: FlightAction,
     /// The first-person frame it saw, a PNG in base64.
     pub frame_png: String,
-    /// Stage 1's predicted distributions.
+    /// Stage 1's predicted distributions (PVN2 flights).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub visitation: Option<FlightVisitation>,
+    /// The U-Net's fruit mask of the frame, a greyscale PNG in base64 at the frame's size
+    /// (orchard flights).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mask_png: Option<String>,
 }
 
 /// An event of a flight's stream: every decision in order, then the summary (or an error).

@@ -59,11 +59,23 @@ CROSS_FIELD = (
 # the part (`image[2]`, `phrase[3]`).
 UPLOAD_CONTENT = ("image[", "phrase[")
 
-# POST /v1/flights: the job must exist, be a PVN2 job and have succeeded (the fuzzed server has
-# none, so every well-formed request ends here), a typed flight needs its instruction (not
-# blank), a checkpoint must be one of the job's, PVN2 flies only the arena worlds, and a start
-# must be inside the arena and clear of its landmarks: state no schema can state.
-FLIGHT_FIELDS = ("job", "instruction", "checkpoint", "world", "start")
+# POST /v1/flights: the job must exist, be a PVN2 or orchard job and have succeeded (the fuzzed
+# server has none, so every well-formed request ends here), a typed flight needs its
+# instruction (not blank), a checkpoint must be one of the job's, PVN2 flies only the arena
+# worlds, a start must be inside the arena and clear of its landmarks, and an orchard job's
+# request names a scenario and seed and none of PVN2's fields (nor a PVN2 job's the orchard's):
+# state no schema can state.
+FLIGHT_FIELDS = (
+    "job",
+    "instruction",
+    "instruction_from",
+    "checkpoint",
+    "world",
+    "layout_seed",
+    "start",
+    "scenario",
+    "seed",
+)
 
 # What a valid request may get besides success: wrong token, forbidden, no such resource, an
 # id reused with another spec, a full queue (5xx is the not_a_server_error check's).

@@ -5,7 +5,10 @@
 //! layout and start (both build and fly the episode the same way), and whose MCAP log holds
 //! the visitation channels; a typed instruction with an unknown word; the flight limit (429
 //! with `Retry-After`), `DELETE`, and a watcher hanging up stopping its flight; `aviary fly`;
-//! the Python client generated from `/openapi.json` through a flight's lifecycle.
+//! the Python client generated from `/openapi.json` through a flight's lifecycle. And an
+//! orchard job's flight (called by the server test with its finished orchard job): an
+//! episode of a scenario flown decision by decision, with the U-Net's mask and the rule of
+//! each action, ending exactly as `aviary eval orchard` flies the same episode.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
@@ -168,6 +171,10 @@ fn refuses_bad_requests(server: &Server, job: &str, layout: &Layout) {
         (
             serde_json::json!({"job": job, "instruction": "go", "colour": "red"}),
             "colour",
+        ),
+        (
+            serde_json::json!({"job": job, "instruction": "go", "scenario": "head-on"}),
+            "scenario",
         ),
     ];
     for (body, field) in cases {
@@ -412,4 +419,134 @@ fn the_cli_flies(server: &Server, job: &str) {
         "{}",
         String::from_utf8_lossy(&bad.stderr)
     );
+}
+
+/// An orchard job's flight (called by the server test once its orchard job has succeeded):
+/// requests with PVN2's fields refused naming them; the first head-on evaluation episode
+/// flown at full speed, every decision with its frame, mask, waypoints and rule, ending as
+/// `aviary eval orchard` ends the same episode; its log an orchard episode log.
+pub(crate) fn an_orchard_job_flies_an_episode(server: &Server, data_dir: &Path, job: &str) {
+    for (body, field) in [
+        (
+            serde_json::json!({"job": job, "instruction": "go"}),
+            "instruction",
+        ),
+        (
+            serde_json::json!({"job": job, "checkpoint": "student-1"}),
+            "checkpoint",
+        ),
+        (
+            serde_json::json!({"job": job, "world": "arena-cage"}),
+            "world",
+        ),
+        (
+            serde_json::json!({"job": job, "scenario": "sideways"}),
+            "scenario",
+        ),
+    ] {
+        let r = post(server, &body);
+        assert_eq!(
+            (r.status, r.json()["field"].as_str()),
+            (422, Some(field)),
+            "{body}"
+        );
+    }
+    let flight = flight_of(&post(
+        server,
+        &serde_json::json!({"job": job, "scenario": "head-on", "speed": "max", "max_actions": 1000}),
+    ));
+    let plan = aviary_learners::orchard::live_flight::OrchardFlightPlan::new(
+        aviary_proto::OrchardScenario::HeadOn,
+        None,
+    );
+    assert_eq!(flight.world, WorldKind::Orchard);
+    assert_eq!(flight.scenario, Some(aviary_proto::OrchardScenario::HeadOn));
+    assert_eq!(flight.layout_seed, plan.seed);
+    let start = plan.start().unwrap();
+    assert_eq!(
+        [flight.start.x, flight.start.y],
+        [start.position[0], start.position[1]]
+    );
+    let evs = events(server, &flight.id);
+    let (state, summary) = summary_of(&evs);
+    assert_eq!(state, FlightState::Finished);
+    let decisions: Vec<_> = evs
+        .iter()
+        .filter_map(|e| match e {
+            FlightEvent::Decision(d) => Some(d),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(decisions.len(), summary.decisions);
+    assert!(!decisions.is_empty());
+    for (i, d) in decisions.iter().enumerate() {
+        assert_eq!(d.index, i);
+        assert!(d.frame_png.starts_with("iVBORw0KGgo"));
+        assert!(
+            d.mask_png
+                .as_deref()
+                .is_some_and(|m| m.starts_with("iVBORw0KGgo"))
+        );
+        assert!(d.visitation.is_none());
+        let mode = d.action.mode.as_deref().unwrap();
+        assert!(
+            ["network", "hold", "search", "hover"].contains(&mode),
+            "{mode}"
+        );
+        assert!(d.action.waypoints.is_some());
+    }
+
+    // `aviary eval orchard` flies the same first head-on episode (alone in its batch).
+    let episodes = data_dir.join("orchard-flight-episodes.jsonl");
+    let out = Command::new(aviary_bin())
+        .args([
+            "eval",
+            "orchard",
+            "--json",
+            "--episodes",
+            "1",
+            "--per-bin",
+            "0",
+            "--checkpoint",
+        ])
+        .arg(data_dir.join("jobs").join(job).join("run"))
+        .arg("--episodes-out")
+        .arg(&episodes)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&episodes).unwrap();
+    let head_on: serde_json::Value = text
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|e| e["group"] == "head_on")
+        .unwrap();
+    assert_eq!(head_on["seed"].as_u64(), Some(plan.seed));
+    assert_eq!(
+        Some(summary.sim_time_s),
+        head_on["sim_time_s"].as_f64(),
+        "{head_on}"
+    );
+    assert_eq!(
+        summary.fruit_distance_m,
+        head_on["goal_distance_m"].as_f64(),
+        "{head_on}"
+    );
+    assert_eq!(summary.success, head_on["success"].as_bool(), "{head_on}");
+    let ended = match head_on["outcome"].as_str().unwrap() {
+        "success" => "reached",
+        "crash" => "crashed",
+        "left-path" => "left-area",
+        _ => "timed-out",
+    };
+    assert_eq!(summary.ended, ended, "{head_on}");
+
+    let r = server.request("GET", &format!("/v1/flights/{}/log", flight.id), None);
+    assert_eq!(r.status, 200);
+    let log = aviary_server::episode_log::mcap_reader::read_bytes(&r.body).unwrap();
+    aviary_tests::episode_log::check_episode_log(&log, "orchard");
 }

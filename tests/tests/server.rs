@@ -1,5 +1,6 @@
 //! `aviary serve` end to end: a real job submitted over HTTP, its SSE stream followed to the
-//! end, a checkpoint and an episode downloaded and checked; bad input answered with the right
+//! end, a checkpoint and an episode downloaded and checked, the finished job flown live
+//! (`flights.rs`); bad input answered with the right
 //! 4xx and nothing stored; a server killed with SIGKILL mid-job resumes it on restart.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -114,6 +115,7 @@ fn a_submitted_job_streams_to_success_and_its_checkpoint_and_episode_download() 
 
     let checkpoint = its_checkpoint_downloads_matches_and_loads(&server, &dir);
     its_episode_log_reads_back_as_mcap(&server);
+    crate::flights::an_orchard_job_flies_an_episode(&server, &dir, "e2e-job-1");
     every_route_answers_as_documented_and_the_job_deletes(&server, &spec, &checkpoint);
     let _ = std::fs::remove_dir_all(&dir);
 }

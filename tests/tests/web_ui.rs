@@ -53,6 +53,7 @@ fn the_web_ui_submits_follows_downloads_and_plays_an_episode() {
     an_episode_scrubs(&b);
     a_pvn2_episode_shows_its_maps(&b, &base);
     the_fly_page_flies_the_trained_policy(&b, &base);
+    the_fly_page_flies_an_orchard_episode(&b);
     the_jobs_list_and_object_database_show(&b, &base);
     drop(b);
     let _ = std::fs::remove_dir_all(&dir);
@@ -387,6 +388,46 @@ fn the_fly_page_flies_the_trained_policy(b: &Browser, base: &str) {
         .unwrap(),
         "the log can be downloaded"
     );
+}
+
+/// The Fly page with the finished orchard job `web-ui-job` (the page is still open after the
+/// PVN2 flight): its scenario controls replace the layout's and the instruction's, and an
+/// episode flown at full speed shows the camera, the U-Net's mask and the rule of each
+/// decision, then the summary.
+fn the_fly_page_flies_an_orchard_episode(b: &Browser) {
+    b.eval(
+        "const j = document.getElementById('fly-job'); j.value = 'web-ui-job'; j.dispatchEvent(new Event('change')); const s = document.getElementById('fly-speed'); s.value = 'max';",
+        json!([]),
+    );
+    let shown = b.eval(
+        "const v = (id) => document.getElementById(id).offsetParent !== null; return [v('fly-scenario'), v('fly-instruction')]",
+        json!([]),
+    );
+    assert_eq!(shown, json!([true, false]), "the orchard controls show");
+    b.click("#fly-go");
+    let ended = b.wait_for(
+        "the orchard summary",
+        Duration::from_secs(120),
+        "const s = document.getElementById('fly-summary'); return s.dataset.ended",
+    );
+    assert!(
+        ["reached", "timed-out", "crashed", "left-area"].contains(&ended.as_str().unwrap()),
+        "{ended}"
+    );
+    let seen = b.eval(
+        "const c = document.getElementById('fly-camera'), m = document.getElementById('fly-mask'); return [c.src.startsWith('data:image/png'), m.src.startsWith('data:image/png'), document.getElementById('fly-pstop').textContent]",
+        json!([]),
+    );
+    assert_eq!(seen[0], true, "{seen}");
+    assert_eq!(seen[1], true, "{seen}");
+    let line = seen[2].as_str().unwrap();
+    assert!(
+        ["network", "hold", "search", "hover"]
+            .iter()
+            .any(|r| line.starts_with(r)),
+        "{line}"
+    );
+    shot(b, "web-fly-orchard");
 }
 
 /// The jobs list, then the object database with its crops and a bad upload's error.

@@ -87,7 +87,7 @@ pub struct Watched {
 impl Watched {
     /// Takes in one frame: whether the fruit shows in it, the episode's distance to the
     /// pre-grasp position (metres) and the policy's command.
-    fn see(&mut self, shown: bool, goal_m: Option<f64>, command: CommandKind) {
+    pub(super) fn see(&mut self, shown: bool, goal_m: Option<f64>, command: CommandKind) {
         self.fruit_shown |= shown;
         if let Some(d) = goal_m {
             self.closest_goal_m = Some(self.closest_goal_m.map_or(d, |c| c.min(d)));
@@ -104,7 +104,7 @@ impl Watched {
 }
 
 /// Distance from the drone to its pre-grasp position, metres (`None` without fruit).
-fn goal_distance(ep: &Episode) -> Option<f64> {
+pub(super) fn goal_distance(ep: &Episode) -> Option<f64> {
     match ep.task() {
         Task::Orchard(o) => o
             .orchard
@@ -127,7 +127,8 @@ pub enum CommandKind {
 }
 
 impl CommandKind {
-    fn of(c: &Command) -> Self {
+    /// The kind of `c`.
+    pub fn of(c: &Command) -> Self {
         match c {
             Command::Action(Action::Hover) => Self::Hover,
             Command::Action(Action::Waypoints { increments, .. })
@@ -444,6 +445,17 @@ pub fn occlusion_seeds(base: u64, per_bin: usize) -> Result<Vec<Vec<u64>>, Learn
     Ok(bins)
 }
 
+/// The seed of evaluation episode `i` of `scenario` (each scenario's seeds in their own
+/// range, far from the training seeds): what `aviary eval orchard` flies and lists.
+pub fn eval_seed(scenario: OrchardScenario, i: u64) -> u64 {
+    let offset = match scenario {
+        OrchardScenario::HeadOn => 0,
+        OrchardScenario::Hidden => 100_000,
+        OrchardScenario::NoFruit => 200_000,
+    };
+    EVAL_SEED_BASE + offset + i
+}
+
 /// Runs the whole evaluation of the policies `make` builds.
 pub fn evaluate(
     renderer: &mut Renderer,
@@ -453,28 +465,28 @@ pub fn evaluate(
     make: &mut PolicyFactory<'_>,
 ) -> Result<EvalReport, LearnError> {
     let t0 = std::time::Instant::now();
-    let specs = |scenario, offset: u64, n: usize| -> Vec<EpisodeSpec> {
+    let specs = |scenario, n: usize| -> Vec<EpisodeSpec> {
         (0..n as u64)
-            .map(|i| orchard_spec(scenario, EVAL_SEED_BASE + offset + i))
+            .map(|i| orchard_spec(scenario, eval_seed(scenario, i)))
             .collect()
     };
     let head = fly_watched(
         renderer,
-        &specs(OrchardScenario::HeadOn, 0, cfg.head_on),
+        &specs(OrchardScenario::HeadOn, cfg.head_on),
         vision,
         cfg.batch,
         make,
     )?;
     let hidden = fly_watched(
         renderer,
-        &specs(OrchardScenario::Hidden, 100_000, cfg.hidden),
+        &specs(OrchardScenario::Hidden, cfg.hidden),
         vision,
         cfg.batch,
         make,
     )?;
     let none = fly_watched(
         renderer,
-        &specs(OrchardScenario::NoFruit, 200_000, cfg.no_fruit),
+        &specs(OrchardScenario::NoFruit, cfg.no_fruit),
         vision,
         cfg.batch,
         make,

@@ -8,6 +8,7 @@ pub mod config;
 pub mod dagger;
 pub mod dataset;
 pub mod eval;
+pub mod live_flight;
 pub mod lr_schedule;
 pub mod pipeline;
 pub mod policy;

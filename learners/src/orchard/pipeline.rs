@@ -193,11 +193,11 @@ pub fn record_student_episodes(
             [
                 orchard_spec(
                     aviary_proto::OrchardScenario::HeadOn,
-                    super::eval::EVAL_SEED_BASE + i,
+                    super::eval::eval_seed(aviary_proto::OrchardScenario::HeadOn, i),
                 ),
                 orchard_spec(
                     aviary_proto::OrchardScenario::Hidden,
-                    super::eval::EVAL_SEED_BASE + 100_000 + i,
+                    super::eval::eval_seed(aviary_proto::OrchardScenario::Hidden, i),
                 ),
             ]
         })

@@ -21,6 +21,7 @@ use aviary_sim::world::arena::Arena;
 use super::eval::{EpisodeResult, EvalCase, EvalSet, episode_result, fly};
 use super::policy::{Pvn2Policy, STOP, VisitationFrame, VisitationTrace};
 use crate::LearnError;
+pub use crate::flight_watch::Watch;
 
 /// Most characters of a typed instruction.
 pub const MAX_INSTRUCTION_CHARS: usize = 500;
@@ -250,15 +251,6 @@ impl Decision<'_> {
     pub fn visitation(&self) -> Option<&VisitationFrame> {
         self.trace?.steps.last()
     }
-}
-
-/// What a watcher wants after a decision.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Watch {
-    /// Fly on.
-    Continue,
-    /// End the flight here (the drone stops where it is; the flight counts as cancelled).
-    Stop,
 }
 
 struct Watched<'a, 'w> {

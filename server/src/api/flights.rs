@@ -79,7 +79,7 @@ fn parse_request(body: &[u8]) -> Answer<FlightRequest> {
         (status = 400, description = "Malformed JSON", body = ApiError),
         (status = 401, description = "Missing or wrong bearer token", body = ApiError),
         (status = 413, description = "Body over the server's limit", body = ApiError),
-        (status = 422, description = "A field is missing, unknown or out of range, the job is not a finished PVN2 job, the checkpoint is not one of its Stage 1 checkpoints, the start is outside the arena or inside a landmark (named in `field`)", body = ApiError),
+        (status = 422, description = "A field is missing, unknown or out of range, the job is not a finished PVN2 or orchard job, the checkpoint is not one of its Stage 1 checkpoints, the start is outside the arena or inside a landmark, an orchard job's request names PVN2's fields (or a PVN2 job's names `scenario` or `seed`) (named in `field`)", body = ApiError),
         (status = 429, description = "The server flies its most flights at once (`Retry-After` says when to retry)", body = ApiError,
             headers(("Retry-After" = u32, description = "Seconds to wait"))),
     ),

@@ -1,13 +1,14 @@
 //! `aviary fly --job ID --instruction TEXT [--layout-seed N] [--out flight.mcap]`: flies a
 //! finished PVN2 job's policy live on a running server (`POST /v1/flights`), prints one line
-//! per decision and the summary, and with `--out` downloads the flight's MCAP log.
+//! per decision and the summary, and with `--out` downloads the flight's MCAP log. An orchard
+//! job flies an episode instead: `aviary fly --job ID --scenario head-on [--seed N]`.
 
 use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use aviary_proto::flights::{FlightEvent, FlightRequest, FlightSpeed, InstructionFrom, StartPose};
-use aviary_proto::world::WorldKind;
+use aviary_proto::world::{OrchardScenario, WorldKind};
 use aviary_server::client;
 use clap::Args;
 
@@ -17,25 +18,32 @@ use super::remote::{Connection, check};
 /// Arguments of `aviary fly`.
 #[derive(Debug, Args)]
 pub struct FlyArgs {
-    /// A finished `pvn2-supervised` or `pvn2-sureal` job.
+    /// A finished `pvn2-supervised` or `pvn2-sureal` job, or an orchard job (with
+    /// `--scenario`).
     #[arg(long)]
     job: String,
     /// The instruction to fly (1-500 characters).
     #[arg(
         long,
-        required_unless_present = "generated",
-        conflicts_with = "generated"
+        required_unless_present_any = ["generated", "scenario"],
+        conflicts_with_all = ["generated", "scenario"]
     )]
     instruction: Option<String>,
+    /// An orchard job's scenario: head-on, hidden or no-fruit (then no instruction).
+    #[arg(long, value_parser = parse_scenario, conflicts_with_all = ["generated", "layout_seed", "world", "checkpoint", "start"])]
+    scenario: Option<OrchardScenario>,
+    /// An orchard episode's seed (default: the scenario's first evaluation episode).
+    #[arg(long, requires = "scenario")]
+    seed: Option<u64>,
     /// Fly the layout's generated instruction instead (scored: success and EMD).
     #[arg(long)]
     generated: bool,
-    /// The generated layout.
-    #[arg(long, default_value_t = 0)]
-    layout_seed: u64,
-    /// The arena family: arena-cage or arena-large.
-    #[arg(long, default_value = "arena-cage", value_parser = parse_world)]
-    world: WorldKind,
+    /// The generated layout (default 0).
+    #[arg(long)]
+    layout_seed: Option<u64>,
+    /// The arena family: arena-cage (default) or arena-large.
+    #[arg(long, value_parser = parse_world)]
+    world: Option<WorldKind>,
     /// One of the job's Stage 1 checkpoints (`stage1-step-N`; default: its final networks).
     #[arg(long)]
     checkpoint: Option<String>,
@@ -60,6 +68,10 @@ fn parse_world(s: &str) -> Result<WorldKind, String> {
         Some(w @ (WorldKind::ArenaCage | WorldKind::ArenaLarge)) => Ok(w),
         _ => Err(format!("{s:?}: must be arena-cage or arena-large")),
     }
+}
+
+fn parse_scenario(s: &str) -> Result<OrchardScenario, String> {
+    OrchardScenario::parse(s).ok_or_else(|| format!("{s:?}: must be head-on, hidden or no-fruit"))
 }
 
 fn parse_start(s: &str) -> Result<StartPose, String> {
@@ -91,7 +103,11 @@ fn decision_line(d: &aviary_proto::flights::FlightDecision) -> String {
         d.action.v,
         d.action.w,
         d.action.p_stop,
-        if d.action.stop { "  STOP" } else { "" }
+        match (&d.action.mode, d.action.stop) {
+            (Some(mode), _) => format!("  {mode}"),
+            (None, true) => "  STOP".to_string(),
+            (None, false) => String::new(),
+        }
     )
 }
 
@@ -115,6 +131,21 @@ fn summary_lines(s: &aviary_proto::flights::FlightSummary) -> Vec<String> {
             s.unknown_words.join(", ")
         ));
     }
+    if let Some(d) = s.fruit_distance_m {
+        out.push(format!(
+            "  {} ({d:.2} m from the pre-grasp pose{})",
+            if s.success == Some(true) {
+                "reached the fruit"
+            } else {
+                "did not reach the fruit"
+            },
+            if s.fruit_seen == Some(false) {
+                "; the fruit never showed"
+            } else {
+                ""
+            }
+        ));
+    }
     if let (Some(ok), Some(emd)) = (s.success, s.emd_m) {
         out.push(format!(
             "  {} (EMD {emd:.3} m, stop distance {:.2} m)",
@@ -135,40 +166,64 @@ pub fn run(a: FlyArgs) -> anyhow::Result<()> {
     {
         return Err(UsageError(format!("--job: {:?} is not a job id", a.job)).into());
     }
-    let req = FlightRequest {
-        job: a.job.clone(),
-        checkpoint: a.checkpoint.clone(),
-        world: Some(a.world),
-        layout_seed: Some(a.layout_seed),
-        instruction: a.instruction.clone(),
-        instruction_from: Some(if a.generated {
-            InstructionFrom::Generated
-        } else {
-            InstructionFrom::Typed
-        }),
-        start: a.start,
-        max_actions: a.max_actions,
-        speed: Some(if a.fast {
-            FlightSpeed::Max
-        } else {
-            FlightSpeed::RealTime
-        }),
+    let speed = Some(if a.fast {
+        FlightSpeed::Max
+    } else {
+        FlightSpeed::RealTime
+    });
+    let req = if a.scenario.is_some() {
+        FlightRequest {
+            job: a.job.clone(),
+            scenario: a.scenario,
+            seed: a.seed,
+            max_actions: a.max_actions,
+            speed,
+            ..FlightRequest::default()
+        }
+    } else {
+        FlightRequest {
+            job: a.job.clone(),
+            checkpoint: a.checkpoint.clone(),
+            world: Some(a.world.unwrap_or(WorldKind::ArenaCage)),
+            layout_seed: Some(a.layout_seed.unwrap_or(0)),
+            instruction: a.instruction.clone(),
+            instruction_from: Some(if a.generated {
+                InstructionFrom::Generated
+            } else {
+                InstructionFrom::Typed
+            }),
+            start: a.start,
+            max_actions: a.max_actions,
+            speed,
+            ..FlightRequest::default()
+        }
     };
     let body = serde_json::to_vec(&req)?;
     let r = check(a.conn.request("POST", "/v1/flights", Some(&body))?, "fly")?;
     let flight: aviary_proto::flights::Flight =
         serde_json::from_slice(&r.body).context("reading the flight")?;
     let mut out = std::io::stdout();
-    writeln!(
-        out,
-        "{}: {:?} in {} layout {} from ({:.2}, {:.2})",
-        flight.id,
-        flight.instruction,
-        flight.world.as_str(),
-        flight.layout_seed,
-        flight.start.x,
-        flight.start.y
-    )?;
+    match flight.scenario {
+        Some(scenario) => writeln!(
+            out,
+            "{}: {} orchard episode {} from ({:.2}, {:.2})",
+            flight.id,
+            scenario.as_str(),
+            flight.layout_seed,
+            flight.start.x,
+            flight.start.y
+        )?,
+        None => writeln!(
+            out,
+            "{}: {:?} in {} layout {} from ({:.2}, {:.2})",
+            flight.id,
+            flight.instruction,
+            flight.world.as_str(),
+            flight.layout_seed,
+            flight.start.x,
+            flight.start.y
+        )?,
+    }
     let addr = a.conn.addr()?;
     let token = a.conn.token()?;
     let path = format!("/v1/flights/{}/events", flight.id);

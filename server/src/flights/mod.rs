@@ -1,5 +1,6 @@
-//! Live flights: a finished PVN2 job's policy flying one instruction in one layout while
-//! clients watch (`/v1/flights`). Each flight runs on its own thread ([`runner`]), paced to
+//! Live flights: a finished PVN2 job's policy flying one instruction in one layout, or an
+//! orchard job's student approaching the fruit of one episode, while clients watch
+//! (`/v1/flights`). Each flight runs on its own thread ([`runner`]), paced to
 //! real time unless asked otherwise, and appends its events (one per decision, then the
 //! summary) to an in-memory list that event streams replay and follow. At most
 //! `max_flights` fly at once; a finished flight's record and MCAP log stay in
@@ -15,6 +16,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
+use aviary_learners::orchard::OrchardTrainConfig;
+use aviary_learners::orchard::policy::Networks as OrchardNetworks;
 use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_learners::pvn::policy::Pvn2Networks;
 use aviary_proto::flights::{Flight, FlightEvent};
@@ -34,11 +37,21 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 /// A trained policy as a flight loads it: the run's config and its networks.
-pub struct LoadedPolicy {
-    /// The training run's config (vision, stop threshold).
-    pub cfg: Pvn2TrainConfig,
-    /// The networks.
-    pub nets: Pvn2Networks,
+pub enum LoadedPolicy {
+    /// A PVN2 job's.
+    Pvn2 {
+        /// The training run's config (vision, stop threshold).
+        cfg: Box<Pvn2TrainConfig>,
+        /// The networks.
+        nets: Box<Pvn2Networks>,
+    },
+    /// An orchard job's.
+    Orchard {
+        /// The training run's config (vision, the closed-loop failsafes).
+        cfg: Box<OrchardTrainConfig>,
+        /// The U-Net and the student.
+        nets: Box<OrchardNetworks>,
+    },
 }
 
 /// One flight: its record, its events so far, and what stops it.

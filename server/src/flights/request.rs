@@ -1,18 +1,21 @@
-//! A flight request checked against the server: the job is a finished PVN2 policy, the
-//! checkpoint is one of its Stage 1 checkpoints, the instruction and the start pose are ones
-//! a flight can fly. Everything here runs before a flight is admitted, so bad input starts
-//! nothing.
+//! A flight request checked against the server: the job is a finished PVN2 or orchard
+//! policy; for PVN2 the checkpoint is one of its Stage 1 checkpoints and the instruction and
+//! the start pose are ones a flight can fly, for orchard the request names a scenario and a
+//! seed and nothing of PVN2's. Everything here runs before a flight is admitted, so bad input
+//! starts nothing.
 
 use std::path::PathBuf;
 
 use aviary_learners::LearnError;
+use aviary_learners::orchard::live_flight::OrchardFlightPlan;
 use aviary_learners::pvn::live_flight::{FlightPlan, StartPose};
 use aviary_proto::FieldError;
 use aviary_proto::flights::{Flight, FlightRequest, FlightSpeed, FlightState, InstructionFrom};
 use aviary_proto::jobs::JobState;
-use aviary_proto::world::WorldKind;
+use aviary_proto::world::{OrchardConfig, WorldKind};
 
 use crate::jobs::Hub;
+use crate::jobs::kinds::orchard::TRAINED_ORCHARD;
 use crate::jobs::kinds::pvn2::TRAINED_PVN2;
 
 /// Most decisions a flight may ask for.
@@ -22,12 +25,27 @@ pub const MAX_ACTIONS: u32 = 1_000;
 pub struct CheckedRequest {
     /// The flight's record, state `running`.
     pub meta: Flight,
-    /// The episode to fly.
-    pub plan: FlightPlan,
+    /// The task's episode and networks.
+    pub task: FlightTask,
     /// The job's run directory.
     pub run_dir: PathBuf,
-    /// The Stage 1 checkpoint directory to fly (`None`: the networks the job finished with).
-    pub stage1: Option<PathBuf>,
+}
+
+/// What a flight flies, by task.
+pub enum FlightTask {
+    /// A PVN2 instruction.
+    Pvn2 {
+        /// The episode to fly.
+        plan: FlightPlan,
+        /// The Stage 1 checkpoint directory to fly (`None`: the networks the job finished
+        /// with).
+        stage1: Option<PathBuf>,
+    },
+    /// An orchard episode, flown by the job's final networks.
+    Orchard {
+        /// The episode to fly.
+        plan: OrchardFlightPlan,
+    },
 }
 
 fn field(name: &str, problem: impl Into<String>) -> FieldError {
@@ -48,14 +66,16 @@ pub fn check(hub: &Hub, req: &FlightRequest, now_ms: u64) -> Result<CheckedReque
         .job(&req.job)
         .map_err(|e| field("job", format!("reading the job failed: {e}")))?
         .ok_or_else(|| field("job", format!("no job {:?}", req.job)))?;
-    if !TRAINED_PVN2.contains(&job.kind.as_str()) {
+    let orchard = TRAINED_ORCHARD.contains(&job.kind.as_str());
+    if !orchard && !TRAINED_PVN2.contains(&job.kind.as_str()) {
         return Err(field(
             "job",
             format!(
-                "{:?} is a {} job; flights fly a trained PVN2 ({})",
+                "{:?} is a {} job; flights fly a trained PVN2 ({}) or orchard policy ({})",
                 req.job,
                 job.kind,
-                TRAINED_PVN2.join(" or ")
+                TRAINED_PVN2.join(" or "),
+                TRAINED_ORCHARD.join(" or ")
             ),
         ));
     }
@@ -70,6 +90,38 @@ pub fn check(hub: &Hub, req: &FlightRequest, now_ms: u64) -> Result<CheckedReque
         ));
     }
     let run_dir = hub.job_dir(&req.job).join("run");
+    let max_actions = |horizon: u32| match req.max_actions {
+        None => Ok(horizon),
+        Some(n) if (1..=MAX_ACTIONS).contains(&n) => Ok(n),
+        Some(n) => Err(field(
+            "max_actions",
+            format!("{n}: must be between 1 and {MAX_ACTIONS}"),
+        )),
+    };
+    if orchard {
+        let meta = check_orchard(req, max_actions(orchard_horizon())?, now_ms)?;
+        let plan =
+            OrchardFlightPlan::new(meta.scenario.unwrap_or_default(), Some(meta.layout_seed));
+        return Ok(CheckedRequest {
+            meta,
+            task: FlightTask::Orchard { plan },
+            run_dir,
+        });
+    }
+    for (name, given) in [
+        ("scenario", req.scenario.is_some()),
+        ("seed", req.seed.is_some()),
+    ] {
+        if given {
+            return Err(field(
+                name,
+                format!(
+                    "orchard flights only; {:?} is a PVN2 job (give layout_seed and an instruction)",
+                    req.job
+                ),
+            ));
+        }
+    }
     let stage1 = match &req.checkpoint {
         None => None,
         Some(name) => Some(stage1_checkpoint(&run_dir, name)?),
@@ -109,16 +161,7 @@ pub fn check(hub: &Hub, req: &FlightRequest, now_ms: u64) -> Result<CheckedReque
         }
     }
     .map_err(learn_field)?;
-    let max_actions = match req.max_actions {
-        None => horizon(world),
-        Some(n) if (1..=MAX_ACTIONS).contains(&n) => n,
-        Some(n) => {
-            return Err(field(
-                "max_actions",
-                format!("{n}: must be between 1 and {MAX_ACTIONS}"),
-            ));
-        }
-    };
+    let max_actions = max_actions(horizon(world))?;
     let s = plan.start();
     let meta = Flight {
         id: String::new(),
@@ -127,6 +170,7 @@ pub fn check(hub: &Hub, req: &FlightRequest, now_ms: u64) -> Result<CheckedReque
         state: FlightState::Running,
         world,
         layout_seed: seed,
+        scenario: None,
         instruction: plan.record.text.clone(),
         instruction_from: from,
         ground_truth_path: plan.ground_truth.then(|| plan.record.path.clone()),
@@ -143,10 +187,71 @@ pub fn check(hub: &Hub, req: &FlightRequest, now_ms: u64) -> Result<CheckedReque
     };
     Ok(CheckedRequest {
         meta,
-        plan,
+        task: FlightTask::Pvn2 { plan, stage1 },
         run_dir,
-        stage1,
     })
+}
+
+/// The record of an orchard job's flight: `req` names a scenario and a seed, and none of
+/// PVN2's fields.
+fn check_orchard(req: &FlightRequest, max_actions: u32, now_ms: u64) -> Result<Flight, FieldError> {
+    let pvn2_only = [
+        ("checkpoint", req.checkpoint.is_some()),
+        ("layout_seed", req.layout_seed.is_some()),
+        ("instruction", req.instruction.is_some()),
+        ("instruction_from", req.instruction_from.is_some()),
+        ("start", req.start.is_some()),
+    ];
+    if let Some((name, _)) = pvn2_only.iter().find(|(_, given)| *given) {
+        let why = if *name == "checkpoint" {
+            "an orchard flight flies the job's final networks; leave it out".to_string()
+        } else {
+            format!(
+                "PVN2 flights only; {:?} is an orchard job (give scenario and seed)",
+                req.job
+            )
+        };
+        return Err(field(name, why));
+    }
+    if req.world.is_some_and(|w| w != WorldKind::Orchard) {
+        return Err(field(
+            "world",
+            "an orchard job flies the orchard (leave it out)",
+        ));
+    }
+    let scenario = req.scenario.unwrap_or_default();
+    let plan = OrchardFlightPlan::new(scenario, req.seed);
+    let start = plan
+        .start()
+        .map_err(|e| field("seed", format!("building the episode failed: {e}")))?;
+    Ok(Flight {
+        id: String::new(),
+        job: req.job.clone(),
+        checkpoint: "final".into(),
+        state: FlightState::Running,
+        world: WorldKind::Orchard,
+        layout_seed: plan.seed,
+        scenario: Some(scenario),
+        instruction: String::new(),
+        instruction_from: InstructionFrom::Typed,
+        ground_truth_path: None,
+        start: aviary_proto::flights::StartPose {
+            x: start.position[0],
+            y: start.position[1],
+            yaw: start.yaw,
+        },
+        max_actions,
+        speed: req.speed.unwrap_or(FlightSpeed::RealTime),
+        created_ms: now_ms,
+        summary: None,
+        error: None,
+    })
+}
+
+/// Decisions in an orchard episode's time limit.
+fn orchard_horizon() -> u32 {
+    let c = OrchardConfig::default();
+    (c.time_limit_s / c.action_period_s).ceil() as u32
 }
 
 /// The action horizon of `world`'s arenas.

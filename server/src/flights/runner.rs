@@ -1,23 +1,32 @@
-//! The thread of one flight: loads (or finds cached) the job's networks, flies the plan with
-//! a watcher that turns each decision into an event and paces the flight, then writes the
-//! summary, the record and the MCAP log.
+//! The thread of one flight: loads (or finds cached) the job's networks, flies the plan (a
+//! PVN2 instruction or an orchard episode) with a watcher that turns each decision into an
+//! event and paces the flight, then writes the summary, the record and the MCAP log.
 
 use std::io::Cursor;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use aviary_learners::orchard::OrchardTrainConfig;
+use aviary_learners::orchard::live_flight::{
+    OrchardDecision, OrchardFlightPlan, fly_watched as fly_orchard, rule_name,
+};
+use aviary_learners::orchard::policy::{Networks as OrchardNetworks, StudentPolicy};
+use aviary_learners::pvn::config::Pvn2TrainConfig;
 use aviary_learners::pvn::live_flight::{
     Decision, FlightPlan, FlownFlight, Watch, ending, fly_watched, named_landmarks,
 };
-use aviary_learners::pvn::policy::{Pvn2Policy, VisitationTrace};
+use aviary_learners::pvn::policy::{Pvn2Networks, Pvn2Policy, VisitationTrace};
 use aviary_learners::runs::pvn2::load_networks_at;
+use aviary_proto::Action;
 use aviary_proto::flights::{
-    FlightAction, FlightDecision, FlightEvent, FlightSpeed, FlightState, FlightSummary,
+    Flight, FlightAction, FlightDecision, FlightEvent, FlightSpeed, FlightState, FlightSummary,
     FlightVisitation, NamedLandmark,
 };
-use aviary_sim::render::{Frame, Scene};
+use aviary_sim::episode::vision::VisionConfig;
+use aviary_sim::episode::{Command, Episode};
+use aviary_sim::render::{Frame, Renderer, Scene};
 
-use super::request::CheckedRequest;
+use super::request::{CheckedRequest, FlightTask};
 use super::{Flights, LiveFlight, LoadedPolicy, save_record};
 use crate::episode_log::{LogExtras, LoggedFrame, map_layers, write_mcap_with_extras};
 use crate::jobs::Hub;
@@ -40,6 +49,9 @@ pub enum FlightError {
     /// The log could not be written.
     #[error(transparent)]
     Log(#[from] crate::episode_log::EpisodeLogError),
+    /// The cached networks are of another task than the flight (a job replaced under its id).
+    #[error("the job's networks are not of the flight's task")]
+    Mismatch,
 }
 
 /// Starts flight `flight` of `checked` on its own thread.
@@ -85,25 +97,118 @@ fn policy(
     device: &aviary_learners::device::Device,
 ) -> Result<Arc<LoadedPolicy>, FlightError> {
     let key = format!("{}/{}", checked.meta.job, checked.meta.checkpoint);
-    flights.policy(&key, || {
-        let cfg = aviary_learners::runs::pvn2::read_config(&checked.run_dir)?;
-        let db = if cfg.grounding == aviary_learners::pvn::few_shot::Pvn2Grounding::FewShot {
-            Some(
-                hub.objects
-                    .snapshot(&hub.store)
-                    .map_err(|e| FlightError::Objects(e.to_string()))?,
-            )
-        } else {
-            None
-        };
-        let (cfg, nets) = load_networks_at(
-            &checked.run_dir,
-            checked.stage1.as_deref(),
-            db.as_ref(),
-            device,
-        )?;
-        Ok(LoadedPolicy { cfg, nets })
+    flights.policy(&key, || match &checked.task {
+        FlightTask::Orchard { .. } => {
+            let (cfg, nets, _) =
+                aviary_learners::orchard::pipeline::load_networks(&checked.run_dir, device)?;
+            Ok(LoadedPolicy::Orchard {
+                cfg: Box::new(cfg),
+                nets: Box::new(nets),
+            })
+        }
+        FlightTask::Pvn2 { stage1, .. } => {
+            let cfg = aviary_learners::runs::pvn2::read_config(&checked.run_dir)?;
+            let db = if cfg.grounding == aviary_learners::pvn::few_shot::Pvn2Grounding::FewShot {
+                Some(
+                    hub.objects
+                        .snapshot(&hub.store)
+                        .map_err(|e| FlightError::Objects(e.to_string()))?,
+                )
+            } else {
+                None
+            };
+            let (cfg, nets) =
+                load_networks_at(&checked.run_dir, stage1.as_deref(), db.as_ref(), device)?;
+            Ok(LoadedPolicy::Pvn2 {
+                cfg: Box::new(cfg),
+                nets: Box::new(nets),
+            })
+        }
     })
+}
+
+/// What every flight does at each decision, whatever its task: ends it at the action limit
+/// or a cancel, keeps real time, logs the frame and sends the decision's event.
+struct Recorder<'a> {
+    flight: &'a LiveFlight,
+    meta: &'a Flight,
+    vision: &'a VisionConfig,
+    t0: Instant,
+    frames: Vec<LoggedFrame>,
+    scene: Option<Scene>,
+    hit_limit: bool,
+}
+
+impl<'a> Recorder<'a> {
+    fn new(flight: &'a LiveFlight, meta: &'a Flight, vision: &'a VisionConfig) -> Self {
+        Self {
+            flight,
+            meta,
+            vision,
+            t0: Instant::now(),
+            frames: Vec::new(),
+            scene: None,
+            hit_limit: false,
+        }
+    }
+
+    /// Decision `index` of `episode`, which saw `frame`; `event` makes its event.
+    fn decide(
+        &mut self,
+        index: usize,
+        episode: &Episode,
+        frame: &Frame,
+        event: impl FnOnce() -> FlightDecision,
+    ) -> Watch {
+        if index as u32 >= self.meta.max_actions {
+            self.hit_limit = true;
+            return Watch::Stop;
+        }
+        if self.meta.speed == FlightSpeed::RealTime
+            && !wait_until(self.flight, self.t0, episode.time())
+        {
+            return Watch::Stop;
+        }
+        if self.flight.cancelled() {
+            return Watch::Stop;
+        }
+        let vision = self.vision;
+        let scene = self.scene.get_or_insert_with(|| {
+            Scene::new(
+                episode.task().world(),
+                episode.spec().seed,
+                &vision.randomisation,
+            )
+        });
+        self.frames
+            .push(LoggedFrame::from_frame(episode.time(), frame, scene));
+        self.flight.push(&FlightEvent::Decision(event()));
+        Watch::Continue
+    }
+}
+
+/// Writes a flight's MCAP log.
+fn write_log(
+    flights: &Flights,
+    id: &str,
+    episode: &Episode,
+    recorder: &Recorder<'_>,
+    extras: &LogExtras,
+) -> Result<(), FlightError> {
+    std::fs::create_dir_all(flights.dir()).map_err(|source| {
+        crate::episode_log::EpisodeLogError::Io {
+            path: flights.dir().display().to_string(),
+            source,
+        }
+    })?;
+    write_mcap_with_extras(
+        &episode.record(),
+        &recorder.frames,
+        recorder.vision,
+        extras,
+        &flights.log_path(id),
+    )?;
+    Ok(())
 }
 
 fn run(
@@ -115,66 +220,69 @@ fn run(
     let device = aviary_learners::device::Device::flex();
     let loaded = policy(hub, flights, checked, &device)?;
     let mut renderer = flights.take_renderer()?;
-    let meta = checked.meta.clone();
+    let flown = match (&checked.task, loaded.as_ref()) {
+        (FlightTask::Pvn2 { plan, .. }, LoadedPolicy::Pvn2 { cfg, nets }) => run_pvn2(
+            flights,
+            flight,
+            checked,
+            &mut renderer,
+            plan,
+            cfg,
+            nets,
+            device,
+        ),
+        (FlightTask::Orchard { plan }, LoadedPolicy::Orchard { cfg, nets }) => run_orchard(
+            flights,
+            flight,
+            checked,
+            &mut renderer,
+            plan,
+            cfg,
+            nets,
+            device,
+        ),
+        _ => Err(FlightError::Mismatch),
+    };
+    flights.give_back_renderer(renderer);
+    flown
+}
+
+/// Flies a PVN2 flight.
+#[allow(clippy::too_many_arguments)]
+fn run_pvn2(
+    flights: &Flights,
+    flight: &LiveFlight,
+    checked: &CheckedRequest,
+    renderer: &mut Renderer,
+    plan: &FlightPlan,
+    cfg: &Pvn2TrainConfig,
+    nets: &Pvn2Networks,
+    device: aviary_learners::device::Device,
+) -> Result<(FlightState, FlightSummary), FlightError> {
     let id = flight.flight().id;
     let mut policy = Pvn2Policy::new(
-        loaded.nets.clone(),
-        loaded.cfg.vision.clone(),
-        loaded.cfg.policy.stop_threshold,
+        nets.clone(),
+        cfg.vision.clone(),
+        cfg.policy.stop_threshold,
         device,
         1,
         true,
     );
-    let mut frames: Vec<LoggedFrame> = Vec::new();
-    let mut scene: Option<Scene> = None;
-    let mut hit_limit = false;
-    let t0 = Instant::now();
-    let vision = loaded.cfg.vision.clone();
+    let mut recorder = Recorder::new(flight, &checked.meta, &cfg.vision);
     let mut watch = |d: &Decision<'_>| -> Watch {
-        if d.index as u32 >= meta.max_actions {
-            hit_limit = true;
-            return Watch::Stop;
-        }
-        if meta.speed == FlightSpeed::RealTime && !wait_until(flight, t0, d.episode.time()) {
-            return Watch::Stop;
-        }
-        if flight.cancelled() {
-            return Watch::Stop;
-        }
-        let scene = scene.get_or_insert_with(|| {
-            Scene::new(
-                d.episode.task().world(),
-                d.episode.spec().seed,
-                &vision.randomisation,
-            )
-        });
-        frames.push(LoggedFrame::from_frame(d.episode.time(), d.frame, scene));
-        flight.push(&FlightEvent::Decision(decision_event(d)));
-        Watch::Continue
+        recorder.decide(d.index, d.episode, d.frame, || decision_event(d))
     };
-    let flown = fly_watched(
-        &mut renderer,
-        &checked.plan,
-        &vision,
-        &mut policy,
-        &mut watch,
-    );
-    flights.give_back_renderer(renderer);
-    let flown = flown?;
+    let flown = fly_watched(renderer, plan, &cfg.vision, &mut policy, &mut watch)?;
+    let hit_limit = recorder.hit_limit;
     let cancelled = flown.cancelled && !hit_limit;
     let summary = summary(
-        &checked.plan,
+        plan,
         &flown,
         &policy,
-        frames.len(),
+        recorder.frames.len(),
         cancelled,
         hit_limit,
     );
-    let state = if cancelled {
-        FlightState::Cancelled
-    } else {
-        FlightState::Finished
-    };
     let extras = LogExtras {
         layers: policy
             .trace(0)
@@ -182,20 +290,67 @@ fn run(
             .unwrap_or_default(),
         ..LogExtras::default()
     };
-    std::fs::create_dir_all(flights.dir()).map_err(|source| {
-        crate::episode_log::EpisodeLogError::Io {
-            path: flights.dir().display().to_string(),
-            source,
-        }
-    })?;
-    write_mcap_with_extras(
-        &flown.episode.record(),
-        &frames,
-        &vision,
-        &extras,
-        &flights.log_path(&id),
+    write_log(flights, &id, &flown.episode, &recorder, &extras)?;
+    Ok((state_of(cancelled), summary))
+}
+
+/// Flies an orchard flight.
+#[allow(clippy::too_many_arguments)]
+fn run_orchard(
+    flights: &Flights,
+    flight: &LiveFlight,
+    checked: &CheckedRequest,
+    renderer: &mut Renderer,
+    plan: &OrchardFlightPlan,
+    cfg: &OrchardTrainConfig,
+    nets: &OrchardNetworks,
+    device: aviary_learners::device::Device,
+) -> Result<(FlightState, FlightSummary), FlightError> {
+    let id = flight.flight().id;
+    let mut policy = StudentPolicy::new(nets.clone(), cfg.policy.clone(), device, 1);
+    let mut recorder = Recorder::new(flight, &checked.meta, &cfg.vision);
+    let mut watch = |d: &OrchardDecision<'_>| -> Watch {
+        recorder.decide(d.index, d.episode, d.frame, || orchard_decision_event(d))
+    };
+    let flown = fly_orchard(renderer, plan, &cfg.vision, &mut policy, &mut watch)?;
+    let hit_limit = recorder.hit_limit;
+    let cancelled = flown.cancelled && !hit_limit;
+    let s = flown.episode.summary();
+    let scored = s.goal.is_some() && !cancelled && !hit_limit;
+    let summary = FlightSummary {
+        ended: if hit_limit {
+            "timed-out".to_string()
+        } else {
+            flown.ending().to_string()
+        },
+        decisions: recorder.frames.len(),
+        sim_time_s: s.sim_time_s,
+        final_pose: s.final_pose,
+        path_length_m: s.path_length_m,
+        landmarks: Vec::new(),
+        unknown_words: Vec::new(),
+        success: scored.then_some(s.success),
+        emd_m: None,
+        stop_distance_m: None,
+        fruit_distance_m: s.goal_distance_m,
+        fruit_seen: Some(flown.watched.fruit_shown),
+    };
+    write_log(
+        flights,
+        &id,
+        &flown.episode,
+        &recorder,
+        &LogExtras::default(),
     )?;
-    Ok((state, summary))
+    Ok((state_of(cancelled), summary))
+}
+
+fn state_of(cancelled: bool) -> FlightState {
+    if cancelled {
+        FlightState::Cancelled
+    } else {
+        FlightState::Finished
+    }
 }
 
 /// Waits until `sim_t` seconds of wall time have passed since `t0`; false when the flight was
@@ -225,10 +380,69 @@ fn decision_event(d: &Decision<'_>) -> FlightDecision {
             w: d.command.yaw_rate,
             p_stop: d.p_stop,
             stop: d.command.stop,
+            waypoints: None,
+            waypoint_period_s: None,
+            mode: None,
         },
         frame_png: png_base64(d.frame),
         visitation: d.trace.and_then(visitation),
+        mask_png: None,
     }
+}
+
+/// An orchard decision as its event: the waypoints, the rule that chose them, the frame and
+/// the U-Net's mask.
+fn orchard_decision_event(d: &OrchardDecision<'_>) -> FlightDecision {
+    let (v, w, waypoints, period) = match d.command {
+        Command::Action(Action::Waypoints {
+            increments,
+            period_s,
+        }) => {
+            let first = increments.first().copied().unwrap_or_default();
+            let rate = |x: f64| if *period_s > 0.0 { x / period_s } else { 0.0 };
+            (
+                rate(first.dx),
+                rate(first.dyaw),
+                increments
+                    .iter()
+                    .map(|i| [i.dx, i.dy, i.dz, i.dyaw])
+                    .collect(),
+                Some(*period_s),
+            )
+        }
+        Command::Action(Action::Velocity(c)) => (c.v_forward, c.yaw_rate, Vec::new(), None),
+        _ => (0.0, 0.0, Vec::new(), None),
+    };
+    FlightDecision {
+        index: d.index,
+        t: d.episode.time(),
+        pose: d.episode.pose(),
+        action: FlightAction {
+            v,
+            w,
+            p_stop: 0.0,
+            stop: false,
+            waypoints: Some(waypoints),
+            waypoint_period_s: period,
+            mode: Some(rule_name(d.rule).to_string()),
+        },
+        frame_png: png_base64(d.frame),
+        visitation: None,
+        mask_png: mask_png_base64(d.mask, d.frame.width, d.frame.height),
+    }
+}
+
+/// A fruit mask (non-zero: fruit) as a base64 greyscale PNG, fruit white; `None` when it is
+/// not `width` x `height`.
+fn mask_png_base64(mask: &[u8], width: u32, height: u32) -> Option<String> {
+    use base64::Engine;
+    let pixels: Vec<u8> = mask.iter().map(|&m| if m != 0 { 255 } else { 0 }).collect();
+    let image = image::GrayImage::from_raw(width, height, pixels)?;
+    let mut png = Vec::new();
+    image
+        .write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png)
+        .ok()?;
+    Some(base64::engine::general_purpose::STANDARD.encode(png))
 }
 
 /// The newest step of `trace` as an event's visitation.
@@ -287,5 +501,7 @@ fn summary(
         success: flown.result.as_ref().map(|r| r.metrics.success),
         emd_m: flown.result.as_ref().map(|r| r.metrics.emd),
         stop_distance_m: flown.result.as_ref().map(|r| r.metrics.stop_distance),
+        fruit_distance_m: None,
+        fruit_seen: None,
     }
 }

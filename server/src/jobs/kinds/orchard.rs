@@ -28,6 +28,9 @@ pub const IMITATION: OrchardJob = OrchardJob { dagger: false };
 /// `orchard-dagger`: imitation, then DAgger rounds.
 pub const DAGGER: OrchardJob = OrchardJob { dagger: true };
 
+/// The kinds whose run directory holds a trained orchard student (what live flights fly).
+pub const TRAINED_ORCHARD: [&str; 2] = ["orchard-imitation", "orchard-dagger"];
+
 /// The orchard configuration of an orchard job's spec: the config with the job's seed, DAgger
 /// off for `orchard-imitation`, and asynchronous DAgger on Ray.
 pub fn config(spec: &JobSpec) -> Result<OrchardTrainConfig, FieldError> {
@@ -58,11 +61,7 @@ pub fn config(spec: &JobSpec) -> Result<OrchardTrainConfig, FieldError> {
 
 impl JobKindDef for OrchardJob {
     fn name(&self) -> &'static str {
-        if self.dagger {
-            "orchard-dagger"
-        } else {
-            "orchard-imitation"
-        }
+        TRAINED_ORCHARD[usize::from(self.dagger)]
     }
 
     fn summary(&self) -> &'static str {
