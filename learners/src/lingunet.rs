@@ -304,9 +304,10 @@ mod tests {
             outside_from: OutsideFrom::Decoder,
         };
         cfg.validate().unwrap_or_else(|e| panic!("{e:?}"));
-        let net = cfg.init(&device);
-        let map = Tensor::<4>::random([2, 4, 32, 32], burn::tensor::Distribution::Default, &device);
-        let text = Tensor::<2>::random([2, 6], burn::tensor::Distribution::Default, &device);
+        let net = crate::seeded_init::seeded(&device, 1, |d| cfg.init(d));
+        let default = burn::tensor::Distribution::Default;
+        let map: Tensor<4> = crate::seeded_init::random(&device, 2, [2, 4, 32, 32], default);
+        let text: Tensor<2> = crate::seeded_init::random(&device, 3, [2, 6], default);
         let out = net.forward(map.clone(), text);
         assert_eq!(out.trajectory.dims(), [2, 32 * 32 + 1]);
         assert_eq!(out.goal.dims(), [2, 32 * 32 + 1]);

@@ -2,12 +2,17 @@
 //! lazily, on first use, drawing from the backend's one global RNG at that moment: saving a
 //! fresh model (which serialises tensors in parallel) or another thread drawing in between
 //! would make the weights depend on scheduling. [`seeded`] seeds, builds and materialises
-//! every parameter in module order under one process-wide lock.
+//! every parameter in module order under one process-wide lock, and [`random`] draws a
+//! tensor under the same lock: a draw anywhere else (an unseeded `init` used unloaded, a bare
+//! `Tensor::random`) could land between another thread's seeding and its parameters, so
+//! every draw of aviary's code and tests goes through one of the two (a test in
+//! `tests/tests/structure.rs` checks the bare draws). Loading a checkpoint into a fresh
+//! module draws nothing: burn replaces a lazy parameter without initialising it.
 
 use std::sync::Mutex;
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Distribution, Shape, Tensor};
 
 static INIT: Mutex<()> = Mutex::new(());
 
@@ -29,6 +34,21 @@ pub fn seeded<M: Module>(device: &Device, seed: u64, build: impl FnOnce(&Device)
     let model = build(device);
     model.visit(&mut Touch);
     model
+}
+
+/// A tensor of `shape` drawn from `distribution` on `device` after seeding it with `seed`,
+/// the same on every run of the seed whatever other threads draw meanwhile.
+pub fn random<const D: usize, S: Into<Shape>>(
+    device: &Device,
+    seed: u64,
+    shape: S,
+    distribution: Distribution,
+) -> Tensor<D> {
+    let _guard = INIT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    device.seed(seed);
+    Tensor::random(shape, distribution, device)
 }
 
 #[cfg(test)]

@@ -204,7 +204,8 @@ mod tests {
     fn sentence_embeddings_ignore_padding() {
         let device = Device::flex();
         let v = Vocabulary::build(["fly to the red box and stop", "stop"], 1);
-        let enc = TextEncoderConfig::new(v.len()).init(&device);
+        let enc =
+            crate::seeded_init::seeded(&device, 1, |d| TextEncoderConfig::new(v.len()).init(d));
         let long = v.encode("fly to the red box and stop");
         let short = v.encode("stop near a tombstone");
         let alone = values(enc.forward(std::slice::from_ref(&short), &device));

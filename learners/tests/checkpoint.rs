@@ -42,7 +42,7 @@ fn bits(t: Tensor<2>) -> Vec<u32> {
 fn weights_round_trip_bit_for_bit() {
     let device = Device::flex();
     let cfg = ResNet8Config::default();
-    let a = cfg.init(&device);
+    let a = aviary_learners::seeded_init::seeded(&device, 1, |d| cfg.init(d));
     let dir = tmp("roundtrip").join(checkpoint::step_name(0));
     checkpoint::save(
         &dir,
@@ -88,7 +88,12 @@ fn resuming_from_a_checkpoint_continues_exactly() {
     let device = Device::flex().autodiff();
     let cfg = ResNet8Config::default();
     let mut optim = AdamConfig::new().init();
-    let m = train_steps(cfg.init(&device), &mut optim, 3, &device);
+    let m = train_steps(
+        aviary_learners::seeded_init::seeded(&device, 2, |d| cfg.init(d)),
+        &mut optim,
+        3,
+        &device,
+    );
     let dir = tmp("resume").join(checkpoint::step_name(3));
     let bytes = optim.to_record().into_bytes().unwrap().to_vec();
     checkpoint::save(
@@ -137,7 +142,7 @@ fn corrupt_truncated_and_foreign_checkpoints_are_refused_clearly() {
     checkpoint::save(
         &dir,
         &CheckpointConfig::new(Architecture::of(&cfg).unwrap(), 1),
-        &cfg.init(&device),
+        &aviary_learners::seeded_init::seeded(&device, 3, |d| cfg.init(d)),
         None,
     )
     .unwrap();
@@ -214,32 +219,38 @@ fn checkpoints_load_in_python_safetensors() {
         let ck = CheckpointConfig::new(arch.clone(), 0);
         let names = match arch.name() {
             "resnet8" => {
-                let m = arch.config::<ResNet8Config>().unwrap().init(&device);
+                let m = aviary_learners::seeded_init::seeded(&device, 4, |d| {
+                    arch.config::<ResNet8Config>().unwrap().init(d)
+                });
                 checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
             "unet" => {
-                let m = arch.config::<UNetConfig>().unwrap().init(&device);
+                let m = aviary_learners::seeded_init::seeded(&device, 5, |d| {
+                    arch.config::<UNetConfig>().unwrap().init(d)
+                });
                 checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
             "pvn2-stage1" => {
-                let m = arch.config::<Stage1Config>().unwrap().init(40, &device);
+                let m = aviary_learners::seeded_init::seeded(&device, 6, |d| {
+                    arch.config::<Stage1Config>().unwrap().init(40, d)
+                });
                 checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
             "pvn2-control" => {
-                let m = ControlNet::new(&device);
+                let m = aviary_learners::seeded_init::seeded(&device, 7, ControlNet::new);
                 checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
             "crop-embedding" => {
-                let m = CropEmbedding::new(&device);
+                let m = aviary_learners::seeded_init::seeded(&device, 8, CropEmbedding::new);
                 checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
             "phrase-embedding" => {
-                let m = PhraseEmbedding::new(&device);
+                let m = aviary_learners::seeded_init::seeded(&device, 9, PhraseEmbedding::new);
                 checkpoint::save(&dir, &ck, &m, None).unwrap();
                 checkpoint::tensor_names(&m)
             }
@@ -332,7 +343,7 @@ fn pvn2_checkpoints_round_trip_bit_identically() {
     .unwrap();
     same_tensors(&a, &b);
 
-    let net = ControlNet::new(&device);
+    let net = aviary_learners::seeded_init::seeded(&device, 10, ControlNet::new);
     let c = tmp("pvn-c");
     let ck = CheckpointConfig::new(Architecture::fixed(ControlNet::ARCHITECTURE), 5);
     checkpoint::save(&c, &ck, &net, None).unwrap();

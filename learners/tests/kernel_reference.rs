@@ -273,7 +273,7 @@ fn check_instance_norm(shape: &OpShape) {
         } else {
             // burn's module (unit scale, no shift), then the per-channel affine.
             InstanceNormConfig::new(c)
-                .init(&device)
+                .init(&device) // no weights: unit scale, no shift, nothing drawn
                 .forward(xt.clone())
                 .mul(gamma.clone().reshape([1, c, 1, 1]))
                 .add(beta.clone().reshape([1, c, 1, 1]))
@@ -367,7 +367,7 @@ fn record_training(step: impl FnMut()) -> Vec<OpShape> {
 fn resnet8_kernels_agree_with_burn_on_every_shape() {
     let device = Device::flex().autodiff();
     for cfg in [ResNet8Config::default(), ResNet8Config::renderer_size()] {
-        let mut model = cfg.init(&device);
+        let mut model = aviary_learners::seeded_init::seeded(&device, 1, |d| cfg.init(d));
         let mut optim = AdamConfig::new().init();
         // Batch 8: the small residual layers' weight gradients then come from groups of two
         // images (`kernels::grouped_weight_grad`), the path training takes.
@@ -386,7 +386,8 @@ fn resnet8_kernels_agree_with_burn_on_every_shape() {
 #[test]
 fn unet_kernels_agree_with_burn_on_every_shape() {
     let device = Device::flex().autodiff();
-    let mut model = UNetConfig::default().init(&device);
+    let mut model =
+        aviary_learners::seeded_init::seeded(&device, 2, |d| UNetConfig::default().init(d));
     let mut optim = AdamConfig::new().init();
     let x = random([2, 3, 64, 64], 21, &device);
     let t = random([2, 1, 64, 64], 22, &device)
@@ -415,7 +416,7 @@ fn pvn2_stage1_kernels_agree_with_burn_on_every_shape() {
 #[test]
 fn pvn2_control_kernels_agree_with_burn_on_every_shape() {
     let device = Device::flex().autodiff();
-    let mut model = ControlNet::new(&device);
+    let mut model = aviary_learners::seeded_init::seeded(&device, 3, ControlNet::new);
     let mut optim = AdamConfig::new().init();
     let b = 8;
     let input = ControlInput {

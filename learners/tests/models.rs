@@ -27,14 +27,16 @@ fn rand_data(n: usize, seed: u64) -> Vec<f32> {
 #[test]
 fn resnet8_shapes_and_parameter_count() {
     let device = Device::flex();
-    let m = ResNet8Config::default().init(&device);
+    let m = aviary_learners::seeded_init::seeded(&device, 1, |d| ResNet8Config::default().init(d));
     assert_eq!(trainable_parameters(&m), 879_072);
     let x = Tensor::<4>::from_data(
         TensorData::new(rand_data(2 * 4 * 64 * 64, 1), [2, 4, 64, 64]),
         &device,
     );
     assert_eq!(m.forward(x).dims(), [2, 1800]);
-    let r = ResNet8Config::renderer_size().init(&device);
+    let r = aviary_learners::seeded_init::seeded(&device, 2, |d| {
+        ResNet8Config::renderer_size().init(d)
+    });
     let x = Tensor::<4>::from_data(
         TensorData::new(rand_data(4 * 96 * 128, 2), [1, 4, 96, 128]),
         &device,
@@ -45,7 +47,7 @@ fn resnet8_shapes_and_parameter_count() {
 #[test]
 fn unet_shapes_and_parameter_count() {
     let device = Device::flex();
-    let m = UNetConfig::default().init(&device);
+    let m = aviary_learners::seeded_init::seeded(&device, 3, |d| UNetConfig::default().init(d));
     assert_eq!(trainable_parameters(&m), 117_041);
     let x = Tensor::<4>::from_data(
         TensorData::new(rand_data(2 * 3 * 64 * 64, 3), [2, 3, 64, 64]),
@@ -57,7 +59,8 @@ fn unet_shapes_and_parameter_count() {
 #[test]
 fn resnet8_overfits_a_fixed_batch() {
     let device = Device::flex().autodiff();
-    let mut model = ResNet8Config::default().init(&device);
+    let mut model =
+        aviary_learners::seeded_init::seeded(&device, 4, |d| ResNet8Config::default().init(d));
     let mut optim = AdamConfig::new().init();
     let x = Tensor::<4>::from_data(
         TensorData::new(rand_data(8 * 4 * 64 * 64, 5), [8, 4, 64, 64]),
@@ -89,12 +92,12 @@ fn resnet8_overfits_a_fixed_batch() {
 #[test]
 fn unet_overfits_a_fixed_batch() {
     let device = Device::flex().autodiff();
-    let mut model = UNetConfig {
+    let small = UNetConfig {
         height: 32,
         width: 32,
         ..UNetConfig::default()
-    }
-    .init(&device);
+    };
+    let mut model = aviary_learners::seeded_init::seeded(&device, 5, |d| small.init(d));
     let mut optim = AdamConfig::new().init();
     let imgs = rand_data(4 * 3 * 32 * 32, 7);
     // Target: pixels whose red channel exceeds 0.5 (a function of the input the net can learn).
@@ -137,10 +140,12 @@ fn aviary_convolutions_agree_with_burn() {
         ([2, 6, 9, 9], [4, 6], [1, 1], [2, 2], 0),
     ];
     for (shape, ch, k, s, p) in cases {
-        let conv = Conv2dConfig::new([ch[1], ch[0]], k)
-            .with_stride(s)
-            .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-            .init(&device);
+        let conv = aviary_learners::seeded_init::seeded(&device, 6, |d| {
+            Conv2dConfig::new([ch[1], ch[0]], k)
+                .with_stride(s)
+                .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+                .init(d)
+        });
         let n: usize = shape.iter().product();
         let xd = TensorData::new(rand_data(n, 11), shape);
         let x1 = Tensor::<4>::from_data(xd.clone(), &device).require_grad();
@@ -170,9 +175,11 @@ fn aviary_convolutions_agree_with_burn() {
         );
     }
     // Transposed convolution (the U-Net's up-sampling).
-    let up = ConvTranspose2dConfig::new([6, 3], [2, 2])
-        .with_stride([2, 2])
-        .init(&device);
+    let up = aviary_learners::seeded_init::seeded(&device, 7, |d| {
+        ConvTranspose2dConfig::new([6, 3], [2, 2])
+            .with_stride([2, 2])
+            .init(d)
+    });
     let xd = TensorData::new(rand_data(2 * 6 * 5 * 7, 12), [2, 6, 5, 7]);
     let x1 = Tensor::<4>::from_data(xd.clone(), &device).require_grad();
     let x2 = Tensor::<4>::from_data(xd, &device).require_grad();
@@ -241,7 +248,7 @@ fn fused_batch_norm_updates_running_statistics_like_burn() {
     use aviary_learners::layers;
     use burn::nn::BatchNormConfig;
     let device = Device::flex().autodiff();
-    let ours = BatchNormConfig::new(3).init(&device);
+    let ours = BatchNormConfig::new(3).init(&device); // constants: nothing drawn
     let theirs = ours.clone();
     let xd = TensorData::new(rand_data(2 * 3 * 5 * 4, 31), [2, 3, 5, 4]);
     let x = Tensor::<4>::from_data(xd, &device);

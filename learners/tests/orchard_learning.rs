@@ -77,8 +77,10 @@ fn a_minute_of_training_beats_the_untrained_network_and_the_naive_baseline() {
     .success_rate;
     let (_, trained, _) = load_networks(&out, &device).unwrap();
     let untrained_nets = Networks {
-        segmenter: cfg.segmenter.model.init(&device),
-        student: cfg.student.model.init(&device),
+        segmenter: aviary_learners::seeded_init::seeded(&device, 1, |d| {
+            cfg.segmenter.model.init(d)
+        }),
+        student: aviary_learners::seeded_init::seeded(&device, 2, |d| cfg.student.model.init(d)),
         ..trained
     };
     // An untrained student almost never reaches the fruit and flies its episodes to the time

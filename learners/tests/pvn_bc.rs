@@ -71,10 +71,9 @@ fn behaviour_cloning_on_oracle_visitation_predicts_the_oracles_actions() {
         ..Stage1Config::default()
     };
     let device = Device::flex().autodiff();
-    device.seed(5);
     let (x, y, _) = examples(&cfg, &train, &vision, &device);
     let (tx, ty, tactions) = examples(&cfg, &test, &vision, &device);
-    let mut net = ControlNet::new(&device);
+    let mut net = aviary_learners::seeded_init::seeded(&device, 5, ControlNet::new);
     let mut optim: ModuleOptimizer = AdamConfig::new().init();
     let before: f32 = bc_loss(&net.forward(&tx), ty.clone()).into_scalar();
     for _ in 0..300 {

@@ -22,7 +22,6 @@ struct Stage1 {
 #[test]
 fn lingunet_learns_goals_that_depend_on_the_instruction() {
     let device = Device::flex().autodiff();
-    device.seed(7);
     let grid = MapGrid::global(DVec2::ZERO, 4.7, 16);
     let instructions = [
         "fly to the left corner and stop",
@@ -46,18 +45,19 @@ fn lingunet_learns_goals_that_depend_on_the_instruction() {
         text_kernels: 8,
         ..Default::default()
     };
-    let mut model = Stage1 {
-        text: TextEncoderConfig {
-            vocabulary: vocab.len(),
-            embedding: 16,
-            hidden: 16,
-        }
-        .init(&device),
-        net: cfg.init(&device),
+    let text = TextEncoderConfig {
+        vocabulary: vocab.len(),
+        embedding: 16,
+        hidden: 16,
     };
+    let mut model = aviary_learners::seeded_init::seeded(&device, 1, |d| Stage1 {
+        text: text.init(d),
+        net: cfg.init(d),
+    });
     let mut optim: ModuleOptimizer = AdamConfig::new().init();
     // One map for both instructions: only the text can tell the goals apart.
-    let map = Tensor::<4>::random([1, 3, 16, 16], Distribution::Default, &device);
+    let map: Tensor<4> =
+        aviary_learners::seeded_init::random(&device, 2, [1, 3, 16, 16], Distribution::Default);
     let maps = Tensor::cat(vec![map.clone(), map], 0);
     let ids: Vec<Vec<usize>> = instructions.iter().map(|t| vocab.encode(t)).collect();
     let target = label_batch(&labels.iter().collect::<Vec<_>>(), &device);

@@ -701,3 +701,53 @@ fn the_length_check_measures_a_function_to_its_closing_brace() {
     let trait_decl = "trait T {\n    fn f(&self);\n}\n";
     assert!(long_functions(trait_decl).is_empty());
 }
+
+/// The `Tensor::random` calls and the seedings of burn's RNG (`.seed(`) in `text` (comments
+/// and strings left out), by line.
+fn bare_random_draws(text: &str) -> Vec<usize> {
+    let code = code_only(text);
+    let mut lines: Vec<usize> = code
+        .match_indices(".seed(")
+        .map(|(i, _)| code[..i].matches('\n').count() + 1)
+        .collect();
+    for (i, _) in code.match_indices("::random(") {
+        let mut start = i.saturating_sub(40);
+        while !code.is_char_boundary(start) {
+            start -= 1;
+        }
+        let before = &code[start..i];
+        let head = before
+            .rsplit(|c: char| c.is_whitespace() || c == '(' || c == '=')
+            .next();
+        if head.is_some_and(|h| h.starts_with("Tensor")) {
+            lines.push(code[..i].matches('\n').count() + 1);
+        }
+    }
+    lines.sort_unstable();
+    lines
+}
+
+/// burn draws every random tensor from one process-wide RNG, so a draw or a seeding outside
+/// `learners::seeded_init` (which seeds and draws under one lock) could land between another
+/// thread's seeding and its weights and make a seeded run depend on the test schedule.
+#[test]
+fn random_tensors_are_drawn_only_under_the_seeded_init_lock() {
+    let mut found = Vec::new();
+    for dir in ["sim", "learners", "server", "tests", "python/src"] {
+        let mut files = Vec::new();
+        rust_files(&repo().join(dir), &mut files);
+        for f in files.iter().filter(|f| !f.ends_with("seeded_init.rs")) {
+            for line in bare_random_draws(&std::fs::read_to_string(f).unwrap()) {
+                found.push(format!("{}:{line}", f.display()));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "Tensor::random or a seeding of burn's RNG outside seeded_init (use seeded_init::random or seeded):\n{}",
+        found.join("\n")
+    );
+    // The check sees a draw with a turbofish, and not one in a comment.
+    let sample = "let a = Tensor::<4>::random(s, d, &dev);\n// Tensor::random(s)\ndev.seed(3);\n";
+    assert_eq!(bare_random_draws(sample), [1, 3]);
+}

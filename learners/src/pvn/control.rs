@@ -317,8 +317,7 @@ mod tests {
     #[test]
     fn behaviour_cloning_learns_to_turn_towards_the_goal_and_stop_on_it() {
         let device = Device::flex().autodiff();
-        device.seed(11);
-        let mut net = ControlNet::new(&device);
+        let mut net = crate::seeded_init::seeded(&device, 11, ControlNet::new);
         let mut optim: ModuleOptimizer = AdamConfig::new().init();
         let (x, actions) = batch(24, 0, &device);
         let y = bc_targets(&actions, &device);

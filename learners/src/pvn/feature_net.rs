@@ -119,8 +119,9 @@ mod tests {
     #[test]
     fn a_128x96_frame_gives_32_features_at_a_quarter_of_the_resolution() {
         let device = Device::flex();
-        let net = FeatureNet::new(32, &device);
-        let frames = Tensor::<4>::random([2, 3, 96, 128], Distribution::Default, &device);
+        let net = crate::seeded_init::seeded(&device, 1, |d| FeatureNet::new(32, d));
+        let frames: Tensor<4> =
+            crate::seeded_init::random(&device, 2, [2, 3, 96, 128], Distribution::Default);
         let f = net.forward(frames.clone());
         assert_eq!(f.dims(), [2, 32, 24, 32]);
         // Standardised per frame: a brighter copy of the same frame gives the same features.
