@@ -48,6 +48,17 @@ fn events(server: &Server, id: &str) -> Vec<FlightEvent> {
         .collect()
 }
 
+/// The decision events of a flight's stream, in order.
+fn decisions_of(events: &[FlightEvent]) -> Vec<&aviary_proto::flights::FlightDecision> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            FlightEvent::Decision(d) => Some(d),
+            _ => None,
+        })
+        .collect()
+}
+
 fn summary_of(events: &[FlightEvent]) -> (FlightState, FlightSummary) {
     match events.last() {
         Some(FlightEvent::Summary { state, summary }) => (*state, summary.clone()),
@@ -230,13 +241,7 @@ fn generated_flight_scores_as_the_evaluation_does(server: &Server, data_dir: &Pa
     let evs = events(server, &flight.id);
     let (state, summary) = summary_of(&evs);
     assert_eq!(state, FlightState::Finished);
-    let decisions: Vec<_> = evs
-        .iter()
-        .filter_map(|e| match e {
-            FlightEvent::Decision(d) => Some(d),
-            _ => None,
-        })
-        .collect();
+    let decisions = decisions_of(&evs);
     assert_eq!(decisions.len(), summary.decisions);
     for (i, d) in decisions.iter().enumerate() {
         assert_eq!(d.index, i);
@@ -470,13 +475,7 @@ pub(crate) fn an_orchard_job_flies_an_episode(server: &Server, data_dir: &Path, 
     let evs = events(server, &flight.id);
     let (state, summary) = summary_of(&evs);
     assert_eq!(state, FlightState::Finished);
-    let decisions: Vec<_> = evs
-        .iter()
-        .filter_map(|e| match e {
-            FlightEvent::Decision(d) => Some(d),
-            _ => None,
-        })
-        .collect();
+    let decisions = decisions_of(&evs);
     assert_eq!(decisions.len(), summary.decisions);
     assert!(!decisions.is_empty());
     for (i, d) in decisions.iter().enumerate() {

@@ -220,45 +220,50 @@ fn run(
     let device = aviary_learners::device::Device::flex();
     let loaded = policy(hub, flights, checked, &device)?;
     let mut renderer = flights.take_renderer()?;
+    let ctx = Flying {
+        flights,
+        flight,
+        checked,
+        renderer: &mut renderer,
+        device,
+    };
     let flown = match (&checked.task, loaded.as_ref()) {
-        (FlightTask::Pvn2 { plan, .. }, LoadedPolicy::Pvn2 { cfg, nets }) => run_pvn2(
-            flights,
-            flight,
-            checked,
-            &mut renderer,
-            plan,
-            cfg,
-            nets,
-            device,
-        ),
-        (FlightTask::Orchard { plan }, LoadedPolicy::Orchard { cfg, nets }) => run_orchard(
-            flights,
-            flight,
-            checked,
-            &mut renderer,
-            plan,
-            cfg,
-            nets,
-            device,
-        ),
+        (FlightTask::Pvn2 { plan, .. }, LoadedPolicy::Pvn2 { cfg, nets }) => {
+            run_pvn2(ctx, plan, cfg, nets)
+        }
+        (FlightTask::Orchard { plan }, LoadedPolicy::Orchard { cfg, nets }) => {
+            run_orchard(ctx, plan, cfg, nets)
+        }
         _ => Err(FlightError::Mismatch),
     };
     flights.give_back_renderer(renderer);
     flown
 }
 
+/// What either task's flight loop flies with: the server's flights, this flight, its checked
+/// request, a renderer and the learner device.
+struct Flying<'a> {
+    flights: &'a Flights,
+    flight: &'a LiveFlight,
+    checked: &'a CheckedRequest,
+    renderer: &'a mut Renderer,
+    device: aviary_learners::device::Device,
+}
+
 /// Flies a PVN2 flight.
-#[allow(clippy::too_many_arguments)]
 fn run_pvn2(
-    flights: &Flights,
-    flight: &LiveFlight,
-    checked: &CheckedRequest,
-    renderer: &mut Renderer,
+    ctx: Flying<'_>,
     plan: &FlightPlan,
     cfg: &Pvn2TrainConfig,
     nets: &Pvn2Networks,
-    device: aviary_learners::device::Device,
 ) -> Result<(FlightState, FlightSummary), FlightError> {
+    let Flying {
+        flights,
+        flight,
+        checked,
+        renderer,
+        device,
+    } = ctx;
     let id = flight.flight().id;
     let mut policy = Pvn2Policy::new(
         nets.clone(),
@@ -295,17 +300,19 @@ fn run_pvn2(
 }
 
 /// Flies an orchard flight.
-#[allow(clippy::too_many_arguments)]
 fn run_orchard(
-    flights: &Flights,
-    flight: &LiveFlight,
-    checked: &CheckedRequest,
-    renderer: &mut Renderer,
+    ctx: Flying<'_>,
     plan: &OrchardFlightPlan,
     cfg: &OrchardTrainConfig,
     nets: &OrchardNetworks,
-    device: aviary_learners::device::Device,
 ) -> Result<(FlightState, FlightSummary), FlightError> {
+    let Flying {
+        flights,
+        flight,
+        checked,
+        renderer,
+        device,
+    } = ctx;
     let id = flight.flight().id;
     let mut policy = StudentPolicy::new(nets.clone(), cfg.policy.clone(), device, 1);
     let mut recorder = Recorder::new(flight, &checked.meta, &cfg.vision);
