@@ -63,6 +63,10 @@ def main():
         "aviary_backend": ours[0].get("backend"),
         "pytorch": theirs[0].get("torch"),
         "threads": ours[0].get("threads"),
+        # Ratios count only beside the CPU and the kernels' path that gave them.
+        "cpu": ours[0].get("cpu"),
+        "aviary_kernels": ours[0].get("kernels"),
+        "pytorch_cpu_capability": theirs[0].get("cpu_capability"),
     }
     rows = []
     for k in KEYS:
@@ -82,7 +86,8 @@ def main():
     if a.json:
         print(json.dumps(result))
     else:
-        print(f"aviary backend {result['aviary_backend']}, torch {result['pytorch']}, {a.rounds} rounds (medians)")
+        print(f"aviary backend {result['aviary_backend']} (kernels {result['aviary_kernels']}), torch {result['pytorch']} ({result['pytorch_cpu_capability']}), {a.rounds} rounds (medians)")
+        print(f"CPU: {result['cpu']}")
         print("| measurement | aviary | PyTorch | ratio (speed-up of aviary) | per-round ratio |")
         print("| --- | --- | --- | --- | --- |")
         for k, mo, mt, ratio, lo, hi in rows:

@@ -274,7 +274,13 @@ def main():
     a = ap.parse_args()
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(0)
-    out = {"backend": "pytorch-cpu", "torch": torch.__version__, "threads": torch.get_num_threads()}
+    out = {
+        "backend": "pytorch-cpu",
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        # The vector path PyTorch's own CPU kernels dispatched to (oneDNN picks its own too).
+        "cpu_capability": getattr(torch.backends.cpu, "get_cpu_capability", lambda: "unknown")(),
+    }
 
     for name, h, w in [("resnet8_64x64_batch32", 64, 64), ("resnet8_128x96_batch32", 96, 128)]:
         m = ResNet8(height=h, width=w)

@@ -62,6 +62,42 @@ pub struct TrainBenchReport {
     pub pvn2_stage1_latency_batch1_ms: f64,
     /// Trainable parameters of Stage 1 (feature net, text encoder, LingUNet).
     pub pvn2_stage1_params: usize,
+    /// The path aviary's own kernels took (`avx512`, `avx2` or `portable`:
+    /// [`crate::kernels::simd_level`]).
+    pub kernels: String,
+    /// The CPU measured: its model name and the vector features that decide the kernels'
+    /// paths (those of `avx512f`, `avx512bw`, `avx512vl`, `avx512_bf16`, `avx2`, `fma` it has).
+    pub cpu: String,
+}
+
+/// The CPU's model name and its vector features, as `/proc/cpuinfo` gives them (Linux), or
+/// the architecture alone elsewhere.
+pub fn cpu_description() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    let model = field("model name").unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let flags = field("flags").unwrap_or_default();
+    let have: Vec<&str> = [
+        "avx512f",
+        "avx512bw",
+        "avx512vl",
+        "avx512_bf16",
+        "avx2",
+        "fma",
+    ]
+    .into_iter()
+    .filter(|f| flags.split_whitespace().any(|x| x == *f))
+    .collect();
+    if have.is_empty() {
+        model
+    } else {
+        format!("{model} ({})", have.join(" "))
+    }
 }
 
 /// Frames of the synthetic flight of the Stage 1 benchmark.
@@ -319,5 +355,7 @@ pub fn bench_train(
         pvn2_stage1_params: stage1_params,
         lingunet_64x64_latency_batch1_ms: lingunet_latency(device, seconds / 3.0),
         pvn2_stage1_latency_batch1_ms: stage1_latency(device, seconds / 3.0),
+        kernels: crate::kernels::simd_level::active().name().to_string(),
+        cpu: cpu_description(),
     })
 }

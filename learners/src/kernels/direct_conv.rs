@@ -5,37 +5,39 @@
 //! im2col copies every input pixel `kh * kw` times before a matrix product whose inner
 //! dimension is only `cin * 9` (27-576 in aviary's networks); for these small channel counts
 //! the copy and the narrow product tiles cost as much as the arithmetic. Here each image is
-//! copied once into a zero-padded buffer and a register tile of 6 output channels x 16 output
-//! columns accumulates over every input channel and kernel tap straight from it, as oneDNN's
-//! direct convolutions do. The weight gradient is an implicit matrix product: per output pixel,
-//! 16 output channels of the (transposed) output gradient meet broadcasts of the input at up
-//! to 6 kernel taps, and the accumulators stay in registers over the whole image.
+//! copied once into a zero-padded buffer and a register tile of 6 output channels x 2 vectors
+//! of output columns accumulates over every input channel and kernel tap straight from it, as
+//! oneDNN's direct convolutions do. The weight gradient is an implicit matrix product: per
+//! output pixel, a vector or two of output channels of the (transposed) output gradient meet
+//! broadcasts of the input at several kernel taps, and the accumulators stay in registers over
+//! the whole image.
 //!
-//! The forward tile is plain Rust over fixed-size lane arrays; on x86-64 with AVX2 and FMA
-//! (chosen at run time) it is compiled a second time for those features, where LLVM turns the
-//! lane loops into vector fused multiply-adds. Builds with debug assertions (the test profile)
-//! get an intrinsics tile instead: there LLVM does not vectorise the lane loops, and CI's
-//! learning tests ran 1.8-2.6x slower with them. The weight gradient has its own AVX2
-//! intrinsics (the portable form, 4 output channels x `kw` lane accumulators per input row,
-//! is the fallback elsewhere).
+//! Three paths, chosen at run time ([`super::simd_level`]): AVX-512 (16 lanes) and AVX2 + FMA
+//! (8 lanes) by intrinsics written once for both vector widths (`simd.rs`), and plain Rust lane
+//! loops elsewhere. On AVX2 the forward tile of optimised builds is the lane loops compiled
+//! for AVX2, which LLVM vectorises and keeps in registers through the store (U-Net training
+//! 6-9% faster than the intrinsics tile); builds with debug assertions (the test profile) take
+//! the intrinsics, where LLVM does not vectorise the lane loops (CI's learning tests ran
+//! 1.8-2.6x slower with them).
 #![allow(unsafe_code)]
+
+mod simd;
+mod tile;
 
 use std::cell::RefCell;
 
 use rayon::prelude::*;
 
 use super::conv_geometry::ConvGeometry;
+use super::simd_level::{self, SimdLevel};
+use tile::{Block, CB, L, Lanes, block_rows, mul_add, padded_height, padded_width};
 
-/// Lanes of one vector (an AVX2 register of `f32`).
-const L: usize = 8;
-/// Output channels per register tile of the forward kernel (6 x 2 vectors of accumulators).
-const CB: usize = 6;
-/// Output channels per register tile of the weight gradient (4 x `kw` vectors).
+/// Output channels per register tile of the portable weight gradient (4 x `kw` vectors).
 const WB: usize = 4;
 
 /// Whether [`forward_image`] computes this convolution: stride 1, no dilation, a kernel 1-3
 /// columns wide that is not 1x1 (pointwise convolutions are plain matrix products already),
-/// rows of at least two vectors. At 4 columns half of every vector is padding and im2col with
+/// rows of at least 16 columns. At 4 columns half of every vector is padding and im2col with
 /// the matrix product measured twice as fast; at 8 the two were even alone, and ResNet8 64x64
 /// (whose 3x3 stride-1 layers are 8x8 and 4x4) trained 10% slower with the direct kernels
 /// (0.99 of PyTorch against 1.11, 5 and 3 alternating rounds, same session).
@@ -56,20 +58,10 @@ pub(crate) fn weight_grad_applies(g: &ConvGeometry) -> bool {
     forward_applies(g) && g.cin <= 32
 }
 
-/// Output columns rounded up to whole vectors: the width of the padded output gradient rows.
+/// Output columns rounded up to whole portable vectors: the width of the portable weight
+/// gradient's padded output-gradient rows.
 fn vector_width(g: &ConvGeometry) -> usize {
     g.ow.div_ceil(L) * L
-}
-
-/// Row length of the padded input: wide enough that the last (partial) tile of a row and every
-/// kernel tap stay inside it.
-fn padded_width(g: &ConvGeometry) -> usize {
-    vector_width(g) + g.kw - 1
-}
-
-/// Rows of the padded input.
-fn padded_height(g: &ConvGeometry) -> usize {
-    g.h + 2 * g.padding[0]
 }
 
 /// Output-channel blocks.
@@ -77,8 +69,8 @@ fn blocks(g: &ConvGeometry) -> usize {
     g.cout.div_ceil(CB)
 }
 
-/// The weight `[cout, cin, kh, kw]` re-laid as `[cout / 4, cin, kh, kw, 4]` (output channels
-/// padded with zeros to a multiple of 4), so one tile's 4 weights of a tap are adjacent.
+/// The weight `[cout, cin, kh, kw]` re-laid as `[cout / 6, cin, kh, kw, 6]` (output channels
+/// padded with zeros to a multiple of 6), so one tile's 6 weights of a tap are adjacent.
 pub(crate) fn pack_weight(weight: &[f32], g: &ConvGeometry) -> Vec<f32> {
     let taps = g.k();
     let mut packed = vec![0f32; blocks(g) * taps * CB];
@@ -129,178 +121,31 @@ fn pad_input(x: &[f32], g: &ConvGeometry, padded: &mut [f32]) {
     }
 }
 
-/// Multiply-add of the portable lane loops: fused where the target has the instruction (a
-/// fused `mul_add` without it is a slow library call).
-#[inline(always)]
-fn mul_add(a: f32, b: f32, c: f32) -> f32 {
-    if cfg!(any(target_feature = "fma", target_arch = "aarch64")) {
-        a.mul_add(b, c)
-    } else {
-        a * b + c
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-fn has_avx2_fma() -> bool {
-    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-}
-
-/// What one output-channel block's tiles need.
-struct Block<'a> {
-    g: &'a ConvGeometry,
-    /// The padded image, `[cin, hp, wp]`.
-    padded: &'a [f32],
-    /// This block's packed weights, `[cin, kh, kw, 6]`.
-    weights: &'a [f32],
-    /// This block's biases (fewer than 6 in a last, partial block), or none.
-    bias: Option<&'a [f32]>,
-    /// Leaky-ReLU slope applied after the bias, if any.
-    slope: Option<f32>,
-    /// The output rows computed; the block's output buffer holds exactly these.
-    rows: std::ops::Range<usize>,
-}
-
-/// One forward register tile: 6 output channels x `V` vectors at output row `oy`, column
-/// `ox0`, accumulated over every input channel and kernel tap.
-trait Tiles {
-    fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB];
-}
-
-/// The tile in plain Rust lane loops; `FUSED`: with `f32::mul_add` (for code compiled with
-/// FMA), else [`mul_add`].
-struct Lanes<const FUSED: bool>;
-
-impl<const FUSED: bool> Tiles for Lanes<FUSED> {
-    #[inline(always)]
-    fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
-        lane_tile::<FUSED, V>(b, oy, ox0)
-    }
-}
-
-/// The tile in AVX2 intrinsics; only used once the CPU is known to have AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-struct Avx2;
-
-#[cfg(target_arch = "x86_64")]
-impl Tiles for Avx2 {
-    #[inline(always)]
-    fn tile<const V: usize>(b: &Block<'_>, oy: usize, ox0: usize) -> [[[f32; L]; V]; CB] {
-        #[allow(unsafe_code)]
-        // SAFETY: `Avx2` tiles run only inside `block_rows_avx2`, which is called only after
-        // checking that the CPU has AVX2 and FMA.
-        unsafe {
-            avx2::tile(b, oy, ox0)
-        }
-    }
-}
-
-#[inline(always)]
-fn lane_tile<const FUSED: bool, const V: usize>(
-    b: &Block<'_>,
-    oy: usize,
-    ox0: usize,
-) -> [[[f32; L]; V]; CB] {
-    let g = b.g;
-    let (hp, wp) = (padded_height(g), padded_width(g));
-    let mut acc = [[[0f32; L]; V]; CB];
-    for (ci, w_ci) in b.weights.chunks_exact(g.kh * g.kw * CB).enumerate() {
-        let plane = &b.padded[ci * hp * wp..(ci + 1) * hp * wp];
-        for (ky, w_row) in w_ci.chunks_exact(g.kw * CB).enumerate() {
-            let row = &plane[(oy + ky) * wp + ox0..(oy + ky + 1) * wp];
-            for (kx, w) in w_row.chunks_exact(CB).enumerate() {
-                let mut xv = [[0f32; L]; V];
-                for (v, x) in xv.iter_mut().enumerate() {
-                    x.copy_from_slice(&row[kx + v * L..kx + (v + 1) * L]);
-                }
-                for (a, wv) in acc.iter_mut().zip(w) {
-                    for (av, x) in a.iter_mut().zip(&xv) {
-                        for (al, xl) in av.iter_mut().zip(x) {
-                            *al = if FUSED {
-                                xl.mul_add(*wv, *al)
-                            } else {
-                                mul_add(*xl, *wv, *al)
-                            };
-                        }
-                    }
-                }
-            }
-        }
-    }
-    acc
-}
-
-/// Writes a tile's valid columns into the block's output rows, with bias and activation.
-#[inline(always)]
-fn store<const V: usize>(
-    b: &Block<'_>,
-    acc: &[[[f32; L]; V]; CB],
-    out: &mut [f32],
-    oy: usize,
-    ox0: usize,
-) {
-    let g = b.g;
-    let n = b.rows.len() * g.ow;
-    let at = (oy - b.rows.start) * g.ow + ox0;
-    let cols = (g.ow - ox0).min(V * L);
-    for (cb, (a, plane)) in acc.iter().zip(out.chunks_exact_mut(n)).enumerate() {
-        let bias = b.bias.map_or(0.0, |bias| bias[cb]);
-        let dst = &mut plane[at..at + cols];
-        for (i, o) in dst.iter_mut().enumerate() {
-            let t = a[i / L][i % L] + bias;
-            *o = match b.slope {
-                Some(s) if t < 0.0 => t * s,
-                _ => t,
-            };
-        }
-    }
-}
-
-/// The block's output rows: `out` holds its (up to 6) output channels' rows `b.rows`.
-#[inline(always)]
-fn block_rows<T: Tiles>(b: &Block<'_>, out: &mut [f32]) {
-    let g = b.g;
-    for oy in b.rows.clone() {
-        let mut ox0 = 0;
-        while ox0 < g.ow {
-            // Tiles of 2 vectors (12 accumulators: 3 spilled registers), a row's odd last
-            // vector alone.
-            let v = (g.ow - ox0).div_ceil(L).min(2);
-            if v == 2 {
-                store(b, &T::tile::<2>(b, oy, ox0), out, oy, ox0);
-            } else {
-                store(b, &T::tile::<1>(b, oy, ox0), out, oy, ox0);
-            }
-            ox0 += v * L;
-        }
-    }
-}
-
-/// [`block_rows`] compiled for AVX2 and FMA. The caller checks that the CPU has them.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn block_rows_avx2<T: Tiles>(b: &Block<'_>, out: &mut [f32]) {
-    block_rows::<T>(b, out);
-}
-
+/// One block's rows by the path this process runs ([`simd_level::active`]).
 fn run_block(b: &Block<'_>, out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2_fma() {
+    run_block_on(simd_level::active(), b, out);
+}
+
+/// One block's rows by the path `level`, which the CPU must have (the callers pass
+/// [`simd_level::active`], or in tests a level at or below [`simd_level::detected`]).
+fn run_block_on(level: SimdLevel, b: &Block<'_>, out: &mut [f32]) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU has AVX-512F, the feature the function is compiled for.
+        SimdLevel::Avx512 => unsafe { simd::avx512::block_rows::<simd::avx512::Tile>(b, out) },
+        #[cfg(target_arch = "x86_64")]
         #[allow(unsafe_code)]
         // SAFETY: the CPU has AVX2 and FMA, the features the function is compiled for.
-        unsafe {
-            // Optimised builds: the lane loops compiled for AVX2, which LLVM vectorises and
-            // keeps in registers through the store (U-Net training 6-9% faster than the
-            // intrinsics tile in release). With debug assertions (the test profile) it does
-            // not vectorise them and the intrinsics tile is several times faster.
+        SimdLevel::Avx2 => unsafe {
             if cfg!(debug_assertions) {
-                block_rows_avx2::<Avx2>(b, out);
+                simd::avx2::block_rows::<simd::avx2::Tile>(b, out);
             } else {
-                block_rows_avx2::<Lanes<true>>(b, out);
+                simd::avx2::block_rows::<Lanes<true>>(b, out);
             }
-        };
-        return;
+        },
+        _ => block_rows::<L, Lanes<false>>(b, out),
     }
-    block_rows::<Lanes<false>>(b, out);
 }
 
 /// One image's `leaky_relu(conv(x, weight) + bias)` (`slope` none: no activation) into `out`
@@ -315,13 +160,13 @@ pub(crate) fn forward_image(
     out: &mut [f32],
     parallel: bool,
 ) {
-    forward_image_with(run_block, x, packed, bias, slope, g, out, parallel);
+    forward_image_with(&run_block, x, packed, bias, slope, g, out, parallel);
 }
 
 /// [`forward_image`] with each block's rows computed by `kernel`.
 #[allow(clippy::too_many_arguments)]
 fn forward_image_with(
-    kernel: fn(&Block<'_>, &mut [f32]),
+    kernel: &(dyn Fn(&Block<'_>, &mut [f32]) + Sync),
     x: &[f32],
     packed: &[f32],
     bias: Option<&[f32]>,
@@ -462,14 +307,55 @@ pub(crate) fn weight_grad_image(
     dw: &mut [f32],
     parallel: bool,
 ) {
+    weight_grad_image_on(simd_level::active(), x, grad, g, dw, parallel);
+}
+
+/// [`weight_grad_image`] by the path `level`, which the CPU must have.
+fn weight_grad_image_on(
+    level: SimdLevel,
+    x: &[f32],
+    grad: &[f32],
+    g: &ConvGeometry,
+    dw: &mut [f32],
+    parallel: bool,
+) {
     let len = g.cin * padded_height(g) * padded_width(g);
     with_buffer(&PADDED, len, |padded| {
         pad_input(x, g, padded);
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2_fma() {
-            return avx2_weight_grad(padded, grad, g, dw, parallel);
+        match level {
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => transposed_weight_grad(
+                simd::avx512::GB,
+                |gt, coutp, co0, d| {
+                    #[allow(unsafe_code)]
+                    // SAFETY: the CPU has AVX-512F, the feature the function is compiled for.
+                    unsafe {
+                        simd::avx512::weight_block(g, padded, gt, coutp, co0, d)
+                    }
+                },
+                grad,
+                g,
+                dw,
+                parallel,
+            ),
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2 => transposed_weight_grad(
+                simd::avx2::GB,
+                |gt, coutp, co0, d| {
+                    #[allow(unsafe_code)]
+                    // SAFETY: the CPU has AVX2 and FMA, the features the function is compiled
+                    // for.
+                    unsafe {
+                        simd::avx2::weight_block(g, padded, gt, coutp, co0, d)
+                    }
+                },
+                grad,
+                g,
+                dw,
+                parallel,
+            ),
+            _ => portable_weight_grad(padded, grad, g, dw, parallel),
         }
-        portable_weight_grad(padded, grad, g, dw, parallel);
     });
 }
 
@@ -499,24 +385,21 @@ fn portable_weight_grad(
     });
 }
 
-/// Output channels per block of the AVX2 weight gradient (two vectors).
-#[cfg(target_arch = "x86_64")]
-const GB: usize = 2 * L;
-
-/// [`weight_grad_image`] as an implicit matrix product, from the padded input: the output
-/// gradient transposed to `[pixel, channel]` (channels padded to 16), so that per pixel two
-/// vectors of 16 output channels meet broadcasts of the input at up to 6 kernel taps and the
-/// 12 accumulators stay in registers over the whole image.
-#[cfg(target_arch = "x86_64")]
-fn avx2_weight_grad(
-    padded: &[f32],
+/// [`weight_grad_image`] as an implicit matrix product: the output gradient transposed to
+/// `[pixel, channel]` (channels padded to a multiple of `gb`), so that per pixel the vectors
+/// of `gb` output channels meet broadcasts of the input at several kernel taps and the
+/// accumulators stay in registers over the whole image. `block(gt, coutp, co0, dw)` adds
+/// output channels `co0..co0 + gb` (their rows of `dw`) from the transposed gradient `gt`.
+fn transposed_weight_grad(
+    gb: usize,
+    block: impl Fn(&[f32], usize, usize, &mut [f32]) + Sync,
     grad: &[f32],
     g: &ConvGeometry,
     dw: &mut [f32],
     parallel: bool,
 ) {
     let n = g.n();
-    let coutp = g.cout.div_ceil(GB) * GB;
+    let coutp = g.cout.div_ceil(gb) * gb;
     with_buffer(&PADDED_GRAD, n * coutp, |gt| {
         for (co, plane) in grad.chunks_exact(n).enumerate() {
             for (p, v) in plane.iter().enumerate() {
@@ -524,182 +407,9 @@ fn avx2_weight_grad(
             }
         }
         let gt = &*gt;
-        let run = |(i, d): (usize, &mut [f32])| {
-            #[allow(unsafe_code)]
-            // SAFETY: the CPU has AVX2 and FMA (checked by the caller), the features the
-            // function is compiled for.
-            unsafe {
-                avx2::weight_block(g, padded, gt, coutp, i * GB, d)
-            };
-        };
-        for_each_chunk(dw, GB * g.k(), parallel, run);
+        let run = |(i, d): (usize, &mut [f32])| block(gt, coutp, i * gb, d);
+        for_each_chunk(dw, gb * g.k(), parallel, run);
     });
-}
-
-/// The weight-gradient loop in AVX2 intrinsics.
-#[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use std::arch::x86_64::{
-        __m256, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_setzero_ps,
-        _mm256_storeu_ps,
-    };
-
-    use super::{Block, CB, ConvGeometry, GB, L, padded_height, padded_width};
-
-    /// Loads 8 lanes from the front of `s`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    fn load(s: &[f32]) -> __m256 {
-        let s: &[f32; L] = s[..L].try_into().unwrap_or(&[0.0; L]);
-        // SAFETY: `s` is 8 valid floats; unaligned loads are allowed.
-        unsafe { _mm256_loadu_ps(s.as_ptr()) }
-    }
-
-    /// The forward tile of 6 output channels x `V` vectors at output row `oy`, column `ox0`
-    /// (`super::lane_tile` in intrinsics, for builds with debug assertions, where LLVM does
-    /// not vectorise the lane loops).
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn tile<const V: usize>(
-        b: &Block<'_>,
-        oy: usize,
-        ox0: usize,
-    ) -> [[[f32; L]; V]; CB] {
-        let g = b.g;
-        let (hp, wp) = (padded_height(g), padded_width(g));
-        let mut acc = [[_mm256_setzero_ps(); V]; CB];
-        let mut xv = [_mm256_setzero_ps(); V];
-        // The same iteration as the portable tile: exact chunks leave no bounds checks in the
-        // tap loop.
-        for (ci, w_ci) in b.weights.chunks_exact(g.kh * g.kw * CB).enumerate() {
-            let plane = &b.padded[ci * hp * wp..(ci + 1) * hp * wp];
-            for (ky, w_row) in w_ci.chunks_exact(g.kw * CB).enumerate() {
-                let row = &plane[(oy + ky) * wp + ox0..(oy + ky + 1) * wp];
-                for (kx, w) in w_row.chunks_exact(CB).enumerate() {
-                    for (v, x) in xv.iter_mut().enumerate() {
-                        *x = load(&row[kx + v * L..]);
-                    }
-                    // Index loops of constant length, as in `rows`.
-                    for c in 0..CB {
-                        let wb = _mm256_set1_ps(w[c]);
-                        for v in 0..V {
-                            acc[c][v] = _mm256_fmadd_ps(xv[v], wb, acc[c][v]);
-                        }
-                    }
-                }
-            }
-        }
-        let mut lanes = [[[0f32; L]; V]; CB];
-        for (dst, a) in lanes.iter_mut().zip(&acc) {
-            for (d, v) in dst.iter_mut().zip(a) {
-                // SAFETY: `d` holds 8 floats.
-                unsafe { _mm256_storeu_ps(d.as_mut_ptr(), *v) };
-            }
-        }
-        lanes
-    }
-
-    /// The weight gradient of output channels `co0..co0 + 16` (`dw`: their rows, added to)
-    /// for kernel rows `ky0..ky0 + R`, from the transposed output gradient `gt`
-    /// (`[pixel, coutp]`).
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    fn rows<const R: usize, const KW: usize>(
-        g: &ConvGeometry,
-        plane: &[f32],
-        gt: &[f32],
-        coutp: usize,
-        co0: usize,
-        ci: usize,
-        ky0: usize,
-        dw: &mut [f32],
-    ) {
-        let wp = padded_width(g);
-        let mut acc = [[[_mm256_setzero_ps(); 2]; KW]; R];
-        for oy in 0..g.oh {
-            let xrows: [&[f32]; R] =
-                std::array::from_fn(|r| &plane[(oy + ky0 + r) * wp..(oy + ky0 + r + 1) * wp]);
-            let grow = &gt[oy * g.ow * coutp..(oy + 1) * g.ow * coutp];
-            for ox in 0..g.ow {
-                let gp = &grow[ox * coutp + co0..];
-                let gv = [load(gp), load(&gp[L..])];
-                // Index loops of constant length: LLVM unrolls them and keeps `acc` in
-                // registers (iterator chains over the slices left it in memory).
-                for r in 0..R {
-                    let xr: &[f32; KW] = xrows[r][ox..ox + KW].try_into().unwrap_or(&[0.0; KW]);
-                    for kx in 0..KW {
-                        let b = _mm256_set1_ps(xr[kx]);
-                        acc[r][kx][0] = _mm256_fmadd_ps(b, gv[0], acc[r][kx][0]);
-                        acc[r][kx][1] = _mm256_fmadd_ps(b, gv[1], acc[r][kx][1]);
-                    }
-                }
-            }
-        }
-        let per_co = g.k();
-        for (r, a) in acc.iter().enumerate() {
-            for (kx, v) in a.iter().enumerate() {
-                let mut lanes = [0f32; GB];
-                // SAFETY: `lanes` holds 16 floats.
-                unsafe {
-                    _mm256_storeu_ps(lanes.as_mut_ptr(), v[0]);
-                    _mm256_storeu_ps(lanes[L..].as_mut_ptr(), v[1]);
-                }
-                let tap = (ci * g.kh + ky0 + r) * g.kw + kx;
-                for (c, l) in lanes.iter().enumerate() {
-                    if let Some(d) = dw.get_mut(c * per_co + tap) {
-                        *d += l;
-                    }
-                }
-            }
-        }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    fn rows_kw<const R: usize>(
-        g: &ConvGeometry,
-        plane: &[f32],
-        gt: &[f32],
-        coutp: usize,
-        co0: usize,
-        ci: usize,
-        ky0: usize,
-        dw: &mut [f32],
-    ) {
-        match g.kw {
-            1 => rows::<R, 1>(g, plane, gt, coutp, co0, ci, ky0, dw),
-            2 => rows::<R, 2>(g, plane, gt, coutp, co0, ci, ky0, dw),
-            _ => rows::<R, 3>(g, plane, gt, coutp, co0, ci, ky0, dw),
-        }
-    }
-
-    /// The weight gradient of output channels `co0..co0 + 16`: `dw` holds their rows
-    /// (`[<= 16, cin, kh, kw]`), added to.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn weight_block(
-        g: &ConvGeometry,
-        padded: &[f32],
-        gt: &[f32],
-        coutp: usize,
-        co0: usize,
-        dw: &mut [f32],
-    ) {
-        let (hp, wp) = (padded_height(g), padded_width(g));
-        for ci in 0..g.cin {
-            let plane = &padded[ci * hp * wp..(ci + 1) * hp * wp];
-            // Kernel rows two at a time (12 accumulators at kw = 3), an odd last one alone.
-            let mut ky = 0;
-            while ky + 2 <= g.kh {
-                rows_kw::<2>(g, plane, gt, coutp, co0, ci, ky, dw);
-                ky += 2;
-            }
-            if ky < g.kh {
-                rows_kw::<1>(g, plane, gt, coutp, co0, ci, ky, dw);
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -752,16 +462,40 @@ mod tests {
         ]
     }
 
-    #[cfg(target_arch = "x86_64")]
-    fn avx2_lanes(b: &Block<'_>, out: &mut [f32]) {
-        // SAFETY: pushed only where the CPU has AVX2 and FMA.
-        unsafe { block_rows_avx2::<Lanes<true>>(b, out) }
+    /// Every path this CPU runs, narrowest first.
+    fn levels() -> Vec<SimdLevel> {
+        [SimdLevel::Portable, SimdLevel::Avx2, SimdLevel::Avx512]
+            .into_iter()
+            .filter(|l| *l <= simd_level::detected())
+            .collect()
     }
 
-    #[cfg(target_arch = "x86_64")]
-    fn avx2_intrinsics(b: &Block<'_>, out: &mut [f32]) {
-        // SAFETY: pushed only where the CPU has AVX2 and FMA.
-        unsafe { block_rows_avx2::<Avx2>(b, out) }
+    /// A named way of computing one block's rows.
+    type BlockKernel = Box<dyn Fn(&Block<'_>, &mut [f32]) + Sync>;
+
+    /// Every forward tile this CPU runs: each path's, and on AVX2 both forms whichever the
+    /// build dispatches to.
+    fn forward_kernels() -> Vec<(&'static str, BlockKernel)> {
+        let mut kernels: Vec<(&'static str, BlockKernel)> = Vec::new();
+        for level in levels() {
+            kernels.push((
+                level.name(),
+                Box::new(move |b, o| run_block_on(level, b, o)),
+            ));
+        }
+        #[cfg(target_arch = "x86_64")]
+        if simd_level::detected() >= SimdLevel::Avx2 {
+            // SAFETY (both): pushed only where the CPU has AVX2 and FMA.
+            kernels.push((
+                "avx2 lanes",
+                Box::new(|b, o| unsafe { simd::avx2::block_rows::<Lanes<true>>(b, o) }),
+            ));
+            kernels.push((
+                "avx2 intrinsics",
+                Box::new(|b, o| unsafe { simd::avx2::block_rows::<simd::avx2::Tile>(b, o) }),
+            ));
+        }
+        kernels
     }
 
     #[test]
@@ -772,21 +506,14 @@ mod tests {
             let w = noise(g.cout * g.k(), 2);
             let b = noise(g.cout, 3);
             let want = naive(&x, &w, &g);
-            // Every tile: the portable lane loops, and on AVX2 machines both AVX2 forms
-            // whichever the build dispatches to.
-            let mut kernels: Vec<fn(&Block<'_>, &mut [f32])> = vec![block_rows::<Lanes<false>>];
-            #[cfg(target_arch = "x86_64")]
-            if has_avx2_fma() {
-                kernels.push(avx2_lanes);
-                kernels.push(avx2_intrinsics);
-            }
-            for (kernel, parallel, slope) in kernels
-                .into_iter()
-                .flat_map(|k| [(k, false, None), (k, true, Some(0.1))])
+            let kernels = forward_kernels();
+            for ((name, kernel), (parallel, slope)) in kernels
+                .iter()
+                .flat_map(|k| [(k, (false, None)), (k, (true, Some(0.1)))])
             {
                 let mut out = vec![f32::NAN; g.cout * g.n()];
                 forward_image_with(
-                    kernel,
+                    kernel.as_ref(),
                     &x,
                     &pack_weight(&w, &g),
                     Some(&b),
@@ -801,7 +528,10 @@ mod tests {
                         Some(s) if t < 0.0 => t * s as f64,
                         _ => t,
                     };
-                    assert!((*got as f64 - t).abs() < 1e-5, "{g:?} at {i}: {got} vs {t}");
+                    assert!(
+                        (*got as f64 - t).abs() < 1e-5,
+                        "{name} {g:?} at {i}: {got} vs {t}"
+                    );
                 }
             }
         }
@@ -814,9 +544,9 @@ mod tests {
         for g in geometries() {
             let x = noise(g.cin * g.h * g.w, 4);
             let gr = noise(g.cout * g.n(), 5);
-            for parallel in [false, true] {
+            for (level, parallel) in levels().into_iter().flat_map(|l| [(l, false), (l, true)]) {
                 let mut dw = vec![0.5f32; g.cout * g.k()];
-                weight_grad_image(&x, &gr, &g, &mut dw, parallel);
+                weight_grad_image_on(level, &x, &gr, &g, &mut dw, parallel);
                 for (i, got) in dw.iter().enumerate() {
                     let mut unit = vec![0f32; g.cout * g.k()];
                     unit[i] = 1.0;
@@ -825,7 +555,8 @@ mod tests {
                         0.5 + y.iter().zip(&gr).map(|(a, b)| a * *b as f64).sum::<f64>();
                     assert!(
                         (*got as f64 - want).abs() < 1e-4,
-                        "{g:?} at {i}: {got} vs {want}"
+                        "{} {g:?} at {i}: {got} vs {want}",
+                        level.name()
                     );
                 }
             }

@@ -20,6 +20,7 @@ mod grouped_weight_grad;
 mod im2col;
 pub mod instance_norm;
 pub mod pool;
+pub mod simd_level;
 
 /// A zeroed vector of `len` floats, zeroed by the rayon pool: kernel outputs are allocated on
 /// the calling thread, and `vec![0.0; len]` clearing (reused) multi-megabyte blocks there was
