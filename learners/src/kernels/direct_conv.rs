@@ -51,11 +51,21 @@ pub(crate) fn forward_applies(g: &ConvGeometry) -> bool {
 }
 
 /// Whether [`weight_grad_image`] computes this convolution's weight gradient: as
-/// [`forward_applies`], with at most 32 input channels. With more, the im2col matrix's rows
-/// (`cin * kh * kw`) are enough for the `gemm` crate's product to be faster (measured at 48 and
-/// 64 channels on 8-32 pixel rows).
+/// [`forward_applies`], with at most [`weight_grad_max_cin`] input channels.
 pub(crate) fn weight_grad_applies(g: &ConvGeometry) -> bool {
-    forward_applies(g) && g.cin <= 32
+    forward_applies(g) && g.cin <= weight_grad_max_cin(simd_level::active())
+}
+
+/// The most input channels for which the direct weight gradient beats im2col and the `gemm`
+/// crate's product on path `level`: with more, the im2col matrix's rows (`cin * kh * kw`) are
+/// enough for the product. On AVX2 that is from 48 channels (measured at 48 and 64 on 8-32
+/// pixel rows); on AVX-512 the direct form still wins at LingUNet's 48 (its training 126 ->
+/// 166 maps/s, PVN2 Stage 1 33.3 -> 37.1 frames/s, 3 alternating rounds, Zen 5).
+fn weight_grad_max_cin(level: SimdLevel) -> usize {
+    match level {
+        SimdLevel::Avx512 => 64,
+        _ => 32,
+    }
 }
 
 /// Output columns rounded up to whole portable vectors: the width of the portable weight
