@@ -7,6 +7,7 @@ median and the aviary / PyTorch ratio of the medians (and the per-round ratios' 
 
     cargo build --release
     /tmp/torchenv/bin/python bench/compare_train.py --rounds 5 --seconds 3 [--device flex]
+        [--baseline OLD_BINARY]   # old-then-new: an older build in the same rotation
 
 Needs PyTorch in the Python running it (see pytorch_peer.py for how to install it).
 """
@@ -44,19 +45,23 @@ def main():
     ap.add_argument("--device", default="flex", help="aviary's --device")
     ap.add_argument("--aviary", default="target/release/aviary")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument(
+        "--baseline",
+        help="an older aviary binary, run as a third tool in the same rotation; its medians "
+        "and ratios to PyTorch are reported beside the new ones (old-then-new on one machine)",
+    )
     a = ap.parse_args()
     here = os.path.dirname(os.path.abspath(__file__))
     peer = [sys.executable, os.path.join(here, "pytorch_peer.py"), "--json", "--seconds", str(a.seconds)]
     ours_cmd = [a.aviary, "bench", "train", "--json", "--seconds", str(a.seconds), "--device", a.device]
-    ours, theirs = [], []
+    base_cmd = [a.baseline] + ours_cmd[1:] if a.baseline else None
+    ours, theirs, base = [], [], []
+    tools = [(ours, ours_cmd), (theirs, peer)] + ([(base, base_cmd)] if base_cmd else [])
     for r in range(a.rounds):
-        # Alternate which goes first so slow drifts of the machine hit both alike.
-        if r % 2 == 0:
-            ours.append(run_json(ours_cmd))
-            theirs.append(run_json(peer))
-        else:
-            theirs.append(run_json(peer))
-            ours.append(run_json(ours_cmd))
+        # Rotate which goes first so slow drifts of the machine hit every tool alike.
+        k = r % len(tools)
+        for results, cmd in tools[k:] + tools[:k]:
+            results.append(run_json(cmd))
         print(f"round {r + 1}/{a.rounds} done", file=sys.stderr)
     result = {
         "rounds": a.rounds,
@@ -82,16 +87,23 @@ def main():
         else:
             ratio = mo / mt
         result[k] = {"aviary": mo, "pytorch": mt, "ratio": ratio, "ratio_min": min(per_round), "ratio_max": max(per_round)}
-        rows.append((k, mo, mt, ratio, min(per_round), max(per_round)))
+        base_ratio = None
+        if base:
+            mb = statistics.median(b[k] for b in base)
+            base_ratio = mt / mb if k.endswith("_ms") else mb / mt
+            result[k]["baseline"] = mb
+            result[k]["baseline_ratio"] = base_ratio
+        rows.append((k, mo, mt, ratio, min(per_round), max(per_round), base_ratio))
     if a.json:
         print(json.dumps(result))
     else:
         print(f"aviary backend {result['aviary_backend']} (kernels {result['aviary_kernels']}), torch {result['pytorch']} ({result['pytorch_cpu_capability']}), {a.rounds} rounds (medians)")
         print(f"CPU: {result['cpu']}")
-        print("| measurement | aviary | PyTorch | ratio (speed-up of aviary) | per-round ratio |")
-        print("| --- | --- | --- | --- | --- |")
-        for k, mo, mt, ratio, lo, hi in rows:
-            print(f"| {k} | {mo:.1f} | {mt:.1f} | {ratio:.2f} | {lo:.2f}-{hi:.2f} |")
+        print("| measurement | aviary | PyTorch | ratio (speed-up of aviary) | per-round ratio | baseline's ratio |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for k, mo, mt, ratio, lo, hi, br in rows:
+            b = f"{br:.2f}" if br is not None else "-"
+            print(f"| {k} | {mo:.1f} | {mt:.1f} | {ratio:.2f} | {lo:.2f}-{hi:.2f} | {b} |")
 
 
 if __name__ == "__main__":
