@@ -332,41 +332,38 @@ fn weight_grad_image_on(
     let len = g.cin * padded_height(g) * padded_width(g);
     with_buffer(&PADDED, len, |padded| {
         pad_input(x, g, padded);
-        match level {
-            #[cfg(target_arch = "x86_64")]
-            SimdLevel::Avx512 => transposed_weight_grad(
-                simd::avx512::GB,
-                |gt, coutp, co0, d| {
-                    #[allow(unsafe_code)]
-                    // SAFETY: the CPU has AVX-512F, the feature the function is compiled for.
-                    unsafe {
-                        simd::avx512::weight_block(g, padded, gt, coutp, co0, d)
-                    }
-                },
-                grad,
-                g,
-                dw,
-                parallel,
-            ),
-            #[cfg(target_arch = "x86_64")]
-            SimdLevel::Avx2 => transposed_weight_grad(
-                simd::avx2::GB,
-                |gt, coutp, co0, d| {
-                    #[allow(unsafe_code)]
-                    // SAFETY: the CPU has AVX2 and FMA, the features the function is compiled
-                    // for.
-                    unsafe {
-                        simd::avx2::weight_block(g, padded, gt, coutp, co0, d)
-                    }
-                },
-                grad,
-                g,
-                dw,
-                parallel,
-            ),
-            _ => portable_weight_grad(padded, grad, g, dw, parallel),
+        #[cfg(target_arch = "x86_64")]
+        if let Some((gb, block)) = simd_weight_block(level) {
+            let run = |gt: &[f32], coutp, co0, d: &mut [f32]| {
+                #[allow(unsafe_code)]
+                // SAFETY: `level` is a path the CPU has (the caller's contract), and
+                // `simd_weight_block` gave the block compiled for that path's features.
+                unsafe {
+                    block(g, padded, gt, coutp, co0, d)
+                }
+            };
+            return transposed_weight_grad(gb, run, grad, g, dw, parallel);
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = level;
+        portable_weight_grad(padded, grad, g, dw, parallel);
     });
+}
+
+/// One intrinsics path's weight-gradient block: `(geometry, padded input, transposed output
+/// gradient, its padded channel count, first output channel, the block's rows of dw)`.
+#[cfg(target_arch = "x86_64")]
+type WeightBlock = unsafe fn(&ConvGeometry, &[f32], &[f32], usize, usize, &mut [f32]);
+
+/// The output channels per block and the weight-gradient block of path `level`, or `None`
+/// for the portable loop.
+#[cfg(target_arch = "x86_64")]
+fn simd_weight_block(level: SimdLevel) -> Option<(usize, WeightBlock)> {
+    match level {
+        SimdLevel::Avx512 => Some((simd::avx512::GB, simd::avx512::weight_block)),
+        SimdLevel::Avx2 => Some((simd::avx2::GB, simd::avx2::weight_block)),
+        SimdLevel::Portable => None,
+    }
 }
 
 /// [`weight_grad_image`] by the portable loop, from the padded input.
